@@ -1,0 +1,2 @@
+"""The simulated polytunnel: scenes, the renderer, physics and device emulators (an adapter layer,
+imported only by the composition root and tests)."""
