@@ -19,6 +19,8 @@ from harvestbot.core.errors import HarvestbotError
 COMMAND_MODULES = (
     "config_cmd",
     "scene_cmd",
+    "calibrate_cmd",
+    "hw_cmd",
     "bench_cmd",
 )
 
