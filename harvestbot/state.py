@@ -61,3 +61,100 @@ class Event:
     source: str
     message: str
     data: dict[str, float | int | str | bool | None] = field(default_factory=dict)
+
+
+class RunState(StrEnum):
+    """Where the harvest run is in its lifecycle (shown at the top of the console)."""
+
+    IDLE = "idle"  # started, waiting for the operator's start
+    STARTING = "starting"  # homing, picking punnets
+    RUNNING = "running"
+    PAUSED = "paused"
+    MANUAL = "manual"  # the joystick fallback: jog one arm, drive one edge at a time
+    STOPPING = "stopping"
+    STOPPED = "stopped"  # stopped by the operator or a signal, safely
+    ESTOPPED = "estopped"  # emergency stop: every axis quick-stopped, reset needed
+    FAULTED = "faulted"  # a device fault stopped the run; the reason is in ``message``
+    COMPLETED = "completed"
+
+
+class TargetState(StrEnum):
+    """What became of a perceived target in the current image area."""
+
+    PENDING = "pending"
+    ACTIVE = "active"  # an arm is picking it now
+    PICKED = "picked"
+    FAILED = "failed"  # failed twice, or failed once and no second attempt is possible
+    RETRY = "retry"  # failed once, waits for its second attempt
+    SKIPPED = "skipped"  # unreachable or not attempted
+
+
+@dataclass(frozen=True, slots=True)
+class TargetView:
+    """One target of the current image area as the console draws it (arm frame, mm)."""
+
+    key: str
+    arm: ArmId | None
+    position_mm: tuple[float, float, float]
+    diameter_mm: float
+    state: TargetState
+    attempts: int = 0
+    # The twelve block occupancies (top then bottom, BlockName order) and the planned gripper
+    # path from the start point through P, O, M to the swallow lift.
+    blocks_top: tuple[bool, ...] = ()
+    blocks_bottom: tuple[bool, ...] = ()
+    path_mm: tuple[tuple[float, float, float], ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class ArmView:
+    """One arm: its 40 Hz status and what it is doing."""
+
+    arm: ArmId
+    position_mm: tuple[float, float, float]
+    speed_mm_s: float
+    health: str
+    fault_reason: str | None
+    activity: str  # idle, approach, push, search, scan, cut, punnet, park, wait, jog
+    target_key: str | None
+    punnet_fill: float
+    picked: int
+
+
+@dataclass(frozen=True, slots=True)
+class Counters:
+    """The numbers the operator watches."""
+
+    picked: int = 0
+    targets: int = 0
+    attempts: int = 0
+    first_attempt_rate: float | None = None
+    two_attempt_rate: float | None = None
+    seconds_per_berry: dict[str, float] = field(default_factory=dict)
+    punnets_filled: int = 0
+    sunlight: float | None = None
+    thresholds: dict[str, float] = field(default_factory=dict)
+    image_areas: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class Snapshot:
+    """Everything an observer may know about the robot at one moment. Immutable: observers can
+    keep it, compare it or render it from another thread without locks."""
+
+    time_s: float
+    run_state: RunState
+    message: str
+    arms_mode: int
+    arms: tuple[ArmView, ...]
+    devices: dict[str, str]  # device name -> normal / paused / faulted: reason / offline
+    counters: Counters
+    targets: tuple[TargetView, ...]
+    base_pose: tuple[float, float, float]  # x_m, y_m, yaw_rad (world frame)
+    base_node: str | None
+    tour_ahead: tuple[str, ...]
+    rail_gap_mm: float | None  # x distance between the arms' carriages
+    rail_violation: bool
+    cycle_times: tuple[tuple[float, int, float], ...]  # (time_s, arm, seconds per pick)
+    events: tuple[Event, ...]  # the newest events, oldest first
+    frame_id: int | None = None
