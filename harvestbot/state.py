@@ -8,6 +8,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import StrEnum
+from typing import Protocol
+
+import numpy as np
+import numpy.typing as npt
 
 from harvestbot.core.types import ArmId
 
@@ -158,3 +162,77 @@ class Snapshot:
     cycle_times: tuple[tuple[float, int, float], ...]  # (time_s, arm, seconds per pick)
     events: tuple[Event, ...]  # the newest events, oldest first
     frame_id: int | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class BerryView:
+    """A berry of the world as the console draws it. On the real robot only perceived berries
+    exist; in simulation the world's berries with their true ripeness and state."""
+
+    berry_id: str
+    position_mm: tuple[float, float, float]  # arm frame at the current base offset
+    diameter_mm: float
+    ripeness: float
+    state: str  # hanging, target, picked, failed, skipped
+
+
+@dataclass(frozen=True, slots=True)
+class BoxView:
+    """An axis-aligned box in the arm frame (mm): the gutter, the punnet station."""
+
+    name: str
+    center_mm: tuple[float, float, float]
+    size_mm: tuple[float, float, float]
+
+
+@dataclass(frozen=True, slots=True)
+class MapView:
+    """The topological map for the base view (world frame, metres)."""
+
+    nodes: tuple[tuple[str, float, float, str], ...]  # name, x_m, y_m, kind
+    edges: tuple[tuple[str, str, str], ...]  # from, to, action
+
+
+@dataclass(frozen=True, slots=True)
+class SceneView:
+    """What changes slowly: the plants in front of the robot and the map. ``version`` increases
+    whenever any of it changes, so observers redraw only then."""
+
+    version: int
+    boxes: tuple[BoxView, ...]
+    berries: tuple[BerryView, ...]
+    map: MapView
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class FrameView:
+    """The newest camera image (BGR, possibly downscaled) with the detections drawn from it and a
+    decimated point cloud in the arm frame (N x 3 mm, N x 3 uint8 RGB)."""
+
+    frame_id: int
+    time_s: float
+    image_bgr: npt.NDArray[np.uint8]
+    scale: float  # image pixels per original pixel
+    detections: tuple[tuple[tuple[int, int, int, int], float], ...]  # (bbox px original, score)
+    points_mm: npt.NDArray[np.float32]
+    colors_rgb: npt.NDArray[np.uint8]
+
+
+class RobotLink(Protocol):
+    """The console's only handle on the robot. Safe to call from any thread."""
+
+    def snapshot(self) -> Snapshot:
+        """The newest snapshot (never blocks)."""
+        ...
+
+    def scene(self) -> SceneView:
+        """The newest scene view (never blocks)."""
+        ...
+
+    def frame(self) -> FrameView | None:
+        """The newest camera frame, if any (never blocks)."""
+        ...
+
+    def send(self, command: Command) -> None:
+        """Queue a command for the controller (thread-safe; never runs it in the caller)."""
+        ...
