@@ -23,6 +23,7 @@ COMMAND_MODULES = (
     "calibrate_cmd",
     "hw_cmd",
     "bench_cmd",
+    "map_cmd",
 )
 
 EXIT_OK = 0

@@ -157,6 +157,9 @@ class MotionConfig(Section):
     search_lift_speed_mm_s: Annotated[float, Field(gt=0, le=600)] = 60.0
     scan_speed_mm_s: Annotated[float, Field(gt=0, le=600)] = 40.0
     peduncle_compensation_mm: Annotated[float, Field(ge=0, le=100)] = 15.0
+    # Not given in the paper: the push P -> O is slower than a free move so obstacles are moved
+    # aside, not knocked (assumption, compare in the field evaluation).
+    push_speed_mm_s: Annotated[float, Field(gt=0, le=600)] = 150.0
     cut_time_s: Seconds = 0.6
     fingers_time_s: Seconds = 0.3
     punnet_swap_time_s: Seconds = 8.0
@@ -223,6 +226,19 @@ class GripperConfig(Section):
     reply_timeout_s: Annotated[float, Field(gt=0.001, le=10)] = 0.2
     retries: Annotated[int, Field(ge=0, le=10)] = 2
     reset_banner_timeout_s: Annotated[float, Field(gt=0.01, le=30)] = 3.0
+    # The clamp servo's travel; fingers and cutter times are motion.fingers_time_s / cut_time_s.
+    clamps_time_s: Annotated[float, Field(gt=0, le=10)] = 0.4
+    # Berry-amount sensors (section 7.1): distance to the empty punnet's floor and to a full one.
+    fill_empty_mm: Annotated[float, Field(gt=0, le=500)] = 90.0
+    fill_full_mm: Annotated[float, Field(gt=0, le=500)] = 30.0
+    # How long a request waits for a vanished port to come back (USB re-enumeration ~1 s).
+    reconnect_timeout_s: Annotated[float, Field(gt=0.01, le=60)] = 5.0
+
+    @model_validator(mode="after")
+    def _check(self) -> GripperConfig:
+        if self.fill_full_mm >= self.fill_empty_mm:
+            raise ValueError("fill_full_mm must be below fill_empty_mm")
+        return self
 
 
 class LightModelConfig(Section):
@@ -236,8 +252,9 @@ class LightModelConfig(Section):
     s0: float = 157.03
     v1: float = -0.049
     v0: float = 137.07
-    s_residual_sd: Annotated[float, Field(ge=0, le=100)] = 12.0
-    v_residual_sd: Annotated[float, Field(ge=0, le=100)] = 10.0
+    # R^2 = 0.86 for sunlight spread uniformly over 0-400 gives these residual SDs (docs/perception.md).
+    s_residual_sd: Annotated[float, Field(ge=0, le=100)] = 7.6
+    v_residual_sd: Annotated[float, Field(ge=0, le=100)] = 2.3
     sunlight_max: Annotated[float, Field(gt=0, le=5000)] = 400.0
 
 
@@ -255,6 +272,17 @@ class VisionConfig(Section):
     min_berry_diameter_mm: PositiveMm = 12.0
     max_berry_diameter_mm: PositiveMm = 70.0
     min_visible_fraction: Annotated[float, Field(ge=0, le=1)] = 0.3
+    # "paper": fixed erosion/dilation only; "improved": hole filling and splitting of touching berries.
+    segmentation: Literal["paper", "improved"] = "improved"
+    # Per-pixel spread of a ripe berry around its mean S/V (shading, highlights), added to the window.
+    s_pixel_margin: Annotated[float, Field(ge=0, le=255)] = 30.0
+    v_pixel_margin: Annotated[float, Field(ge=0, le=255)] = 70.0
+    # A berry is ripe when at least this share of its visible fruit is red (USDA grade: 3/4).
+    min_red_fraction: Annotated[float, Field(ge=0, le=1)] = 0.75
+    # Points farther than this behind a target's centre are the gutter or background, not obstacles.
+    table_screen_mm: Annotated[float, Field(gt=0, le=1000)] = 60.0
+    # Blobs farther from the camera than this are out of the arms' reach (the next row, say).
+    max_range_mm: PositiveMm = 1500.0
 
     @model_validator(mode="after")
     def _check(self) -> VisionConfig:
@@ -273,6 +301,10 @@ class PlanningConfig(Section):
     arms: Literal[1, 2] = 2
     approach_clearance_mm: Annotated[float, Field(ge=0, le=300)] = 60.0
     exact_order_max_berries: Annotated[int, Field(ge=1, le=16)] = 12
+    separation_rule: Literal["paper", "improved"] = "paper"
+    # Horizontal correction the scanning control may make around the planned lift (about the
+    # mouth radius); the rail model reserves it on both sides of the gripper.
+    scan_correction_mm: Annotated[float, Field(ge=0, le=100)] = 20.0
 
 
 class PlatformConfig(Section):
@@ -290,6 +322,25 @@ class PlatformConfig(Section):
     reverse_speed_m_s: Annotated[float, Field(gt=0, le=3)] = 0.2
     watchdog_s: Annotated[float, Field(gt=0.05, le=10)] = 0.5
     edge_timeout_s: Annotated[float, Field(gt=1, le=3600)] = 120.0
+    # Added for navigation (issue 6); every one has a default so existing files stay valid.
+    free_speed_m_s: Annotated[float, Field(gt=0, le=3)] = 0.5
+    dock_speed_m_s: Annotated[float, Field(gt=0, le=3)] = 0.1
+    acceleration_m_s2: Annotated[float, Field(gt=0, le=10)] = 0.5
+    turn_rate_deg_s: Annotated[float, Field(gt=0, le=360)] = 45.0
+    # Four-wheel steering: how fast a wheel module turns (sideways needs a 90 deg swing first).
+    steer_rate_deg_s: Annotated[float, Field(gt=0, le=720)] = 90.0
+    wheelbase_m: Annotated[float, Field(gt=0.1, le=5)] = 1.2
+    track_m: Annotated[float, Field(gt=0.1, le=5)] = 0.75
+    goal_tolerance_m: Annotated[float, Field(gt=0.001, le=1)] = 0.05
+    # Someone moving a trolley out of the row; after this the navigator gives up with an error.
+    obstacle_wait_timeout_s: Annotated[float, Field(gt=0.1, le=7200)] = 300.0
+    control_period_s: Annotated[float, Field(gt=0.001, le=1)] = 0.05
+    drive_mode: Literal["cmd_vel", "goal"] = "cmd_vel"
+    cmd_vel_type: str = "geometry_msgs/Twist"
+    goal_type: str = "geometry_msgs/PoseStamped"
+    odom_type: str = "nav_msgs/Odometry"
+    obstacle_type: str = "std_msgs/Bool"
+    connect_timeout_s: Annotated[float, Field(gt=0.01, le=60)] = 5.0
 
 
 class NavigationConfig(Section):
@@ -297,6 +348,8 @@ class NavigationConfig(Section):
 
     map_file: str = "fixtures/maps/paper_tunnel.yaml"
     image_area_overlap_mm: Annotated[float, Field(ge=0, le=1000)] = 0.0
+    # Arm-frame y of the plane the berries hang in: camera distance = this - extrinsic y.
+    berry_plane_y_mm: Mm = 300.0
 
 
 class ConsoleConfig(Section):

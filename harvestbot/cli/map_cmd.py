@@ -1,0 +1,283 @@
+"""``harvestbot map check|info|route|tour|draw|import``: topological maps (docs/maps.md).
+
+FILE defaults to the config's ``navigation.map_file``; a ``.tmap2`` FILE is imported on the fly.
+Restrictions are evaluated for ``--robot-type`` (default: the config's ``platform.robot_type``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import cv2
+
+from harvestbot.cli._common import (
+    add_config_option,
+    add_json_option,
+    config_from_args,
+    output_path,
+    print_json,
+)
+from harvestbot.config import RobotConfig
+from harvestbot.core.errors import ConfigurationError
+from harvestbot.navigation import (
+    EdgeAction,
+    NodeKind,
+    TopoMap,
+    admissible_graph,
+    harvest_tour,
+    image_spacing_m,
+    load_map,
+    route,
+    save_map,
+    validate_map,
+)
+from harvestbot.navigation.draw import draw_map
+from harvestbot.navigation.tmap2 import ImportReport, load_tmap2
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def register(sub: Any) -> None:
+    """Add the ``map`` command group."""
+    p = sub.add_parser("map", help="check, inspect, route, tour, draw and import maps")
+    group = p.add_subparsers(dest="map_command", required=True, metavar="ACTION")
+
+    def common(name: str, help_: str, file_required: bool = False) -> argparse.ArgumentParser:
+        q = group.add_parser(name, help=help_)
+        if file_required:
+            q.add_argument("file", metavar="FILE")
+        else:
+            q.add_argument("file", metavar="FILE", nargs="?", help="default: navigation.map_file")
+        add_config_option(q)
+        q.add_argument("--robot-type", help="default: platform.robot_type of the config")
+        add_json_option(q)
+        return q
+
+    common("check", "validate a map (exit 2 with one line naming the problem)").set_defaults(
+        handler=_check
+    )
+    common("info", "node, edge, row and action counts").set_defaults(handler=_info)
+    r = common("route", "the shortest route between two nodes")
+    r.add_argument("start", metavar="A")
+    r.add_argument("goal", metavar="B")
+    r.set_defaults(handler=_route)
+    t = common("tour", "the harvest tour: the ordered image areas")
+    t.add_argument("--start", help="start node (default: the station)")
+    t.set_defaults(handler=_tour)
+    d = common("draw", "draw the map with edge directions and actions")
+    d.add_argument("--png", required=True, metavar="OUT")
+    d.add_argument("--scale", type=float, default=40.0, help="pixels per metre (default 40)")
+    d.set_defaults(handler=_draw)
+    i = common("import", "convert an LCAS tmap2 file to our format", file_required=True)
+    i.add_argument("--out", required=True, metavar="MAP.yaml")
+    i.add_argument("--station", help="the charging-station node (default: the tagged one)")
+    i.add_argument(
+        "--action",
+        action="append",
+        default=[],
+        metavar="LCAS=OURS",
+        help="map an LCAS action to forward|sideways|reverse|free|dock (repeatable)",
+    )
+    i.add_argument(
+        "--image-spacing-m",
+        type=float,
+        default=None,
+        help="split in-row links longer than this by image areas (default: the camera's view "
+        "width; 0 keeps the file's nodes only)",
+    )
+    i.set_defaults(handler=_import)
+
+
+def _map_path(args: argparse.Namespace, config: RobotConfig) -> Path:
+    name = args.file or config.navigation.map_file
+    p = Path(name)
+    if not p.is_absolute() and not p.exists() and (ROOT / p).exists():
+        p = ROOT / p
+    return p
+
+
+def _robot_type(args: argparse.Namespace, config: RobotConfig) -> str:
+    return str(args.robot_type or config.platform.robot_type)
+
+
+def _load(args: argparse.Namespace) -> tuple[TopoMap, RobotConfig, str]:
+    config = config_from_args(args)
+    path = _map_path(args, config)
+    robot = _robot_type(args, config)
+    if path.suffix == ".tmap2":
+        tmap = load_tmap2(path, spacing_m=image_spacing_m(config)).tmap
+        validate_map(tmap, robot_type=robot)
+    else:
+        tmap = load_map(path, robot_type=robot)
+    return tmap, config, robot
+
+
+def summary(tmap: TopoMap, robot_type: str) -> dict[str, Any]:
+    """Counts describing a map (for ``info`` and ``check``)."""
+    edges = list(tmap.edges())
+    usable = admissible_graph(tmap, robot_type)
+    return {
+        "name": tmap.name,
+        "nodes": len(tmap),
+        "edges": len(edges),
+        "one_way_edges": sum(1 for e in edges if tmap.is_one_way(e)),
+        "rows": len(tmap.rows),
+        "image_areas": sum(1 for n in tmap.nodes() if n.kind is NodeKind.IMAGE_AREA),
+        "kinds": {k.value: c for k, c in Counter(n.kind for n in tmap.nodes()).items()},
+        "actions": {a.value: c for a, c in Counter(e.action for e in edges).items()},
+        "restricted_edges": sum(1 for e in edges if not e.restriction.unrestricted),
+        "robot_type": robot_type,
+        "usable_nodes": usable.number_of_nodes(),
+        "usable_edges": usable.number_of_edges(),
+    }
+
+
+def _check(args: argparse.Namespace) -> None:
+    tmap, config, robot = _load(args)
+    spacing = image_spacing_m(config)
+    validate_map(tmap, robot_type=robot, max_image_spacing_m=spacing)
+    s = summary(tmap, robot)
+    if args.json:
+        print_json({"file": tmap.source, "valid": True, **s})
+    else:
+        print(
+            f"{tmap.source}: valid map {s['name']}: {s['nodes']} nodes, {s['edges']} edges, "
+            f"{s['rows']} rows, {s['image_areas']} image areas (robot type {robot})"
+        )
+
+
+def _info(args: argparse.Namespace) -> None:
+    tmap, _, robot = _load(args)
+    s = summary(tmap, robot)
+    if args.json:
+        print_json({"file": tmap.source, **s})
+        return
+    print(f"map {s['name']} ({tmap.source})")
+    print(f"  nodes {s['nodes']}: " + ", ".join(f"{k} {v}" for k, v in s["kinds"].items()))
+    print(
+        f"  edges {s['edges']} ({s['one_way_edges']} one-way, {s['restricted_edges']} restricted)"
+    )
+    print("  actions: " + ", ".join(f"{k} {v}" for k, v in s["actions"].items()))
+    print(f"  rows {s['rows']}, image areas {s['image_areas']}")
+    print(f"  usable by {robot}: {s['usable_nodes']} nodes, {s['usable_edges']} edges")
+
+
+def _route(args: argparse.Namespace) -> None:
+    tmap, _, robot = _load(args)
+    r = route(tmap, args.start, args.goal, robot)
+    legs = [{"edge": leg.edge_id, "to": leg.target, "action": leg.action.value} for leg in r.legs]
+    if args.json:
+        print_json({"nodes": list(r.nodes), "length_m": r.length_m, "legs": legs})
+    else:
+        print(" -> ".join(r.nodes))
+        print(f"length {r.length_m:.2f} m, {len(r.legs)} edges")
+
+
+def _tour(args: argparse.Namespace) -> None:
+    tmap, _, robot = _load(args)
+    tour = harvest_tour(tmap, robot, start=args.start)
+    stops = [
+        {
+            "node": s.node,
+            "row": s.row,
+            "offset_mm": round(s.offset_mm, 1),
+            "direction": s.direction,
+            "leg_index": s.leg_index,
+        }
+        for s in tour.stops
+    ]
+    if args.json:
+        print_json(
+            {
+                "rows": list(tour.rows),
+                "length_m": tour.length_m,
+                "legs": len(tour.legs),
+                "image_areas": stops,
+                "actions": {
+                    a.value: sum(1 for x in tour.legs if x.action is a) for a in EdgeAction
+                },
+            }
+        )
+        return
+    for i, s in enumerate(tour.stops, start=1):
+        print(f"{i:4d}  {s.node:<24} row {s.row:<10} offset {s.offset_mm:9.1f} mm")
+    print(
+        f"{len(tour.stops)} image areas in rows {', '.join(tour.rows)}; "
+        f"{len(tour.legs)} edges, {tour.length_m:.1f} m, back to {tour.finish}"
+    )
+
+
+def _draw(args: argparse.Namespace) -> None:
+    if not 1 <= args.scale <= 500:
+        raise ConfigurationError("must be between 1 and 500 pixels per metre", key="--scale")
+    tmap, _, _ = _load(args)
+    out = output_path(args.png, "drawing")
+    if out.suffix.lower() != ".png":
+        raise ConfigurationError("the drawing is written as PNG; use a .png name", source=args.png)
+    try:
+        img = draw_map(tmap, args.scale)
+    except ValueError as e:
+        raise ConfigurationError(str(e), key="--scale") from None
+    if not cv2.imwrite(str(out), img):
+        raise ConfigurationError("could not write the PNG", source=args.png)
+    if args.json:
+        print_json({"png": str(out), "width": img.shape[1], "height": img.shape[0]})
+    else:
+        print(f"wrote {args.png}: {img.shape[1]}x{img.shape[0]} px")
+
+
+def _parse_actions(pairs: list[str]) -> dict[str, EdgeAction]:
+    out: dict[str, EdgeAction] = {}
+    for pair in pairs:
+        lcas, sep, ours = pair.partition("=")
+        try:
+            if not sep or not lcas:
+                raise ValueError
+            out[lcas] = EdgeAction(ours)
+        except ValueError:
+            raise ConfigurationError(
+                f"expected LCAS=forward|sideways|reverse|free|dock, got {pair!r}", key="--action"
+            ) from None
+    return out
+
+
+def _import(args: argparse.Namespace) -> None:
+    config = config_from_args(args)
+    robot = _robot_type(args, config)
+    spacing = image_spacing_m(config) if args.image_spacing_m is None else args.image_spacing_m
+    if spacing < 0:
+        raise ConfigurationError("must be >= 0", key="--image-spacing-m")
+    report: ImportReport = load_tmap2(
+        args.file,
+        actions=_parse_actions(args.action),
+        station=args.station,
+        spacing_m=spacing or None,
+    )
+    validate_map(report.tmap, robot_type=robot)
+    out = output_path(args.out, "map")
+    save_map(
+        report.tmap,
+        out,
+        header=f"Imported from {args.file} (LCAS tmap2) by harvestbot map import; see docs/maps.md",
+    )
+    s = summary(report.tmap, robot)
+    result = {
+        "out": str(out),
+        **s,
+        "lcas_actions": report.lcas_actions,
+        "inserted_image_areas": report.inserted_image_areas,
+        "notes": report.notes,
+    }
+    if args.json:
+        print_json(result)
+    else:
+        print(
+            f"wrote {args.out}: {s['nodes']} nodes ({report.inserted_image_areas} image areas "
+            f"added), {s['edges']} edges, {s['rows']} rows"
+        )
+        for note in report.notes:
+            print(f"note: {note}", file=sys.stderr)

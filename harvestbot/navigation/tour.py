@@ -1,0 +1,174 @@
+"""The harvest tour: from the station through every row holding image areas, then back.
+
+Each row is driven once from one row end to the other along its in-row edges, stopping at its
+image areas in driving order; one-way rows are driven the way their edges point, two-way rows in
+whichever direction is nearer. Rows are taken nearest-first (greedy on route length from where
+the base is), which for a tunnel of parallel rows gives the serpentine of the paper's video. The
+legs between rows and to and from the station are shortest routes. Everything honours one-way
+edges and the planning restrictions of the robot type.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import networkx as nx
+
+from harvestbot.core.errors import PlanningError
+from harvestbot.navigation.model import NodeKind, TopoMap
+from harvestbot.navigation.routing import Leg, admissible_graph, route_along
+
+
+@dataclass(frozen=True, slots=True)
+class ImageStop:
+    """An image area on the tour: where the base stops so the arms can pick.
+
+    ``offset_mm`` is the base's offset along the row in the row frame (docs/conventions.md:
+    ``x_arm = x_row - offset_mm``); ``leg_index`` is the index of the leg that arrives here;
+    ``direction`` is +1 when the row is driven from its start towards its end, else -1.
+    """
+
+    node: str
+    row: str
+    offset_mm: float
+    leg_index: int
+    direction: int
+
+
+@dataclass(frozen=True, slots=True)
+class TourSegment:
+    """The legs to drive before stopping at ``stop`` (None: the last segment, to the station)."""
+
+    legs: tuple[Leg, ...]
+    stop: ImageStop | None
+
+
+@dataclass(frozen=True, slots=True)
+class Tour:
+    """The whole harvest tour for one robot type."""
+
+    start: str
+    finish: str
+    rows: tuple[str, ...]
+    legs: tuple[Leg, ...]
+    stops: tuple[ImageStop, ...]
+
+    @property
+    def length_m(self) -> float:
+        """Total driven length."""
+        return math.fsum(leg.length_m for leg in self.legs)
+
+    def segments(self) -> list[TourSegment]:
+        """The tour cut at its image areas: drive ``legs``, stop at ``stop``, repeat."""
+        out: list[TourSegment] = []
+        first = 0
+        for stop in self.stops:
+            out.append(TourSegment(self.legs[first : stop.leg_index + 1], stop))
+            first = stop.leg_index + 1
+        out.append(TourSegment(self.legs[first:], None))
+        return out
+
+
+@dataclass(frozen=True, slots=True)
+class _Traversal:
+    row: str
+    path: tuple[str, ...]
+    direction: int
+
+    @property
+    def entry(self) -> str:
+        return self.path[0]
+
+    @property
+    def exit(self) -> str:
+        return self.path[-1]
+
+
+def _traversals(tmap: TopoMap, graph: nx.DiGraph, row_id: str) -> list[_Traversal]:
+    row = tmap.rows[row_id]
+    inside = nx.DiGraph()
+    inside.add_edges_from(
+        (a, b, {"length": d["length"]})
+        for a, b, d in graph.edges(data=True)
+        if d["edge"].row == row_id
+    )
+    wanted = {
+        n.name for n in tmap.row_nodes(row_id) if n.kind is NodeKind.IMAGE_AREA and n.name in graph
+    }
+    found: list[_Traversal] = []
+    for a, b, direction in ((row.start, row.end, 1), (row.end, row.start, -1)):
+        if a not in inside or b not in inside:
+            continue
+        try:
+            path = nx.shortest_path(inside, a, b, weight="length")
+        except nx.NetworkXNoPath:
+            continue
+        if wanted <= set(path):
+            found.append(_Traversal(row_id, tuple(path), direction))
+    return found
+
+
+def harvest_tour(tmap: TopoMap, robot_type: str | None, *, start: str | None = None) -> Tour:
+    """The harvest tour from ``start`` (default: the station) back to the station.
+
+    Raises PlanningError naming the row or node when a row with image areas cannot be driven end
+    to end, or a row or the station cannot be reached.
+    """
+    graph = admissible_graph(tmap, robot_type)
+    station = tmap.station.name
+    here = start or station
+    if here not in graph:
+        raise PlanningError(f"map {tmap.name}: start node {here} is restricted or unknown")
+    options: dict[str, list[_Traversal]] = {}
+    for row_id in tmap.rows:
+        has_stops = any(
+            n.kind is NodeKind.IMAGE_AREA and n.name in graph for n in tmap.row_nodes(row_id)
+        )
+        if not has_stops:
+            continue
+        found = _traversals(tmap, graph, row_id)
+        if not found:
+            raise PlanningError(
+                f"map {tmap.name}: row {row_id} cannot be driven end to end past all its image "
+                f"areas for robot type {robot_type}"
+            )
+        options[row_id] = found
+    path: list[str] = [here]
+    stops: list[ImageStop] = []
+    order: list[str] = []
+    while options:
+        dist, paths = nx.single_source_dijkstra(graph, here, weight="length")
+        best: tuple[float, _Traversal] | None = None
+        for found in options.values():
+            for t in found:
+                if t.entry in dist and (best is None or dist[t.entry] < best[0]):
+                    best = (dist[t.entry], t)
+        if best is None:
+            left = ", ".join(sorted(options))
+            raise PlanningError(f"map {tmap.name}: cannot reach row(s) {left} from {here}")
+        t = best[1]
+        path += paths[t.entry][1:]
+        row = tmap.rows[t.row]
+        for name in t.path[1:]:
+            path.append(name)
+            node = tmap.node(name)
+            if node.kind is NodeKind.IMAGE_AREA:
+                stops.append(
+                    ImageStop(
+                        name, t.row, tmap.row_offset_mm(row, node), len(path) - 2, t.direction
+                    )
+                )
+        order.append(t.row)
+        del options[t.row]
+        here = t.exit
+    if here != station:
+        try:
+            home = nx.astar_path(graph, here, station, weight="length")
+        except nx.NetworkXNoPath:
+            raise PlanningError(
+                f"map {tmap.name}: no route from {here} back to {station}"
+            ) from None
+        path += home[1:]
+    legs = route_along(tmap, path).legs
+    return Tour(start or station, station, tuple(order), legs, tuple(stops))
