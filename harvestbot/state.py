@@ -174,6 +174,7 @@ class BerryView:
     diameter_mm: float
     ripeness: float
     state: str  # hanging, target, picked, failed, skipped
+    anchor_mm: tuple[float, float, float] | None = None  # where the peduncle joins the plant
 
 
 @dataclass(frozen=True, slots=True)
@@ -183,6 +184,15 @@ class BoxView:
     name: str
     center_mm: tuple[float, float, float]
     size_mm: tuple[float, float, float]
+
+
+@dataclass(frozen=True, slots=True)
+class PlantView:
+    """A plant of the world as the console draws it: its crown and leaf centres (arm frame, mm)."""
+
+    plant_id: str
+    crown_mm: tuple[float, float, float]
+    leaves_mm: tuple[tuple[float, float, float], ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -202,6 +212,7 @@ class SceneView:
     boxes: tuple[BoxView, ...]
     berries: tuple[BerryView, ...]
     map: MapView
+    plants: tuple[PlantView, ...] = ()
 
 
 @dataclass(frozen=True, slots=True, eq=False)
