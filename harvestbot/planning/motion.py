@@ -142,3 +142,24 @@ def move_time(start: Vec3, end: Vec3, v_max: float, accel: float) -> float:
         Trapezoid.plan(a, b, v_max, accel).duration
         for a, b in ((start.x, end.x), (start.y, end.y), (start.z, end.z))
     )
+
+
+def axis_time(distance_mm: float, v_max: float, accel: float) -> float:
+    """Seconds of the fastest one-axis profile over ``distance_mm`` (the same closed form as
+    ``Trapezoid.plan(...).duration``, without building the profile; planners call it often)."""
+    d = abs(distance_mm)
+    if d == 0:
+        return 0.0
+    if v_max <= 0 or accel <= 0:
+        raise ValueError("v_max and accel must be positive")
+    v_peak = min(v_max, math.sqrt(d * accel))
+    return d / v_peak + v_peak / accel
+
+
+def fast_move_time(start: Vec3, end: Vec3, v_max: float, accel: float) -> float:
+    """:func:`move_time` computed with :func:`axis_time` (equal results, a few times faster)."""
+    return max(
+        axis_time(end.x - start.x, v_max, accel),
+        axis_time(end.y - start.y, v_max, accel),
+        axis_time(end.z - start.z, v_max, accel),
+    )
