@@ -96,15 +96,15 @@ def paper_tunnel(spacing_m: float = 1.2) -> TopoMap:
 def synthetic_farm(tunnels: int, nodes_per_tunnel: int, *, spacing_m: float = 1.2) -> TopoMap:
     """A farm of ``tunnels`` tunnels in a line along a main track, ``nodes_per_tunnel`` each.
 
-    Each tunnel has a gateway on the track, four rows with row ends and image areas (the node
+    Each tunnel has a gateway on the track, three rows with row ends and image areas (the node
     count is filled by the image areas), and headland edges; the first row of each tunnel is
-    one-way and its fourth row is for short robots only (restriction ``robot_short``), so the
+    one-way and its last row is for short robots only (restriction ``robot_short``), so the
     benchmarks exercise both. One station sits at the start of the track.
     """
-    rows_per_tunnel = 4
+    rows_per_tunnel = 3
     per_row = (nodes_per_tunnel - 1) // rows_per_tunnel
     if per_row < 3:
-        raise ValueError("nodes_per_tunnel must be at least 13 (gateway + 4 rows of 3)")
+        raise ValueError("nodes_per_tunnel must be at least 10 (gateway + 3 rows of 3)")
     m = TopoMap(f"farm_{tunnels}x{nodes_per_tunnel}")
     m.add_node(Node("station", NodeKind.STATION, -5.0, -4.0, NORTH))
     m.add_node(Node("track_start", NodeKind.GATEWAY, -5.0, -2.0, NORTH))
@@ -124,7 +124,7 @@ def synthetic_farm(tunnels: int, nodes_per_tunnel: int, *, spacing_m: float = 1.
         for r in range(rows_per_tunnel):
             rid = f"t{t}_r{r}"
             x = x0 + r * PAPER_ROW_PITCH_M
-            restriction = short_only if r == 3 else None
+            restriction = short_only if r == rows_per_tunnel - 1 else None
             names = [f"{rid}_s"] + [f"{rid}_ia{k:03d}" for k in range(per_row - 2)] + [f"{rid}_n"]
             for k, name in enumerate(names):
                 kind = NodeKind.ROW_END if k in (0, len(names) - 1) else NodeKind.IMAGE_AREA

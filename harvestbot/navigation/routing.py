@@ -17,6 +17,7 @@ import networkx as nx
 from harvestbot.core.errors import PlanningError
 from harvestbot.core.types import BasePose
 from harvestbot.navigation.model import Edge, EdgeAction, TopoMap
+from harvestbot.navigation.restrictions import Restriction
 
 
 @dataclass(frozen=True, slots=True)
@@ -69,15 +70,28 @@ def admissible_graph(tmap: TopoMap, robot_type: str | None) -> nx.DiGraph:
     cached = tmap.cache.get(key)
     if isinstance(cached, nx.DiGraph):
         return cached
-    if robot_type is None:
-        graph: nx.DiGraph = tmap.graph
+    verdicts: dict[Restriction, bool] = {}
+
+    def allows(r: Restriction) -> bool:
+        # Maps repeat a handful of expressions thousands of times: evaluate each once.
+        v = verdicts.get(r)
+        if v is None:
+            v = verdicts[r] = robot_type is None or r.allows(robot_type)
+        return v
+
+    base = tmap.graph
+    nodes_ok = {name for name, d in base.nodes(data=True) if allows(d["node"].restriction)}
+    edges_ok = [
+        (a, b, d)
+        for a, b, d in base.edges(data=True)
+        if a in nodes_ok and b in nodes_ok and allows(d["edge"].restriction)
+    ]
+    if len(nodes_ok) == base.number_of_nodes() and len(edges_ok) == base.number_of_edges():
+        graph: nx.DiGraph = base
     else:
         graph = nx.DiGraph()
-        allowed = [n for n in tmap.nodes() if n.restriction.allows(robot_type)]
-        graph.add_nodes_from((n.name, {"node": n}) for n in allowed)
-        for e in tmap.edges():
-            if e.source in graph and e.target in graph and e.restriction.allows(robot_type):
-                graph.add_edge(e.source, e.target, edge=e, length=e.length_m)
+        graph.add_nodes_from((name, base.nodes[name]) for name in nodes_ok)
+        graph.add_edges_from(edges_ok)
     tmap.cache = {k: v for k, v in tmap.cache.items() if k[-1] == tmap.version}
     tmap.cache[key] = graph
     return graph

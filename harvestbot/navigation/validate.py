@@ -127,6 +127,16 @@ def _dead_end_problems(
             ]
         if inside.in_degree(name) == 0:
             return [_err(tmap, key, f"node {name} cannot be entered: its row edges all lead out")]
+    for end, other in ((row.end, row.start), (row.start, row.end)):
+        leaves = any(b not in inside for b in tmap.graph.successors(end))
+        if nx.has_path(inside, other, end) and inside.out_degree(end) == 0 and not leaves:
+            return [
+                _err(
+                    tmap,
+                    key,
+                    f"dead end at {end}: its one-way edges lead there and nothing leaves it",
+                )
+            ]
     if not (nx.has_path(inside, row.start, row.end) or nx.has_path(inside, row.end, row.start)):
         return [_err(tmap, key, f"its edges do not lead from {row.start} to {row.end} either way")]
     return []
