@@ -105,6 +105,9 @@ class AxisConfig(Section):
     homing_method: Annotated[int, Field(ge=-128, le=127)] = 17
     homing_speed_mm_s: Annotated[float, Field(gt=0, le=600)] = 50.0
     following_error_mm: Annotated[float, Field(gt=0, le=100)] = 5.0
+    # The end-stop triggers this far beyond home_mm (outside the workspace); homing reads it as
+    # -home_switch_offset_mm, so a move to home_mm never re-trips the sensor (commissioning value).
+    home_switch_offset_mm: Annotated[float, Field(ge=0, le=50)] = 1.0
 
     @model_validator(mode="after")
     def _check(self) -> AxisConfig:
