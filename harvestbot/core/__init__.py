@@ -3,7 +3,7 @@
 Everything here is pure (numpy only) and imported by every other layer.
 """
 
-from harvestbot.core.clock import Clock, ScaledClock, SystemClock, VirtualClock
+from harvestbot.core.clock import Clock, ScaledClock, SystemClock, VirtualClock, run_free
 from harvestbot.core.errors import (
     ConfigurationError,
     DeviceError,
@@ -69,4 +69,5 @@ __all__ = [
     "VirtualClock",
     "Waypoint",
     "WaypointKind",
+    "run_free",
 ]

@@ -10,9 +10,11 @@ real time and tests need not sleep for real.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import heapq
 import itertools
 import time
+from collections.abc import AsyncIterator
 from typing import Protocol
 
 
@@ -27,6 +29,16 @@ class Clock(Protocol):
         """Wait ``seconds`` of this clock's time (cancellable)."""
         ...
 
+    def busy(self) -> contextlib.AbstractAsyncContextManager[None]:
+        """Mark work outside the event loop (a worker thread) in progress: a virtual clock does
+        not jump ahead while any is. Real clocks ignore it."""
+        ...
+
+
+@contextlib.asynccontextmanager
+async def _not_tracked() -> AsyncIterator[None]:
+    yield
+
 
 class SystemClock:
     """The process's monotonic clock."""
@@ -38,6 +50,10 @@ class SystemClock:
     async def sleep(self, seconds: float) -> None:
         """``asyncio.sleep``."""
         await asyncio.sleep(max(0.0, seconds))
+
+    def busy(self) -> contextlib.AbstractAsyncContextManager[None]:
+        """Real time does not need to know."""
+        return _not_tracked()
 
 
 class ScaledClock:
@@ -57,6 +73,10 @@ class ScaledClock:
         """Sleep ``seconds / speed`` of real time."""
         await asyncio.sleep(max(0.0, seconds) / self.speed)
 
+    def busy(self) -> contextlib.AbstractAsyncContextManager[None]:
+        """Scaled real time does not need to know."""
+        return _not_tracked()
+
 
 class VirtualClock:
     """Simulated time that only moves when advanced.
@@ -70,6 +90,16 @@ class VirtualClock:
         self._now = start
         self._sleepers: list[tuple[float, int, asyncio.Future[None]]] = []
         self._counter = itertools.count()
+        self._busy = 0
+
+    @contextlib.asynccontextmanager
+    async def busy(self) -> AsyncIterator[None]:
+        """While inside, ``run_free`` does not move time (a worker thread is computing)."""
+        self._busy += 1
+        try:
+            yield
+        finally:
+            self._busy -= 1
 
     def now(self) -> float:
         """Current simulated time in seconds."""
@@ -122,3 +152,24 @@ async def _let_loop_run(rounds: int = 5) -> None:
     """Give woken tasks a few loop iterations to run before time moves again."""
     for _ in range(rounds):
         await asyncio.sleep(0)
+
+
+#: How long ``run_free`` waits in real time when nothing can move (a thread is busy).
+_REAL_POLL_S = 0.0002
+
+
+async def run_free(clock: VirtualClock, *, idle_rounds: int = 8) -> None:
+    """Drive a VirtualClock as fast as the machine allows ("--speed max").
+
+    Whenever the loop has run ``idle_rounds`` iterations with nothing left to do and no work is
+    marked ``busy``, time jumps to the earliest sleeper's deadline. Everything that waits must
+    wait on this clock or inside ``clock.busy()``; real IO that is not marked would be skipped
+    over. Runs until cancelled.
+    """
+    while True:
+        await _let_loop_run(idle_rounds)
+        deadline = clock.next_deadline
+        if clock._busy or deadline is None:
+            await asyncio.sleep(_REAL_POLL_S)
+            continue
+        await clock.advance(max(0.0, deadline - clock.now()))

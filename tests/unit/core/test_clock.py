@@ -1,8 +1,9 @@
 import asyncio
+import time
 
 import pytest
 
-from harvestbot.core.clock import ScaledClock, SystemClock, VirtualClock
+from harvestbot.core.clock import ScaledClock, SystemClock, VirtualClock, run_free
 
 
 async def test_virtual_clock_wakes_sleepers_in_deadline_order():
@@ -43,3 +44,24 @@ async def test_scaled_clock_runs_faster_than_real_time():
     assert real.now() - r0 < 0.5
     with pytest.raises(ValueError, match="speed"):
         ScaledClock(0)
+
+
+async def test_run_free_jumps_time_and_waits_for_busy_work():
+    clock = VirtualClock()
+    driver = asyncio.create_task(run_free(clock))
+    t0 = time.monotonic()
+
+    async def worker() -> float:
+        await clock.sleep(3600.0)  # an hour of simulated time
+        async with clock.busy():
+            before = clock.now()
+            await asyncio.to_thread(time.sleep, 0.01)  # real work in a thread
+            assert clock.now() == before  # time did not jump while busy
+        await clock.sleep(1.0)
+        return clock.now()
+
+    assert await worker() == 3601.0
+    assert time.monotonic() - t0 < 2.0
+    driver.cancel()
+    with pytest.raises(asyncio.CancelledError):
+        await driver

@@ -1,0 +1,279 @@
+"""Harvesting one image area (paper section 9.2, Figure 15, the inner loop).
+
+Read sunlight and update the thresholds; perceive; order the targets for the arms; run both arm
+workers concurrently; then perceive again and give every failed target its second (and last)
+attempt. With ``reperceive_each_pick`` (an improvement over the paper's open-loop top level) each
+target's position is refreshed from a new frame just before it is picked, so neighbours that swung
+after a pick are picked where they are now.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass, field, replace
+from typing import Literal, Protocol
+
+from harvestbot.config.models import RobotConfig
+from harvestbot.control.events import EventLog
+from harvestbot.control.picker import ArmWorker, PickResult
+from harvestbot.core.clock import Clock
+from harvestbot.core.types import ArmId, Detection, FailureCause, PickOutcome, RgbdFrame, Target
+from harvestbot.devices import Camera, Gripper
+from harvestbot.planning.order import plan_order
+from harvestbot.vision.pipeline import Perception, PerceptionResult
+
+#: A detection within this distance (mm) of a target in a new frame is the same berry.
+MATCH_RADIUS_MM = 30.0
+#: At most this many attempts per berry (more would damage the fruit, section 11.2).
+MAX_ATTEMPTS = 2
+
+
+@dataclass(frozen=True, slots=True)
+class HarvestSettings:
+    """What differs between the paper's robot and harvestbot's improvements (issue 9)."""
+
+    arms: int = 2
+    order: Literal["paper", "optimal"] = "paper"
+    separation_rule: Literal["paper", "improved"] = "paper"
+    reperceive_each_pick: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class AttemptReport:
+    """A finished attempt with what the judge concluded, for records and counters."""
+
+    result: PickResult
+    target: Target
+    berry_id: str | None
+    cause: FailureCause | None
+
+
+class AttemptJudge(Protocol):
+    """Names the berry an attempt was at and why it failed. The controller alone only knows
+    what it observed; in simulation a referee with ground truth refines it."""
+
+    def judge(self, target: Target, result: PickResult) -> tuple[str | None, FailureCause | None]:
+        """(scene berry id or None, failure cause or None when picked)."""
+        ...
+
+
+class ObservedJudge:
+    """The real robot's judge: the cause the controller observed, no berry id."""
+
+    def judge(self, target: Target, result: PickResult) -> tuple[str | None, FailureCause | None]:
+        """What the controller saw."""
+        return None, result.cause
+
+
+@dataclass
+class AreaResult:
+    """Everything that happened in one image area."""
+
+    detections: int = 0
+    targets: dict[str, Target] = field(default_factory=dict)
+    reports: list[AttemptReport] = field(default_factory=list)
+    sunlight: float | None = None
+    perception: PerceptionResult | None = None
+
+    def outcome(self, key: str) -> PickOutcome | None:
+        """Final outcome of a target (picked wins over earlier failures)."""
+        outcomes = [r.result.outcome for r in self.reports if r.target.target_id == key]
+        if PickOutcome.PICKED in outcomes:
+            return PickOutcome.PICKED
+        return outcomes[-1] if outcomes else None
+
+
+class Perceiver:
+    """Capture, sunlight and perception in one place (perception runs in a worker thread)."""
+
+    def __init__(self, camera: Camera, perception: Perception, light_gripper: Gripper) -> None:
+        self.camera = camera
+        self.perception = perception
+        self.light_gripper = light_gripper
+        self._lock = asyncio.Lock()
+        self.last: PerceptionResult | None = None
+        self.last_sunlight: float | None = None
+        self.frames = 0
+        self.last_frame: RgbdFrame | None = None
+
+    async def sunlight(self) -> float:
+        """The gripper's IR reading with the emitters off (section 5.2)."""
+        self.last_sunlight = await self.light_gripper.sunlight()
+        return self.last_sunlight
+
+    async def perceive(self, sunlight: float | None) -> PerceptionResult:
+        """One fresh frame through the pipeline."""
+        async with self._lock:
+            frame = await self.camera.capture()
+            self.frames += 1
+            self.last = await asyncio.to_thread(self.perception.process, frame, sunlight)
+            self.last_frame = frame
+            return self.last
+
+
+def targets_from(detections: list[Detection], prefix: str) -> list[Target]:
+    """Localised detections as planning targets with stable keys ``{prefix}-t{i}``."""
+    out = []
+    for i, d in enumerate(detections):
+        if d.xyz_mm is None or d.diameter_mm is None or d.blocks is None:
+            continue
+        out.append(Target(f"{prefix}-t{i}", d.xyz_mm, d.diameter_mm, d.blocks))
+    return out
+
+
+def match(target: Target, candidates: list[Target]) -> Target | None:
+    """The candidate nearest to ``target`` within MATCH_RADIUS_MM, carrying ``target``'s key."""
+    best, best_d = None, math.inf
+    for c in candidates:
+        d = c.position.distance_to(target.position)
+        if d < best_d:
+            best, best_d = c, d
+    if best is None or best_d > MATCH_RADIUS_MM:
+        return None
+    return replace(best, target_id=target.target_id)
+
+
+ReportSink = Callable[[AttemptReport], Awaitable[None]]
+
+
+class AreaHarvester:
+    """Runs the inner loop of Figure 15 for one image area."""
+
+    def __init__(
+        self,
+        config: RobotConfig,
+        perceiver: Perceiver,
+        workers: dict[ArmId, ArmWorker],
+        clock: Clock,
+        events: EventLog,
+        judge: AttemptJudge,
+        sink: ReportSink,
+        settings: HarvestSettings,
+    ) -> None:
+        self.config = config
+        self.perceiver = perceiver
+        self.workers = workers
+        self.clock = clock
+        self.events = events
+        self.judge = judge
+        self.sink = sink
+        self.settings = settings
+        # Observers of the area's progress (the coordinator's tracker); they must not block.
+        self.on_targets: Callable[[dict[str, Target]], None] | None = None
+        self.on_active: Callable[[str, ArmId], None] | None = None
+
+    def _active(self) -> list[ArmId]:
+        ids = sorted(self.workers)
+        return ids[: self.settings.arms]
+
+    async def harvest(self, key: str) -> AreaResult:
+        """Pick every ripe berry of the area in view (at most two attempts each)."""
+        area = AreaResult()
+        area.sunlight = await self.perceiver.sunlight()
+        seen = await self.perceiver.perceive(area.sunlight)
+        area.perception = seen
+        area.detections = len(seen.detections)
+        targets = targets_from(seen.detections, key)
+        area.targets = {t.target_id: t for t in targets}
+        if self.on_targets is not None:
+            self.on_targets(dict(area.targets))
+        self.events.info(
+            "perception",
+            f"{key}: {len(targets)} ripe berries (sunlight {area.sunlight:.0f})",
+            detections=len(seen.detections),
+        )
+        if not targets:
+            return area
+        await self._pass(area, targets, attempt=1)
+        retry = [area.targets[k] for k in area.targets if area.outcome(k) is PickOutcome.FAILED]
+        if retry:
+            again = targets_from((await self.perceiver.perceive(area.sunlight)).detections, key)
+            second: list[Target] = []
+            for t in retry:
+                found = match(t, again)
+                if found is None:
+                    await self._report(area, t, self._missing(t))
+                else:
+                    area.targets[t.target_id] = found
+                    second.append(found)
+            if second:
+                await self._pass(area, second, attempt=2)
+        return area
+
+    def _missing(self, target: Target) -> PickResult:
+        """The second attempt at a target the camera no longer finds."""
+        now = self.clock.now()
+        worker = self.workers[self._active()[0]]
+        return PickResult(
+            worker.arm_id,
+            target.target_id,
+            2,
+            PickOutcome.FAILED,
+            FailureCause.NOT_DETECTED,
+            now,
+            now,
+            worker.arm.status().position,
+            reason="not found again in the new frame",
+        )
+
+    async def _pass(self, area: AreaResult, targets: list[Target], attempt: int) -> None:
+        active = self._active()
+        starts = {a: self.workers[a].arm.status().position for a in active}
+        plan = plan_order(
+            targets,
+            len(active),
+            self.config,
+            self.settings.order,
+            starts,
+            rule=self.settings.separation_rule,
+        )
+        by_id = {t.target_id: t for t in targets}
+        for u in plan.unreachable:
+            now = self.clock.now()
+            worker = self.workers[active[0]]
+            result = PickResult(
+                worker.arm_id,
+                u.target_id,
+                attempt,
+                PickOutcome.SKIPPED,
+                FailureCause.UNREACHABLE,
+                now,
+                now,
+                worker.arm.status().position,
+                reason=u.reason,
+            )
+            await self._report(area, by_id[u.target_id], result)
+        async with asyncio.TaskGroup() as tg:
+            for arm_id in active:
+                order = [by_id[k] for k in plan.order(arm_id)]
+                if order:
+                    tg.create_task(
+                        self._run_arm(area, arm_id, order, attempt), name=f"{arm_id.label}-picks"
+                    )
+
+    async def _run_arm(
+        self, area: AreaResult, arm_id: ArmId, order: list[Target], attempt: int
+    ) -> None:
+        worker = self.workers[arm_id]
+        for target in order:
+            if self.settings.reperceive_each_pick and attempt == 1:
+                fresh = targets_from(
+                    (await self.perceiver.perceive(area.sunlight)).detections, "fresh"
+                )
+                found = match(target, fresh)
+                if found is not None:
+                    target = found
+                    area.targets[target.target_id] = target
+            if self.on_active is not None:
+                self.on_active(target.target_id, arm_id)
+            result = await worker.pick(target, attempt)
+            await self._report(area, target, result)
+        await worker.guard.release(arm_id, worker.arm.status().position.x)
+
+    async def _report(self, area: AreaResult, target: Target, result: PickResult) -> None:
+        berry_id, cause = self.judge.judge(target, result)
+        report = AttemptReport(result, target, berry_id, cause)
+        area.reports.append(report)
+        await self.sink(report)

@@ -1,0 +1,72 @@
+"""Punnet handling (paper section 7.1): picking an empty punnet from the station with sensor
+verification, and swapping a full one.
+
+The station is one lifting axis under the arms' park positions; the station is shared, so a
+lock serialises the arms' visits. A punnet is verified by the gripper's punnet-attached sensor.
+"""
+
+from __future__ import annotations
+
+import asyncio
+
+from harvestbot.control.events import EventLog
+from harvestbot.control.picker import ArmWorker
+from harvestbot.core.clock import Clock
+from harvestbot.core.errors import DeviceError
+from harvestbot.devices import PunnetStation
+
+#: A punnet whose berry-amount sensors read at least this fill is swapped (section 7.1).
+FULL_FRACTION = 1.0
+#: Attempts at attaching a punnet before the arm is reported faulty.
+ATTACH_ATTEMPTS = 2
+
+
+class PunnetHandler:
+    """Fetches and swaps punnets for the arms at the shared station."""
+
+    def __init__(self, station: PunnetStation, clock: Clock, events: EventLog) -> None:
+        self.station = station
+        self.clock = clock
+        self.events = events
+        self._lock = asyncio.Lock()
+        self.swaps = 0
+        self.filled = 0
+
+    async def fetch(self, worker: ArmWorker) -> None:
+        """Park the arm over the station, lift the station, close the clamps, verify."""
+        async with self._lock:
+            await worker.park()
+            worker.activity = "punnet"
+            for attempt in range(1, ATTACH_ATTEMPTS + 1):
+                await worker.gripper.set_clamps(True)
+                await self.station.up()
+                await worker.gripper.set_clamps(False)
+                await self.station.down()
+                if (await worker.gripper.punnet()).attached:
+                    self.events.info(worker.label, "punnet attached")
+                    worker.activity = "idle"
+                    return
+                self.events.warning(worker.label, f"punnet not attached (attempt {attempt})")
+            raise DeviceError(f"gripper{int(worker.arm_id)}", "punnet not attached after retries")
+
+    async def release(self, worker: ArmWorker) -> None:
+        """Put the arm's punnet back on the station."""
+        async with self._lock:
+            await worker.park()
+            worker.activity = "punnet"
+            await self.station.up()
+            await worker.gripper.set_clamps(True)
+            await self.station.down()
+            await worker.gripper.set_clamps(False)
+            worker.activity = "idle"
+
+    async def swap_if_full(self, worker: ArmWorker, fill_fraction: float | None) -> bool:
+        """After a pick: when the punnet is full, return it and fetch an empty one."""
+        if fill_fraction is None or fill_fraction < FULL_FRACTION:
+            return False
+        self.events.info(worker.label, f"punnet full ({fill_fraction:.0%}): swapping")
+        self.filled += 1
+        await self.release(worker)
+        await self.fetch(worker)
+        self.swaps += 1
+        return True

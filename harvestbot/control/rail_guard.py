@@ -1,0 +1,143 @@
+"""The rail guard: the shared collision lock of the two arm workers (paper section 6.3).
+
+Before every move an arm worker asks ``request(arm, target_x, picking)``. The guard applies the
+planning layer's primary/secondary rule (``planning.rail.decide``) against the other arm's
+reservation: it returns once the move may go ahead, after waiting for the other arm or after
+telling the caller to retreat first. A reservation is the x interval between where an arm is and
+where its current move ends, widened by ``reserve_mm`` for pushes and scanning corrections.
+
+Independently, ``watch`` follows both arms' 40 Hz status and quick-stops both when their carriages
+ever come closer than the safety distance: the last line of defence behind the lock (the
+collision frame on arm 2 tripping arm 1's end-stop is the mechanical one).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from collections.abc import Awaitable, Callable
+
+from harvestbot.core.errors import SafetyError
+from harvestbot.core.types import ArmId
+from harvestbot.devices import Arm
+from harvestbot.planning.rail import ArmRailState, RailAction, decide
+
+#: Half-width reserved around a gripper for pushes (r = 50 mm) and scanning corrections.
+DEFAULT_RESERVE_MM = 75.0
+#: The live check trips this much inside the safety distance (status jitter, scanning moves).
+LIVE_TOLERANCE_MM = 25.0
+
+Retreat = Callable[[float], Awaitable[None]]
+
+
+class RailGuard:
+    """Keeps the two carriages at least ``safety_distance_mm`` apart."""
+
+    def __init__(
+        self,
+        safety_distance_mm: float,
+        x_limits_mm: dict[ArmId, tuple[float, float]],
+        *,
+        reserve_mm: float = DEFAULT_RESERVE_MM,
+    ) -> None:
+        self.safety_distance_mm = safety_distance_mm
+        self.reserve_mm = reserve_mm
+        self._limits = dict(x_limits_mm)
+        self._state: dict[ArmId, ArmRailState] = {}
+        self._changed = asyncio.Condition()
+        self.waits = 0
+        self.retreats = 0
+
+    def place(self, arm: ArmId, x_mm: float) -> None:
+        """Tell the guard where an arm stands (at start-up, after homing)."""
+        self._state[arm] = ArmRailState(arm, x_mm, None, False, self.reserve_mm)
+
+    def _other(self, arm: ArmId) -> ArmRailState | None:
+        for other, state in self._state.items():
+            if other != arm:
+                return state
+        return None
+
+    async def request(
+        self, arm: ArmId, x_mm: float, target_x_mm: float, *, picking: bool, retreat: Retreat
+    ) -> None:
+        """Wait until ``arm`` may move from ``x_mm`` to ``target_x_mm``, then reserve that span.
+
+        ``retreat(safe_x)`` is called (and awaited) when the rule says this arm must first get out
+        of the way; the guard then waits for the other arm before trying again.
+        """
+        while True:
+            async with self._changed:
+                me = ArmRailState(arm, x_mm, target_x_mm, picking, self.reserve_mm)
+                other = self._other(arm)
+                if other is None:
+                    self._state[arm] = me
+                    self._changed.notify_all()
+                    return
+                decision = decide(me, other, self.safety_distance_mm, self._limits[arm])
+                if decision.action is RailAction.PROCEED:
+                    self._state[arm] = me
+                    self._changed.notify_all()
+                    return
+                if decision.action is RailAction.WAIT:
+                    self.waits += 1
+                    # Hold where we stand; wake when the other arm's reservation changes.
+                    self._state[arm] = ArmRailState(arm, x_mm, None, False, self.reserve_mm)
+                    self._changed.notify_all()
+                    await self._changed.wait()
+                    continue
+                # Retreating moves away from the other arm, so it needs no permission.
+                assert decision.safe_x_mm is not None
+                self.retreats += 1
+                safe_x = decision.safe_x_mm
+                self._state[arm] = ArmRailState(arm, x_mm, safe_x, False, self.reserve_mm)
+                self._changed.notify_all()
+            await retreat(safe_x)
+            x_mm = safe_x
+            await self.arrived(arm, x_mm)
+
+    async def arrived(self, arm: ArmId, x_mm: float, *, picking: bool = False) -> None:
+        """The arm finished its move and stands at ``x_mm``."""
+        async with self._changed:
+            self._state[arm] = ArmRailState(arm, x_mm, None, picking, self.reserve_mm)
+            self._changed.notify_all()
+
+    async def release(self, arm: ArmId, x_mm: float) -> None:
+        """The arm has nothing more to do for now (it still occupies ``x_mm``)."""
+        await self.arrived(arm, x_mm, picking=False)
+
+
+def rail_gap_mm(arms: dict[ArmId, Arm]) -> float | None:
+    """x distance between the two carriages from their latest status, or None with one arm."""
+    if ArmId.ARM1 not in arms or ArmId.ARM2 not in arms:
+        return None
+    return arms[ArmId.ARM2].status().position.x - arms[ArmId.ARM1].status().position.x
+
+
+async def watch(
+    arms: dict[ArmId, Arm],
+    safety_distance_mm: float,
+    on_violation: Callable[[float], Awaitable[None]],
+    *,
+    tolerance_mm: float = LIVE_TOLERANCE_MM,
+) -> None:
+    """Follow arm 1's 40 Hz status; on a gap below the safety distance call ``on_violation(gap)``
+    (which quick-stops both arms) and raise SafetyError."""
+    if len(arms) < 2:
+        await asyncio.Event().wait()  # nothing to guard with one arm; wait to be cancelled
+        return
+    stream = arms[ArmId.ARM1].subscribe()
+    try:
+        async for _status in stream:
+            gap = rail_gap_mm(arms)
+            if gap is not None and gap < safety_distance_mm - tolerance_mm:
+                await on_violation(gap)
+                raise SafetyError(
+                    f"rail: arms {gap:.0f} mm apart, closer than the safety distance "
+                    f"{safety_distance_mm:.0f} mm: both arms quick-stopped"
+                )
+    finally:
+        close = getattr(stream, "aclose", None)
+        if close is not None:
+            with contextlib.suppress(Exception):
+                await close()
