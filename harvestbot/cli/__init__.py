@@ -24,6 +24,8 @@ COMMAND_MODULES = (
     "hw_cmd",
     "bench_cmd",
     "map_cmd",
+    "separation_cmd",
+    "plan_cmd",
 )
 
 EXIT_OK = 0
