@@ -1,0 +1,50 @@
+"""The real CAN driver talking to the emulated drives: ``async with emulated_can_robot(config,
+clock) as rig`` gives ``rig.hw`` (the emulator) and ``rig.robot`` (``CanRobot``). Used by the
+``--sim`` commissioning commands, the bench and the contract tests."""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import AsyncIterator
+from dataclasses import dataclass
+
+from harvestbot.config.models import RobotConfig
+from harvestbot.core.clock import Clock
+from harvestbot.drivers.can.robot import CanRobot
+from harvestbot.sim.can_emulator.hardware import EmulatedCanHardware, WorldHooks
+
+
+@dataclass
+class EmulatedCanRig:
+    """The emulator and the driver on one virtual channel."""
+
+    hw: EmulatedCanHardware
+    robot: CanRobot
+
+
+@contextlib.asynccontextmanager
+async def emulated_can_robot(
+    config: RobotConfig,
+    clock: Clock,
+    hooks: WorldHooks | None = None,
+    *,
+    seed: int = 0,
+    initial_mm: dict[str, float] | None = None,
+) -> AsyncIterator[EmulatedCanRig]:
+    """Start the drive emulators, then bring the driver up against them."""
+    async with (
+        EmulatedCanHardware.start(config, clock, hooks, seed=seed, initial_mm=initial_mm) as hw,
+        CanRobot.open(config, clock) as robot,
+    ):
+        yield EmulatedCanRig(hw, robot)
+
+
+def near_home(config: RobotConfig, distance_mm: float = 20.0) -> dict[str, float]:
+    """Power-up positions ``distance_mm`` inside each axis' home end (short homing in tests)."""
+    out: dict[str, float] = {}
+    axes = [(f"{a.id.label}.{n}", getattr(a, n)) for a in config.arms for n in ("x", "y", "z")]
+    axes.append(("station", config.punnet_station.axis))
+    for name, cfg in axes:
+        sign = 1 if cfg.home_mm <= (cfg.min_mm + cfg.max_mm) / 2 else -1
+        out[name] = cfg.home_mm + sign * distance_mm
+    return out
