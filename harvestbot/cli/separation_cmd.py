@@ -116,8 +116,8 @@ def _run(args: argparse.Namespace) -> None:
     dz = start_rel[2] if len(start_rel) == 3 else -(size[2] / 2 + clearance)
     start = Vec3(tx + start_rel[0], ty + start_rel[1], tz + dz)
     ws = Workspace.from_config(config.arm(ArmId(args.arm)))
-    ws.require(start, "start S")
     ws.require(target, "target")
+    ws.require(start, "start S")
     blocks = blocks_from_names(bottom, top, config.planning.point_threshold)
     sp = plan_separation(
         blocks, target, size, start, config.planning, config.motion, rule=args.rule

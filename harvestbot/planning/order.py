@@ -36,7 +36,7 @@ from harvestbot.core.errors import PlanningError
 from harvestbot.core.geometry import Vec3
 from harvestbot.core.types import ArmId, Target
 from harvestbot.planning.motion import fast_move_time
-from harvestbot.planning.pick import PickPlan, plan_pick
+from harvestbot.planning.pick import PickPlan, plan_pick, restart
 from harvestbot.planning.rail import Span, Violation, Workspace, check_spans
 from harvestbot.planning.schedule import Schedule, ScheduledPick, Task, schedule, task_from_plan
 
@@ -186,7 +186,11 @@ class _Planner:
         task = self._exact.get(key)
         if task is None:
             t = self.targets[target_id]
-            plan = plan_pick(t, start, self.config.planning, self.config.motion, rule=self.rule)
+            side = self.cached(arm, target_id, start)
+            if side.plan.separation.depends_on_start:
+                plan = plan_pick(t, start, self.config.planning, self.config.motion, rule=self.rule)
+            else:
+                plan = restart(side.plan, start, self.config.motion)
             task = task_from_plan(plan, self.config.planning.scan_correction_mm)
             self._exact[key] = task
         return task
@@ -200,7 +204,8 @@ class _Planner:
         if task is None:
             side = -1.0 if key[1] else 1.0
             nominal = Vec3(t.position.x + side * 200.0, t.position.y, t.position.z - 150.0)
-            task = self.exact(arm, target_id, nominal)
+            plan = plan_pick(t, nominal, self.config.planning, self.config.motion, rule=self.rule)
+            task = task_from_plan(plan, self.config.planning.scan_correction_mm)
             self._cache[key] = task
         return task
 

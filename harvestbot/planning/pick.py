@@ -17,7 +17,7 @@ punnet is full).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from harvestbot.config.models import MotionConfig, PlanningConfig
 from harvestbot.core.geometry import Vec3
@@ -120,3 +120,16 @@ def pick_duration_s(
 ) -> float:
     """Predicted seconds of a whole pick of ``target`` from ``start`` (see :func:`plan_pick`)."""
     return plan_pick(target, start, planning, motion).duration_s
+
+
+def restart(plan: PickPlan, start: Vec3, motion: MotionConfig) -> PickPlan:
+    """The same pick started from ``start``: only the first move changes. Valid when the
+    separation does not depend on the start (``plan.separation.depends_on_start`` False);
+    otherwise plan again with :func:`plan_pick`."""
+    if plan.separation.depends_on_start:
+        raise ValueError("this pick's separation depends on its start: plan it again")
+    first = plan.phases[0]
+    t = fast_move_time(start, first.end, plan.waypoints[0].speed_mm_s, motion.acceleration_mm_s2)
+    moved = PickPhase(first.name, first.kind, start, first.end, t)
+    sep = replace(plan.separation, start=start)
+    return PickPlan(plan.target_id, start, sep, plan.waypoints, (moved, *plan.phases[1:]))

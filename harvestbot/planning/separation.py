@@ -25,6 +25,7 @@ sweeping through them at their height.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -82,6 +83,14 @@ class SeparationPlan:
     top_occupied: frozenset[BlockName]
 
     @property
+    def depends_on_start(self) -> bool:
+        """True when another start S could give another path: a push chosen by the distance
+        from S (A = 0) or by the improved rule (which also passes below S's height)."""
+        if self.p is None:
+            return False
+        return self.rule == "improved" or math.hypot(*self.a) <= _ZERO
+
+    @property
     def tie_broken(self) -> bool:
         """True when two entrances were equally near S and the fixed tie-break chose."""
         return "(tie:" in self.entrance
@@ -90,6 +99,12 @@ class SeparationPlan:
     def pushes(self) -> bool:
         """True when the plan pushes bottom obstacles aside."""
         return self.p is not None
+
+
+@functools.lru_cache(maxsize=4096)
+def _occupied(blocks: ObstacleBlocks) -> tuple[frozenset[BlockName], frozenset[BlockName]]:
+    """(bottom, top) occupied blocks, memoised: planners ask for the same targets many times."""
+    return blocks.bottom_occupied, blocks.top_occupied
 
 
 def _sum(names: frozenset[BlockName]) -> tuple[float, float]:
@@ -231,7 +246,7 @@ def plan_separation(
     r, big_r = planning.push_radius_mm, planning.offset_mm
     clearance = min(planning.approach_clearance_mm, 3 * h)
     origin = Vec3(target.x, target.y, target.z - h / 2 - clearance)
-    bottom, top = blocks.bottom_occupied, blocks.top_occupied
+    bottom, top = _occupied(blocks)
     u, entrance = _paper_direction(bottom, origin, start, r)
     if rule == "improved":
         boxes = block_boxes(target, (w, d, h))

@@ -75,6 +75,7 @@ def test_optimal_is_exact_over_boundaries_and_directions():
     best = plan_order(ts, 2, CFG, "optimal")
     ids = sorted(ts, key=lambda t: t.position.x)
     brute = math.inf
+    refused: list[str] = []
     for k in range(len(ids) + 1):
         for d1, d2 in itertools.product((1, -1), repeat=2):
             left = [t.target_id for t in ids[:k]][::d1]
@@ -84,9 +85,10 @@ def test_optimal_is_exact_over_boundaries_and_directions():
                     ts, 2, CFG, "optimal", sequences={ArmId.ARM1: left, ArmId.ARM2: right}
                 )
             except PlanningError as e:
-                assert "cannot reach" in str(e)
+                refused.append(str(e))
                 continue
             brute = min(brute, p.makespan_s)
+    assert all("cannot reach" in r for r in refused)
     assert best.makespan_s == pytest.approx(brute, abs=0.05)
 
 

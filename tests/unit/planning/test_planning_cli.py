@@ -1,0 +1,89 @@
+"""The planning commands as a user meets them, and the ground-truth blocks of the scene fixtures."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from harvestbot.cli import main
+from harvestbot.config.models import CameraConfig
+from harvestbot.core.types import BlockName
+from harvestbot.sim.scene import load_scene
+from harvestbot.sim.truth_blocks import truth_targets
+
+ROOT = Path(__file__).resolve().parents[3]
+SCENES = ROOT / "fixtures" / "scenes"
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_separation_command_prints_push_and_path(capsys):
+    code, out, _ = run(capsys, "separation", "--bottom", "F,R", "--start", "60,-120", "--json")
+    assert code == 0
+    d = json.loads(out)
+    assert d["G_push_mm"] == [-50.0, 0.0]  # enters from the right, nearer to S
+    assert d["C_as_printed"][0] == 0.0  # the printed eq 5 would push along y
+    assert [w["kind"] for w in d["path"]] == ["approach", "push"]
+    code, out, _ = run(capsys, "separation", "--bottom", "LF,LR,R", "--top", "LF")
+    assert code == 0 and "G_push" in out and "swallow lift" in out
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["--bottom", "LF,Q"], "unknown block name 'Q'"),
+        (["--start", "0,-400"], "start S y = -100.0 mm outside arm1 y limits"),
+        (["--start", "a,b"], "--start: expected numbers"),
+        (["--target", "2000,300,300"], "target x = 2000.0 mm outside arm1 x limits"),
+    ],
+)
+def test_separation_command_bad_input_is_one_line(capsys, argv, needle):
+    code, _, err = run(capsys, "separation", *argv)
+    assert code == 2 and needle in err and len(err.strip().splitlines()) == 1
+
+
+def test_plan_truth_json_and_png(capsys, tmp_path):
+    png = tmp_path / "plan.png"
+    code, out, _ = run(
+        capsys,
+        "plan",
+        str(SCENES / "type_D_seed1.yaml"),
+        "--truth",
+        "--order",
+        "optimal",
+        "--json",
+        "--png",
+        str(png),
+    )
+    assert code == 0
+    d = json.loads(out)
+    assert d["source"] == "truth" and d["safety_violations"] == 0
+    picked = [t for a in d["arms"] for t in a["order"]]
+    assert sorted(picked) == ["p1-b1", "p1-b2"]
+    first = d["arms"][0]["picks"][0] if d["arms"][0]["picks"] else d["arms"][1]["picks"][0]
+    assert first["waypoints"][-1]["kind"] == "retreat"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_plan_one_arm_text(capsys):
+    code, out, _ = run(capsys, "plan", str(SCENES / "type_B_seed1.yaml"), "--truth", "--arms", "1")
+    assert code == 0 and "one_arm order from truth" in out and "arm2" not in out
+
+
+def test_plan_missing_scene_is_a_clear_error(capsys):
+    code, _, err = run(capsys, "plan", "/nonexistent/scene.yaml", "--truth")
+    assert code == 2 and "file not found" in err
+
+
+def test_truth_blocks_of_the_fixtures():
+    cam = CameraConfig()
+    (a,) = truth_targets(load_scene(SCENES / "type_A_seed1.yaml"), cam, 50)
+    assert a.blocks.bottom_occupied == frozenset() and a.blocks.top_occupied == frozenset()
+    (e,) = truth_targets(load_scene(SCENES / "type_E_seed1.yaml"), cam, 50)
+    # Fully surrounded: most top blocks hold neighbours, and there is a front neighbour.
+    assert len(e.blocks.top_occupied) >= 4
+    assert BlockName.F in e.blocks.top_occupied | e.blocks.bottom_occupied
