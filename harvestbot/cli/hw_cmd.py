@@ -12,7 +12,7 @@ import importlib
 from typing import Any
 
 #: Hardware areas; add a name here when adding a ``hw_<area>`` module.
-HW_MODULES: tuple[str, ...] = ("gripper",)
+HW_MODULES: tuple[str, ...] = ("gripper", "camera")
 
 
 def register(sub: Any) -> None:
