@@ -3,9 +3,10 @@ harvest: the order per arm, each pick's waypoints and the predicted makespan.
 
 Without ``--truth`` the scene is rendered (``harvestbot.sim.render.render_frame``) and perceived
 (``harvestbot.vision.pipeline.Perception``), with the base at the scene's origin; with ``--truth``
-the targets are ``Scene.targets()`` with blocks counted from the scene's geometry
-(``harvestbot.sim.truth_blocks``). ``--png`` draws the top view with blocks and push vectors above
-a timeline of both arms' x occupancy (x aligned with the top view, time downwards).
+the targets are the scene's ripe berries (``--marked-only``: ``Scene.targets()``) with blocks
+counted from the scene's geometry (``harvestbot.sim.truth_blocks``). ``--png`` draws the top view
+with blocks and push vectors above a timeline of both arms' x occupancy (x aligned with the top
+view, time downwards).
 """
 
 from __future__ import annotations
@@ -46,6 +47,11 @@ def register(sub: Any) -> None:
     p.add_argument("--order", choices=("paper", "optimal"), default="paper")
     p.add_argument("--rule", choices=("paper", "improved"), default=None, help="separation rule")
     p.add_argument("--truth", action="store_true", help="use the scene's ground truth")
+    p.add_argument(
+        "--marked-only",
+        action="store_true",
+        help="with --truth: only the scene's marked targets (default: every ripe berry)",
+    )
     p.add_argument("--png", metavar="OUT", help="draw top view and timeline to this PNG")
     add_config_option(p)
     add_json_option(p)
@@ -131,7 +137,9 @@ def _run(args: argparse.Namespace) -> None:
     config = config_from_args(args)
     scene = load_scene(args.scene)
     if args.truth:
-        targets = truth_targets(scene, config.camera, config.planning.point_threshold)
+        targets = truth_targets(
+            scene, config.camera, config.planning.point_threshold, marked_only=args.marked_only
+        )
         extra: list[Unreachable] = []
     else:
         targets, extra = perceived_targets(scene, config)

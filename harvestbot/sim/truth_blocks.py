@@ -103,11 +103,14 @@ def truth_targets(
     *,
     base_x_mm: float = 0.0,
     camera_distance_mm: float = 866.0,
+    marked_only: bool = False,
 ) -> list[Target]:
-    """The scene's targets (``Scene.targets()``) in the arm frame with ground-truth blocks."""
+    """Every ripe berry of the scene (or, with ``marked_only``, ``Scene.targets()``: the marked
+    test targets) in the arm frame with ground-truth blocks."""
     points = scene_points(scene, camera, camera_distance_mm)
     out: list[Target] = []
-    for b in scene.targets():
+    chosen = scene.targets() if marked_only else [b for b in scene.berries() if b.ripe]
+    for b in chosen:
         pos = Vec3(b.center_mm[0] - base_x_mm, b.center_mm[1], b.center_mm[2])
         out.append(
             Target(b.id, pos, b.diameter_mm, truth_blocks(scene, b, points, threshold, base_x_mm))

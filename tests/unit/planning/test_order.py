@@ -199,3 +199,31 @@ def test_no_safety_violation_for_either_order(ts, x1, x2):
         planned = [t for a in plan.arms for t in a.targets]
         assert len(planned) + len(plan.unreachable) == len(ts)
         assert len(set(planned)) == len(planned)
+
+
+xs = st.floats(0, 1200)
+
+
+@settings(max_examples=200, deadline=None)
+@given(xs, st.one_of(st.none(), xs), xs, st.one_of(st.none(), xs), st.booleans(), st.booleans())
+def test_decide_never_lets_an_arm_into_the_safety_distance(x1, t1, x2, t2, pick1, pick2):
+    a1 = ArmRailState(ArmId.ARM1, x1, t1, pick1, reserve_mm=20)
+    a2 = ArmRailState(ArmId.ARM2, x2, t2, pick2, reserve_mm=20)
+    safety = 300.0
+    for me, other, lim in ((a1, a2, (0.0, 900.0)), (a2, a1, (300.0, 1200.0))):
+        try:
+            d = decide(me, other, safety, lim)
+        except PlanningError as e:
+            why = str(e)
+            assert me.arm == ArmId.ARM2, why
+            continue
+        left, right = (
+            (me.hull(), other.hull()) if me.arm == ArmId.ARM1 else (other.hull(), me.hull())
+        )
+        if d.action == RailAction.PROCEED and not (me.arm == ArmId.ARM2 and me.picking):
+            assert right[0] - left[1] >= safety - 1e-6
+        if d.action == RailAction.RETREAT:
+            assert me.arm == ArmId.ARM2 and not me.picking
+            assert d.safe_x_mm - me.reserve_mm - other.hull()[1] >= safety - 1e-6
+        if me.arm == ArmId.ARM1:
+            assert d.action != RailAction.RETREAT  # the primary keeps priority

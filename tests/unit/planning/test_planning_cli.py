@@ -81,9 +81,26 @@ def test_plan_missing_scene_is_a_clear_error(capsys):
 
 def test_truth_blocks_of_the_fixtures():
     cam = CameraConfig()
-    (a,) = truth_targets(load_scene(SCENES / "type_A_seed1.yaml"), cam, 50)
+    (a,) = truth_targets(load_scene(SCENES / "type_A_seed1.yaml"), cam, 50, marked_only=True)
     assert a.blocks.bottom_occupied == frozenset() and a.blocks.top_occupied == frozenset()
-    (e,) = truth_targets(load_scene(SCENES / "type_E_seed1.yaml"), cam, 50)
+    (e,) = truth_targets(load_scene(SCENES / "type_E_seed1.yaml"), cam, 50, marked_only=True)
     # Fully surrounded: most top blocks hold neighbours, and there is a front neighbour.
     assert len(e.blocks.top_occupied) >= 4
     assert BlockName.F in e.blocks.top_occupied | e.blocks.bottom_occupied
+
+
+def test_plan_from_the_rendered_frame_finds_the_target(capsys):
+    code, out, _ = run(capsys, "plan", str(SCENES / "type_A_seed1.yaml"), "--json")
+    assert code == 0
+    d = json.loads(out)
+    assert d["source"] == "perception"
+    xs = [p["position_mm"][0] for a in d["arms"] for p in a["picks"]]
+    # The scene's target p1-b1 is at x = 508 mm; perception localises it within a few mm.
+    assert any(abs(x - 508.2) < 15 for x in xs)
+
+
+def test_truth_marked_only(capsys):
+    scene = str(SCENES / "type_A_seed1.yaml")
+    code, out, _ = run(capsys, "plan", scene, "--truth", "--marked-only", "--json")
+    assert code == 0
+    assert [t for a in json.loads(out)["arms"] for t in a["order"]] == ["p1-b1"]
