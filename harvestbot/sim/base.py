@@ -31,6 +31,7 @@ from harvestbot.config.models import PlatformConfig
 from harvestbot.core.clock import Clock
 from harvestbot.core.errors import DeviceError
 from harvestbot.core.types import BasePose
+from harvestbot.navigation.kinematics import heading_for, wrap_angle
 
 #: How far ahead the base's scanner stops it for an obstacle (Hokuyo field, stop zone).
 OBSTACLE_RANGE_M = 1.0
@@ -56,11 +57,6 @@ class SimObstacle:
     x_m: float
     y_m: float
     radius_m: float
-
-
-def wrap_angle(a: float) -> float:
-    """``a`` in (-pi, pi]."""
-    return math.atan2(math.sin(a), math.cos(a))
 
 
 class SimBase:
@@ -235,17 +231,7 @@ class SimBase:
 
     def _plan(self, goal: BasePose, action: str) -> tuple[float, float]:
         """Heading to hold and travel direction (base frame) for driving to ``goal``."""
-        bearing = math.atan2(goal.y_m - self._y, goal.x_m - self._x)
-        if action == "reverse":
-            return wrap_angle(bearing + math.pi), math.pi
-        if action == "sideways":
-            # Crab with the body across the line, whichever side keeps the heading nearer.
-            left = wrap_angle(bearing - math.pi / 2)
-            right = wrap_angle(bearing + math.pi / 2)
-            if abs(wrap_angle(left - self._yaw)) <= abs(wrap_angle(right - self._yaw)):
-                return left, math.pi / 2
-            return right, -math.pi / 2
-        return bearing, 0.0
+        return heading_for(action, self._x, self._y, self._yaw, goal.x_m, goal.y_m)
 
     async def _drive(self, goal: BasePose, action: str, speed_m_s: float) -> None:
         tolerance = self.config.goal_tolerance_m
