@@ -1,0 +1,333 @@
+"""The operator console: a viser server showing the robot live, with controls for operators.
+
+``Console(link, config, token=...)`` binds (127.0.0.1 unless a token allows more), hides viser's
+share button and disables the share tunnel, builds the shared panels and the 3D view, and gives
+each browser its own GUI: a token entry (viewer) or the controls (operator). A render thread
+reads the link's newest Snapshot at a bounded rate and updates the scene and panels inside
+``server.atomic()``; the point cloud and camera image are throttled to a few Hz. Controls only
+ever call ``link.send(Command(...))``.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+import viser
+import viser.uplot
+
+from harvestbot.config.models import ConsoleConfig
+from harvestbot.core.errors import ConfigurationError
+from harvestbot.state import Command, Counters, RobotLink, RunState, Snapshot
+from web import panels
+from web.auth import OperatorGate, check_bind
+from web.controls import ClientControls
+from web.guard import ClientGuard
+from web.scene3d import Scene3D
+
+log = logging.getLogger("web.console")
+
+#: Scene updates per second at most (the status arrives at 40 Hz; browsers draw at ~60).
+RENDER_HZ = 30.0
+#: Text panels, the point cloud and the camera image: a few times a second is plenty to read.
+PANEL_HZ = 4.0
+CLOUD_HZ = 3.0
+IMAGE_HZ = 3.0
+PLOT_HZ = 1.0
+#: Widths of the right (controls, run, counters) and left (camera, devices, log) panels (px).
+MAIN_PANEL_PX = 380
+SIDE_PANEL_PX = 360
+#: Status latencies kept for the benchmark (s).
+LATENCY_SAMPLES = 4000
+#: How long ``stop`` waits for the render thread to finish a frame (s).
+RENDER_JOIN_TIMEOUT_S = 2.0
+
+
+@dataclass(frozen=True, slots=True)
+class ConsoleStats:
+    """What the console did so far (for tests, logs and the benchmark)."""
+
+    renders: int
+    scene_redraws: int
+    clients: int
+    operators: int
+    rejected_messages: int
+    refused_shares: int
+    commands_sent: int
+
+
+class Console:
+    """The viser operator console on one RobotLink.
+
+    Start it with ``start()`` (or as a context manager) and stop it with ``stop()``.
+    ``render_once()`` renders the newest snapshot synchronously (tests use it without the thread).
+    """
+
+    def __init__(
+        self,
+        link: RobotLink,
+        config: ConsoleConfig,
+        *,
+        token: str | None,
+        render_hz: float = RENDER_HZ,
+        label: str = "harvestbot",
+    ) -> None:
+        check_bind(config.host, token)
+        self._link = link
+        self._config = config
+        self._token = token
+        self._render_period_s = 1.0 / render_hz
+        self._label = label
+        self.gate = OperatorGate(token)
+        self.guard = ClientGuard()
+        self._server: viser.ViserServer | None = None
+        self._scene3d: Scene3D | None = None
+        self._clients: dict[int, ClientControls] = {}
+        self._clients_lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+        self._stopping = threading.Event()
+        self._render_lock = threading.Lock()
+        self._renders = 0
+        self._redraws = 0
+        self._sent = 0
+        self._last_snapshot_time: float | None = None
+        self._latencies: deque[float] = deque(maxlen=LATENCY_SAMPLES)
+        self._next = {"panel": 0.0, "cloud": 0.0, "image": 0.0, "plot": 0.0}
+        self._panel_text: dict[str, str] = {}
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self, *, render_thread: bool = True) -> None:
+        """Start serving and (by default) the render thread."""
+        if self._server is not None:
+            return
+        server = viser.ViserServer(
+            host=self._config.host, port=self._config.port, label=self._label, verbose=False
+        )
+        wanted = self._config.port
+        if wanted != 0 and server.get_port() != wanted:
+            # viser silently moves to the next free port; an operator's bookmark must not.
+            got = server.get_port()
+            server.stop()
+            raise ConfigurationError(
+                f"port {wanted} is in use (viser would have moved to {got})", source="console.port"
+            )
+        self._server = server
+        self.guard.install(server)
+        server.gui.configure_theme(
+            show_share_button=False, control_width="large", brand_color=(200, 30, 60)
+        )
+        server.initial_camera.position = (0.6, -1.45, 0.75)
+        server.initial_camera.look_at = (0.6, 0.3, 0.28)
+        self._build_panels(server)
+        self._scene3d = Scene3D(server)
+        server.on_client_connect(self._on_connect)
+        server.on_client_disconnect(self._on_disconnect)
+        self.render_once()
+        if render_thread:
+            self._stopping.clear()
+            self._thread = threading.Thread(target=self._run, name="console-render", daemon=True)
+            self._thread.start()
+
+    def stop(self) -> None:
+        """Stop the render thread and the server (idempotent)."""
+        self._stopping.set()
+        if self._thread is not None:
+            self._thread.join(RENDER_JOIN_TIMEOUT_S)
+            self._thread = None
+        if self._server is not None:
+            self._server.stop()
+            self._server = None
+
+    def __enter__(self) -> Console:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    @property
+    def server(self) -> viser.ViserServer:
+        """The viser server (started)."""
+        if self._server is None:
+            raise RuntimeError("the console is not started")
+        return self._server
+
+    @property
+    def port(self) -> int:
+        """The port actually served."""
+        return self.server.get_port()
+
+    @property
+    def url(self) -> str:
+        """Where a browser on this machine opens the console."""
+        host = self._config.host
+        shown = "127.0.0.1" if host in ("0.0.0.0", "", "::") else host
+        return f"http://{shown}:{self.port}/"
+
+    def controls(self, client_id: int) -> ClientControls | None:
+        """The per-client widgets of ``client_id`` (tests and the benchmark click them)."""
+        with self._clients_lock:
+            return self._clients.get(client_id)
+
+    def stats(self) -> ConsoleStats:
+        """Counters of what the console did."""
+        with self._clients_lock:
+            n = len(self._clients)
+        return ConsoleStats(
+            renders=self._renders,
+            scene_redraws=self._redraws,
+            clients=n,
+            operators=len(self.gate.operators()),
+            rejected_messages=self.guard.rejected(),
+            refused_shares=self.guard.refused_shares,
+            commands_sent=self._sent,
+        )
+
+    def status_latencies_s(self) -> list[float]:
+        """For each new snapshot rendered: seconds from its ``time_s`` (link clock, which must be
+        ``time.monotonic``) until its scene updates were queued to viser."""
+        return list(self._latencies)
+
+    # ------------------------------------------------------------------ clients
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        snap = self._link.snapshot()
+        controls = ClientControls(
+            client, self._link, self.gate, self.guard,
+            devices=lambda: sorted(self._link.snapshot().devices),
+            nodes=lambda: [n for n, *_ in self._link.scene().map.nodes],
+            on_sent=self._count_sent,
+        )  # fmt: skip
+        with self._clients_lock:
+            self._clients[client.client_id] = controls
+        log.info("client %s connected (%s)", client.client_id, snap.run_state.value)
+
+    def _on_disconnect(self, client: viser.ClientHandle) -> None:
+        with self._clients_lock:
+            self._clients.pop(client.client_id, None)
+        self.gate.revoke(client.client_id)
+        self.guard.take_back(client.client_id)
+
+    def _count_sent(self, command: Command) -> None:
+        self._sent += 1
+        log.info("sent %s from %s", command.kind.value, command.source)
+
+    # ------------------------------------------------------------------ panels
+    def _build_panels(self, server: viser.ViserServer) -> None:
+        """Shared, read-only panels: run state, counters and plot on the right (with the
+        client's own controls above them), camera, devices and the event log on the left."""
+        gui = server.gui
+        gui.main_panel.dock_right()
+        gui.main_panel.set_width(MAIN_PANEL_PX)
+        with gui.add_folder("Run", order=0):
+            self._state_html = gui.add_html("")
+        with gui.add_folder("Counters", order=1):
+            self._counters_html = gui.add_html("")
+        with gui.add_folder("Cycle times", order=2):
+            self._plot = gui.add_uplot(
+                panels.cycle_series(_EMPTY),
+                (
+                    viser.uplot.Series(label="t (s)"),
+                    viser.uplot.Series(label="arm 1 (s)", stroke="#2856c8", width=2),
+                    viser.uplot.Series(label="arm 2 (s)", stroke="#c8781e", width=2),
+                ),
+                scales={"x": viser.uplot.Scale(time=False, auto=True)},
+                height=140,
+            )
+        side = gui.add_panel()
+        with side.add_tab("Camera and log", viser.Icon.CAMERA):
+            self._image = gui.add_image(np.zeros((24, 32, 3), np.uint8), format="jpeg")
+            with gui.add_folder("Devices", expand_by_default=True):
+                self._devices_md = gui.add_html("")
+            with gui.add_folder("Event log"):
+                self._events_md = gui.add_markdown("")
+        side.dock_left()
+        side.set_width(SIDE_PANEL_PX)
+
+    # ------------------------------------------------------------------ rendering
+    def _run(self) -> None:
+        while not self._stopping.is_set():
+            t0 = time.monotonic()
+            try:
+                self.render_once()
+            except Exception:  # keep the console alive; the next frame may be fine
+                log.exception("console render failed")
+            self._stopping.wait(max(0.0, self._render_period_s - (time.monotonic() - t0)))
+
+    def render_once(self) -> None:
+        """Render the link's newest snapshot (and, when due, panels, cloud, image, plot)."""
+        server, scene3d = self._server, self._scene3d
+        if server is None or scene3d is None:
+            return
+        with self._render_lock:
+            now = time.monotonic()
+            snap = self._link.snapshot()
+            view = self._link.scene()
+            new_status = snap.time_s != self._last_snapshot_time
+            with server.atomic():
+                if scene3d.draw_scene(view):
+                    self._redraws += 1
+                if new_status:
+                    scene3d.draw_snapshot(snap)
+                if self._due("cloud", now, CLOUD_HZ):
+                    scene3d.draw_frame(self._link.frame())
+                if self._due("panel", now, PANEL_HZ):
+                    self._draw_panels(snap)
+                if self._due("image", now, IMAGE_HZ):
+                    frame = self._link.frame()
+                    if frame is not None:
+                        self._image.image = panels.annotate(frame)
+                if self._due("plot", now, PLOT_HZ):
+                    self._plot.data = panels.cycle_series(snap)
+            if new_status:
+                self._last_snapshot_time = snap.time_s
+                self._latencies.append(time.monotonic() - snap.time_s)
+            self._renders += 1
+            if self._due("options", now, 1.0):
+                self._refresh_options(snap)
+
+    def _due(self, what: str, now: float, hz: float) -> bool:
+        if now < self._next.get(what, 0.0):
+            return False
+        self._next[what] = now + 1.0 / hz
+        return True
+
+    def _draw_panels(self, snap: Snapshot) -> None:
+        for key, handle, text in (
+            ("state", self._state_html, panels.state_html(snap)),
+            ("counters", self._counters_html, panels.counters_html(snap)),
+            ("devices", self._devices_md, panels.devices_html(snap)),
+            ("events", self._events_md, panels.events_markdown(snap)),
+        ):
+            if self._panel_text.get(key) != text:
+                handle.content = text
+                self._panel_text[key] = text
+
+    def _refresh_options(self, snap: Snapshot) -> None:
+        devices = sorted(snap.devices)
+        nodes = _neighbours(self._link, snap.base_node)
+        with self._clients_lock:
+            clients = list(self._clients.values())
+        for c in clients:
+            c.update_options(devices, nodes)
+
+
+def _neighbours(link: RobotLink, node: str | None) -> list[str]:
+    """Nodes one edge away from ``node`` (what "drive one edge" may target)."""
+    edges = link.scene().map.edges
+    out = sorted({b for a, b, _ in edges if a == node})
+    return out or [n for n, *_ in link.scene().map.nodes]
+
+
+def _empty_snapshot() -> Snapshot:
+    return Snapshot(
+        time_s=0.0, run_state=RunState.IDLE, message="", arms_mode=2, arms=(), devices={},
+        counters=Counters(), targets=(), base_pose=(0.0, 0.0, 0.0), base_node=None,
+        tour_ahead=(), rail_gap_mm=None, rail_violation=False, cycle_times=(), events=(),
+    )  # fmt: skip
+
+
+_EMPTY = _empty_snapshot()
