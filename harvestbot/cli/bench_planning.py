@@ -12,6 +12,7 @@ rail's middle differ by at most one (the paper's section split).
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 from typing import Any
@@ -118,13 +119,19 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         if len(set(picked.values())) != 1:
             row["unequal_picks"] = picked
         rows.append(row)
+    # Wall time suffers from whatever else runs on the machine; the thread's CPU time is what the
+    # planner itself costs. Both are reported, with the load average while measuring.
     timing_ms: dict[str, list[float]] = {"paper": [], "optimal": []}
+    cpu_ms: dict[str, list[float]] = {"paper": [], "optimal": []}
+    load_before = os.getloadavg()[0]
     for j in range(args.timing_areas):
         targets = random_area(rng, 12, f"t{j}-")
         for method in ("paper", "optimal"):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             plan_order(targets, 2, config, method)  # type: ignore[arg-type]
+            cpu_ms[method].append((time.thread_time() - c0) * 1000)
             timing_ms[method].append((time.perf_counter() - t0) * 1000)
+    load_after = os.getloadavg()[0]
 
     def speedups(sel: list[dict[str, Any]]) -> dict[str, Any]:
         if not sel:
@@ -170,9 +177,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 "p50": round(_pct(v, 50), 3),
                 "p99": round(_pct(v, 99), 3),
                 "max": round(max(v), 3) if v else None,
+                "cpu_p50": round(_pct(cpu_ms[m], 50), 3),
+                "cpu_p99": round(_pct(cpu_ms[m], 99), 3),
+                "cpu_max": round(max(cpu_ms[m]), 3) if v else None,
             }
             for m, v in timing_ms.items()
         },
+        "load_average_1min": [round(load_before, 2), round(load_after, 2)],
+        "cpus": os.cpu_count(),
     }
 
 
@@ -204,7 +216,10 @@ def report(result: dict[str, Any]) -> str:
     lines.append(f"  safety-distance violations: {result['safety_violations']}")
     for m, t in result["planning_ms_12_berries"].items():
         lines.append(
-            f"  planning time, 12 berries, both arms, {m}: p50 {t['p50']} ms, p99 {t['p99']} ms, "
-            f"max {t['max']} ms ({t['areas']} areas)"
+            f"  planning time, 12 berries, both arms, {m}: wall p50 {t['p50']} / p99 {t['p99']} / "
+            f"max {t['max']} ms; CPU p50 {t['cpu_p50']} / p99 {t['cpu_p99']} / max "
+            f"{t['cpu_max']} ms ({t['areas']} areas)"
         )
+    la = result["load_average_1min"]
+    lines.append(f"  load average while timing: {la[0]} -> {la[1]} on {result['cpus']} CPUs")
     return "\n".join(lines)

@@ -104,3 +104,12 @@ def test_truth_marked_only(capsys):
     code, out, _ = run(capsys, "plan", scene, "--truth", "--marked-only", "--json")
     assert code == 0
     assert [t for a in json.loads(out)["arms"] for t in a["order"]] == ["p1-b1"]
+
+
+def test_bench_planning_runs_small(capsys):
+    code, out, _ = run(capsys, "bench", "planning", "--areas", "4", "--timing-areas", "2", "--json")
+    assert code == 0
+    d = json.loads(out)
+    assert d["areas"] == 4 and d["safety_violations"] == {"paper": 0, "optimal": 0}
+    assert d["all"]["optimal_total_s"] <= d["all"]["paper_total_s"] + 0.5
+    assert d["planning_ms_12_berries"]["optimal"]["areas"] == 2
