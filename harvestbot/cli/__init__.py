@@ -26,6 +26,7 @@ COMMAND_MODULES = (
     "map_cmd",
     "separation_cmd",
     "plan_cmd",
+    "console_cmd",
 )
 
 EXIT_OK = 0
