@@ -43,8 +43,10 @@ def register(sub: Any) -> None:
     """Add the ``plan`` command."""
     p = sub.add_parser("plan", help="perceive a scene and plan its harvest (order, waypoints)")
     p.add_argument("scene", metavar="SCENE.yaml")
-    p.add_argument("--arms", type=int, choices=(1, 2), default=2)
-    p.add_argument("--order", choices=("paper", "optimal"), default="paper")
+    p.add_argument("--arms", type=int, choices=(1, 2), default=None, help="default: planning.arms")
+    p.add_argument(
+        "--order", choices=("paper", "optimal"), default=None, help="default: planning.order"
+    )
     p.add_argument("--rule", choices=("paper", "improved"), default=None, help="separation rule")
     p.add_argument("--truth", action="store_true", help="use the scene's ground truth")
     p.add_argument(
@@ -143,8 +145,10 @@ def _run(args: argparse.Namespace) -> None:
         extra: list[Unreachable] = []
     else:
         targets, extra = perceived_targets(scene, config)
-    method = "one_arm" if args.arms == 1 else args.order
-    plan = plan_order(targets, args.arms, config, method, rule=args.rule)
+    arms = config.planning.arms if args.arms is None else args.arms
+    order = config.planning.order if args.order is None else args.order
+    method = "one_arm" if arms == 1 else order
+    plan = plan_order(targets, arms, config, method, rule=args.rule)
     data = plan_to_dict(plan, targets)
     data["source"] = "truth" if args.truth else "perception"
     data["scene"] = scene.name

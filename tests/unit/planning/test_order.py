@@ -227,3 +227,12 @@ def test_decide_never_lets_an_arm_into_the_safety_distance(x1, t1, x2, t2, pick1
             assert d.safe_x_mm - me.reserve_mm - other.hull()[1] >= safety - 1e-6
         if me.arm == ArmId.ARM1:
             assert d.action != RailAction.RETREAT  # the primary keeps priority
+
+
+def test_more_berries_than_the_exact_limit_use_the_heuristic_safely():
+    ts = [berry(f"t{i}", 60 + 68 * i, z=300 + (i % 3) * 20) for i in range(16)]
+    best = plan_order(ts, 2, CFG, "optimal")
+    paper = plan_order(ts, 2, CFG, "paper")
+    assert best.violations() == [] and paper.violations() == []
+    assert sum(len(a.targets) for a in best.arms) == 16
+    assert best.makespan_s <= paper.makespan_s + 0.5
