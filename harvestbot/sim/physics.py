@@ -47,6 +47,10 @@ from harvestbot.sim.scene import BerrySpec, berry_radius_at
 _FAR_MM = 1.0e5
 #: Steps between two checks whether a slice has settled (cheaper than checking every step).
 _SETTLE_CHECK_STEPS = 8
+#: Farthest a berry is assumed to swing or be pushed from its free point (quick reject only).
+_SWING_BOUND_MM = 150.0
+#: Where a gripper's body waits in a plant's slice while the gripper is elsewhere (mm).
+_PARK_MM = -1.0e4
 #: SlideJoint max used as "no upper limit" for contact constraints.
 _NO_LIMIT_MM = 1.0e6
 
@@ -69,8 +73,8 @@ _DISC_OFF = pymunk.ShapeFilter(categories=_CAT_DISC, mask=0)
 class PhysicsParams:
     """Every physical parameter of the pushing physics; sources in docs/simulation.md."""
 
-    dt_s: float = 0.004
-    coarse_factor: int = 3
+    dt_s: float = 0.010
+    coarse_factor: int = 2
     gravity_mm_s2: float = 9810.0
     berry_density_g_mm3: float = 0.95e-3
     swing_damping_ratio: float = 0.05
@@ -86,6 +90,7 @@ class PhysicsParams:
     leaf_bend_stiffness: float = 7.0e6
     leaf_damping_ratio: float = 0.3
     leaf_core_fraction: float = 0.25
+    leaf_max_lift_mm: float = 25.0
     reach_mm: float = 110.0
     settle_speed_mm_s: float = 1.0
     settle_time_s: float = 0.4
@@ -225,6 +230,7 @@ class _Berry:
         "radius_mm",
         "shape",
         "z_base",
+        "z_tip_mm",
     )
 
     def __init__(self, init: BerryInit, params: PhysicsParams) -> None:
@@ -249,11 +255,13 @@ class _Berry:
         self.held_by: ArmId | None = None
         self.in_mouth_of: ArmId | None = None
         self.z_base = init.z_mm
+        self.z_tip_mm = init.z_mm - 0.6 * init.spec.length_mm - 2.0
 
     def settle_base(self) -> None:
         """Fix the height offset once the free point is known (the scene height is the observed
         one, with the berry already displaced by any pre-load)."""
         self.z_base = self.init.z_mm - self.rise(self.init.x_mm, self.init.y_mm)
+        self.z_tip_mm = self.z_base - 0.6 * self.init.spec.length_mm - 2.0
 
     def rise(self, x: float, y: float) -> float:
         """How much the pendulum rises when its centre is at (x, y)."""
@@ -262,7 +270,17 @@ class _Berry:
 
 
 class _Leaf:
-    __slots__ = ("body", "core_mm", "half_mm", "init", "on", "shape", "shelters", "z_low")
+    __slots__ = (
+        "body",
+        "core_mm",
+        "half_mm",
+        "init",
+        "on",
+        "shape",
+        "shelters",
+        "slipped",
+        "z_low",
+    )
 
     def __init__(self, init: LeafInit, params: PhysicsParams) -> None:
         self.init = init
@@ -280,6 +298,7 @@ class _Leaf:
         self.shape.filter = _LEAF_OFF
         self.on = False
         self.shelters: ArmId | None = None
+        self.slipped: set[ArmId] = set()
 
     def distance_to(self, x: float, y: float) -> float:
         """Horizontal distance from a point to the leaf's centre line."""
@@ -290,11 +309,13 @@ class _Leaf:
 
 
 class _GripperBody:
-    __slots__ = ("body", "closed", "disc", "ring")
+    __slots__ = ("body", "closed", "disc", "parked", "ring", "x", "y")
 
     def __init__(self, space: pymunk.Space, params: PhysicsParams) -> None:
         self.body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
-        self.body.position = (-1.0e4, -1.0e4)
+        self.x, self.y = _PARK_MM, _PARK_MM
+        self.parked = True
+        self.body.position = (self.x, self.y)
         n = params.ring_segments
         rm = params.ring_mid_radius_mm
         pts = [
@@ -313,6 +334,13 @@ class _GripperBody:
         self.disc.filter = _DISC_OFF
         self.closed = False
         space.add(self.body, *self.ring, self.disc)
+
+    def park(self) -> None:
+        """Out of the way (the gripper is far from this plant)."""
+        self.body.velocity = (0.0, 0.0)
+        self.x, self.y = _PARK_MM, _PARK_MM
+        self.body.position = (self.x, self.y)
+        self.parked = True
 
 
 class PlantSlice:
@@ -339,6 +367,7 @@ class PlantSlice:
         self._ties: list[tuple[str, str, pymunk.SlideJoint]] = []
         self.awake = True
         self._quiet_s = 0.0
+        self._resting = False
         self._since_check = 0
         self.time_s = 0.0
         for init in berries:
@@ -358,6 +387,10 @@ class PlantSlice:
         ys = [b.init.y_mm for b in self._berries.values()] + [
             leaf.init.y_mm for leaf in self._leaves.values()
         ]
+        # Nothing hangs lower than this: a rim below it touches nothing (pendulums only rise).
+        lows = [b.init.z_mm - 0.6 * b.init.spec.length_mm for b in self._berries.values()]
+        lows += [leaf.z_low for leaf in self._leaves.values()]
+        self.z_low_mm = min(lows) - 2.0 if lows else math.inf
         pad = 80.0
         self.bbox = (
             (min(xs) - pad, min(ys) - pad, max(xs) + pad, max(ys) + pad)
@@ -524,43 +557,59 @@ class PlantSlice:
         return b.z_base + b.rise(x, y) + b.lift_mm
 
     def in_reach(self, grippers: Iterable[GripperPose]) -> bool:
-        """True when some gripper is horizontally within reach of this plant."""
+        """True when some gripper is within reach of this plant: horizontally near it with its
+        rim above the plant's lowest point (travelling underneath touches nothing)."""
         x0, y0, x1, y1 = self.bbox
         r = self.params.reach_mm
-        return any(x0 - r < g.x_mm < x1 + r and y0 - r < g.y_mm < y1 + r for g in grippers)
+        zl = self.z_low_mm
+        return any(
+            x0 - r < g.x_mm < x1 + r and y0 - r < g.y_mm < y1 + r and g.z_mm > zl for g in grippers
+        )
 
     # -- stepping -------------------------------------------------------------------------------
 
     def step(
-        self, dt_s: float, grippers: Sequence[GripperPose], episodes: Mapping[ArmId, Episode]
+        self,
+        dt_s: float,
+        grippers: Sequence[GripperPose],
+        episodes: Mapping[ArmId, Episode],
+        near: Sequence[GripperPose] | None = None,
     ) -> None:
-        """Advance this slice by ``dt_s`` with the grippers moving at their set velocities."""
+        """Advance this slice by ``dt_s``; each gripper ends the step at its pose.
+
+        ``near`` (the grippers in reach, if the caller knows them) saves recomputing it.
+        """
         p = self.params
-        near = [g for g in grippers if self.in_reach((g,))]
+        if near is None:
+            near = [g for g in grippers if self.in_reach((g,))]
         near_arms = {g.arm for g in near}
+        self._update_leaves(near, episodes)
+        contact = self._update_footprints(near, episodes) or any(
+            leaf.on for leaf in self._leaves.values()
+        )
+        # Nothing touches and nothing moves: the step would change nothing but the grippers.
+        glide = not contact and self._resting
         for g in grippers:
             gb = self.gripper_body(g.arm)
             if g.arm in near_arms:
-                # Driven by velocity towards where the arm will be at the end of the step;
-                # placed directly only when it jumps (arrives from far, or a teleporting source).
-                bx, by = gb.body.position
-                vx, vy = (g.x_mm - bx) / dt_s, (g.y_mm - by) / dt_s
-                if math.hypot(vx, vy) > p.teleport_speed_mm_s:
+                vx, vy = (g.x_mm - gb.x) / dt_s, (g.y_mm - gb.y) / dt_s
+                if glide or math.hypot(vx, vy) > p.teleport_speed_mm_s:
+                    # Placed directly: nothing in the way, or it jumped (arrived from far away).
                     gb.body.position = (g.x_mm, g.y_mm)
                     vx = vy = 0.0
+                # Otherwise driven by velocity to where the arm is at the end of the step.
                 gb.body.velocity = (vx, vy)
+                gb.x, gb.y = g.x_mm, g.y_mm
+                gb.parked = False
                 g.vx_mm_s, g.vy_mm_s = vx, vy
                 closed = not g.fingers_open
                 if closed != gb.closed:
                     gb.closed = closed
                     gb.disc.filter = _DISC_ON if closed else _DISC_OFF
-            else:
-                gb.body.velocity = (0.0, 0.0)
-                if gb.body.position.x > -1.0e3:
-                    gb.body.position = (-1.0e4, -1.0e4)
-        self._update_leaves(near, episodes)
-        self._update_footprints(near, episodes)
-        self.space.step(dt_s)
+            elif not gb.parked:
+                gb.park()
+        if not glide:
+            self.space.step(dt_s)
         self.time_s += dt_s
         self._after_step(near, episodes, dt_s)
 
@@ -573,14 +622,23 @@ class PlantSlice:
             shelters: ArmId | None = None
             for g in near:
                 if g.z_mm <= leaf.z_low:
+                    leaf.slipped.discard(g.arm)
                     continue
                 if leaf.shelters is g.arm:
-                    shelters = g.arm
-                    continue
+                    if g.z_mm - leaf.z_low <= self.params.leaf_max_lift_mm:
+                        shelters = g.arm
+                        continue
+                    # Bent as far as it goes: the leaf slides off the fingers and is pushed aside.
+                    leaf.slipped.add(g.arm)
                 d = leaf.distance_to(g.x_mm, g.y_mm)
                 if d > self.params.outer_radius_mm + leaf.core_mm + 5.0:
                     continue
-                if not leaf.on and d < 0.5 * r_in and g.z_mm - leaf.z_low < 10.0:
+                if (
+                    not leaf.on
+                    and g.arm not in leaf.slipped
+                    and d < 0.5 * r_in
+                    and g.z_mm - leaf.z_low < 10.0
+                ):
                     shelters = g.arm  # the rim came up under the leaf's midrib: it covers the mouth
                     episodes[g.arm].sheltering_leaves.add(leaf_id)
                 else:
@@ -593,20 +651,33 @@ class PlantSlice:
 
     def _update_footprints(
         self, near: Sequence[GripperPose], episodes: Mapping[ArmId, Episode]
-    ) -> None:
+    ) -> bool:
+        """Size each berry's shape to its footprint at the nearest gripper's rim (lifting what
+        cannot enter); True when some berry has a footprint (contact is possible)."""
         p = self.params
         r_in = p.mouth_radius_mm
         reach = p.outer_radius_mm + 40.0
         shelter = {g.arm: self.sheltering_leaf(g.arm) for g in near} if self._leaves else {}
+        contact = False
         for bid, b in self._berries.items():
-            pos = b.body.position
-            x, y = pos.x, pos.y
             best: GripperPose | None = None
             rho = math.inf
+            x = y = 0.0
+            # Quick reject on the free point: a berry swings at most ``_SWING_BOUND_MM`` from it.
+            far = reach + b.radius_mm + _SWING_BOUND_MM
+            low = b.z_tip_mm
+            close = False
             for g in near:
-                d = math.hypot(x - g.x_mm, y - g.y_mm)
-                if d < rho:
-                    best, rho = g, d
+                if g.z_mm > low and abs(g.x_mm - b.free_x) < far and abs(g.y_mm - b.free_y) < far:
+                    close = True
+                    break
+            if close:
+                pos = b.body.position
+                x, y = pos.x, pos.y
+                for g in near:
+                    d = math.hypot(x - g.x_mm, y - g.y_mm)
+                    if d < rho:
+                        best, rho = g, d
             radius = 0.0
             lift = 0.0
             held: ArmId | None = None
@@ -632,12 +703,19 @@ class PlantSlice:
             b.lift_mm = lift
             b.footprint_mm = radius
             b.held_by = held
-            want = _NONE if radius < 0.2 else (_HELD if held is not None else _FREE)
-            if radius >= 0.2 and abs(radius - b.shape.radius) > 1e-3:
+            if radius < 0.2:
+                if b.filter is not _NONE:
+                    b.filter = _NONE
+                    b.shape.filter = _NONE
+                continue
+            contact = True
+            want = _HELD if held is not None else _FREE
+            if abs(radius - b.shape.radius) > 1e-3:
                 b.shape.unsafe_set_radius(radius)
             if want is not b.filter:
                 b.filter = want
                 b.shape.filter = want
+        return contact
 
     def _after_step(
         self, near: Sequence[GripperPose], episodes: Mapping[ArmId, Episode], dt_s: float
@@ -667,8 +745,6 @@ class PlantSlice:
                 pb = joint.b.local_to_world(joint.anchor_b)
                 if math.dist(pa, pb) > joint.max - 0.3:
                     episodes[a.in_mouth_of].ties_taut.add((a_id, other))
-            self._quiet_s = 0.0
-            return
         self._since_check += 1
         if self._since_check < _SETTLE_CHECK_STEPS:
             return
@@ -680,10 +756,13 @@ class PlantSlice:
         )
         if moving:
             self._quiet_s = 0.0
+            self._resting = False
             return
         self._quiet_s += dt_s * _SETTLE_CHECK_STEPS
         if self._quiet_s >= p.settle_time_s:
-            self._freeze()
+            self._resting = True
+            if not near:
+                self._freeze()
 
     def _freeze(self) -> None:
         for b in self._berries.values():
@@ -693,10 +772,13 @@ class PlantSlice:
             leaf.body.angular_velocity = 0.0
         self.awake = False
 
-    def wake(self) -> None:
-        """Resume stepping (a gripper came into reach or something was removed)."""
+    def wake(self, *, disturbed: bool = True) -> None:
+        """Resume stepping: something was removed (``disturbed``) or a gripper came into reach
+        (then a settled plant stays settled until something touches it)."""
         self.awake = True
-        self._quiet_s = 0.0
+        if disturbed:
+            self._quiet_s = 0.0
+            self._resting = False
 
     # -- changes --------------------------------------------------------------------------------
 

@@ -246,6 +246,9 @@ class World:
         for arm_cfg in self.config.arms:
             home = Vec3(arm_cfg.x.home_mm, arm_cfg.y.home_mm, arm_cfg.z.home_mm)
             self._grippers[arm_cfg.id] = _Gripper(arm_cfg.id, home, home)
+        self._glist = list(self._grippers.values())
+        self._poses = [GripperPose(g.arm, 0.0, 0.0, 0.0) for g in self._glist]
+        self._episodes = {g.arm: g.episode for g in self._glist}
         self.station_up = False
         self.station_empty = self.config.punnet_station.capacity_punnets
         self.station_full: list[Punnet] = []
@@ -259,6 +262,7 @@ class World:
         self._rng_sun = {a: np.random.default_rng([seed, int(a), 3]) for a in self._grippers}
         self.slice_steps = 0
         self.physics_cpu_s = 0.0
+        self._near_cache: dict[ArmId, tuple[object, list[PlantSlice]]] = {}
 
     @classmethod
     def from_scene(cls, scene: Scene, **kwargs: object) -> World:
@@ -440,36 +444,42 @@ class World:
         t_start = self.time_s
         t_end = t_start + n * dt
         row = self._rows[self.row_index]
-        grippers = list(self._grippers.values())
+        slices, buckets = row.slices, row.buckets
+        grippers = self._glist
+        poses = self._poses
+        episodes = self._episodes
         coarse = self.physics.coarse_factor
-        poses = [GripperPose(g.arm, 0.0, 0.0, 0.0, fingers_open=g.fingers_open) for g in grippers]
-        episodes = {g.arm: g.episode for g in grippers}
+        offset = self.base_offset_mm
+        awake = self._awake
+        for g, pose in zip(grippers, poses, strict=True):
+            pose.fingers_open = g.fingers_open
+            episodes[g.arm] = g.episode
         for _ in range(n):
             t_k = self._t0 + (self._steps + 1) * dt
-            near: set[int] = set()
+            near: dict[int, list[GripperPose]] = {}
             for g, pose in zip(grippers, poses, strict=True):
                 p = self._pose_arm(g, t_k, t_start, t_end)
-                pose.x_mm = p.x + self.base_offset_mm
+                pose.x_mm = x = p.x + offset
                 pose.y_mm = p.y
                 pose.z_mm = p.z
-                pose.fingers_open = g.fingers_open
-                for si in row.buckets.get(math.floor(pose.x_mm / _BUCKET_MM), ()):
-                    if row.slices[si].in_reach((pose,)):
-                        near.add(si)
-            active = near | self._awake if self._awake else near
-            for si in sorted(active):
-                sl = row.slices[si]
-                if si in near:
+                for si in buckets.get(math.floor(x / _BUCKET_MM), ()):
+                    if slices[si].in_reach((pose,)):
+                        near.setdefault(si, []).append(pose)
+            if near or awake:
+                for si in sorted(near.keys() | awake):
+                    sl = slices[si]
+                    close = near.get(si)
+                    if close is not None:
+                        if not sl.awake:
+                            sl.wake(disturbed=False)
+                        awake.add(si)
+                        sl.step(dt, poses, episodes, close)
+                        self.slice_steps += 1
+                    elif self._steps % coarse == 0:
+                        sl.step(dt * coarse, poses, episodes, ())
+                        self.slice_steps += 1
                     if not sl.awake:
-                        sl.wake()
-                    self._awake.add(si)
-                    sl.step(dt, poses, episodes)
-                    self.slice_steps += 1
-                elif self._steps % coarse == 0:
-                    sl.step(dt * coarse, poses, episodes)
-                    self.slice_steps += 1
-                if not sl.awake:
-                    self._awake.discard(si)
+                        awake.discard(si)
             self._steps += 1
         for g in grippers:
             g.position = self._pose_arm(g, t_end, t_start, t_end)
@@ -478,11 +488,11 @@ class World:
     def _pose_arm(self, g: _Gripper, t: float, t_start: float, t_end: float) -> Vec3:
         if g.source is not None:
             return g.source(t)
-        if t >= t_end:
+        if t >= t_end or g.position is g.target:
             return g.target
-        start = g.position  # where it was when this advance began
+        a, b = g.position, g.target  # from where it was when this advance began
         f = (t - t_start) / (t_end - t_start)
-        return start + (g.target - start) * f
+        return Vec3(a.x + (b.x - a.x) * f, a.y + (b.y - a.y) * f, a.z + (b.z - a.z) * f)
 
     # -- ground truth ------------------------------------------------------------------------------
 
@@ -639,25 +649,35 @@ class World:
     # -- sensing ----------------------------------------------------------------------------------
 
     def _near_slices(self, arm: ArmId) -> list[PlantSlice]:
+        key = (self._steps, self.row_index, self.base_offset_mm, ArmId(arm))
+        cached = self._near_cache.get(arm)
+        if cached is not None and cached[0] == key:
+            return cached[1]
         row = self._rows[self.row_index]
         p = self.arm_to_row(self._gripper(arm).position)
         pose = GripperPose(arm, p.x, p.y, p.z)
-        return [
+        out = [
             row.slices[i]
             for i in row.buckets.get(math.floor(p.x / _BUCKET_MM), ())
             if row.slices[i].in_reach((pose,))
         ]
+        self._near_cache[arm] = (key, out)
+        return out
 
     def mouth_sections(self, arm: ArmId) -> list[tuple[str, float, float, float]]:
         """(berry, x, y, radius) of every berry section in the cutter plane over the mouth, in
         the gripper frame (mm)."""
         g = self._gripper(arm)
         p = self.arm_to_row(g.position)
+        reach = self.mouth.radius_mm + 60.0  # no section lies farther than its fruit's radius
         out = []
         for sl in self._near_slices(arm):
             for bid in sl.berry_ids():
+                c = sl.berry_xyz(bid)
+                if abs(c[0] - p.x) > reach or abs(c[1] - p.y) > reach:
+                    continue
                 spec = self._berries[bid].spec
-                sec = berry_section(spec, sl.berry_xyz(bid), p.z)
+                sec = berry_section(spec, c, p.z)
                 if sec is None:
                     continue
                 x, y, r = sec[0] - p.x, sec[1] - p.y, sec[2]

@@ -151,16 +151,20 @@ def test_a_tangled_peduncle_pulled_aside_escapes_the_cutter() -> None:
     assert rec.severed == ()
 
 
-def test_a_leaf_across_the_mouth_shelters_it() -> None:
-    leaf = LeafSpec(id="l1", center_mm=(600.0, 300.0, 280.0), size_mm=(60.0, 110.0))
+def test_a_leaf_across_the_mouth_shelters_it_until_it_slips_off() -> None:
+    leaf = LeafSpec(id="l1", center_mm=(600.0, 300.0, 295.0), size_mm=(60.0, 110.0))
     w = _world(berry("b1", 600.0), leaves=(leaf,))
-    come_under(w, A1, 600.0, 300.0, 270.0)
-    move(w, A1, Vec3(600.0, 300.0, 345.0), 60.0)
+    come_under(w, A1, 600.0, 300.0, 285.0)
+    move(w, A1, Vec3(600.0, 300.0, 318.0), 60.0)  # the berry's tip is at about 311 mm
     ep = w.episode(A1)
     assert ep.sheltering_leaves == {"l1"}
     assert "b1" in ep.leaf_blocked
-    assert w.ground_truth_berry("b1").lift_mm > 10.0
+    assert w.ground_truth_berry("b1").lift_mm > 5.0  # resting on the leaf over the mouth
     assert any(d is not None for d in w.ir_distances_mm(A1))  # the IR sensors see the leaf
+    # Bent 25 mm the leaf slides off the fingers; the berry drops back and enters the mouth.
+    move(w, A1, Vec3(600.0, 300.0, 345.0), 60.0)
+    truth = w.ground_truth_berry("b1")
+    assert truth.lift_mm == 0.0 and truth.in_mouth_of is A1
 
 
 def test_the_swing_period_is_the_pendulum_period() -> None:
@@ -203,4 +207,4 @@ def test_a_settled_plant_is_not_stepped() -> None:
     before = w.stats()["slice_steps"]
     w.step(10.0)
     assert w.stats()["slice_steps"] == before  # nothing moves, no gripper near: frozen
-    assert PhysicsParams().dt_s * 250 == pytest.approx(1.0)
+    assert PhysicsParams().dt_s == pytest.approx(0.01)

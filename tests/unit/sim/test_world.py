@@ -81,8 +81,8 @@ def test_a_gripper_moves_linearly_between_samples_or_follows_a_source() -> None:
 
 async def test_time_is_whole_fixed_steps_and_a_clock_drives_the_world() -> None:
     w = World.from_scene(scene([berry("a", 600.0)]))
-    w.advance_to(0.0101)
-    assert w.stats()["steps"] == 2  # 4 ms steps: 8 ms done, the rest waits
+    w.advance_to(0.0251)
+    assert w.stats()["steps"] == 2  # 10 ms steps: 20 ms done, the rest waits
     clock = VirtualClock()
     cw = World.from_scene(scene([berry("a", 600.0)]), clock=clock)
     await clock.advance(1.5)
