@@ -280,8 +280,9 @@ class VisionConfig(Section):
     # Per-pixel spread of a ripe berry around its mean S/V (shading, highlights), added to the window.
     s_pixel_margin: Annotated[float, Field(ge=0, le=255)] = 30.0
     v_pixel_margin: Annotated[float, Field(ge=0, le=255)] = 70.0
-    # A berry is ripe when at least this share of its visible fruit is red (USDA grade: 3/4).
-    min_red_fraction: Annotated[float, Field(ge=0, le=1)] = 0.75
+    # A berry is ripe when at least this share of its visible fruit is red (USDA grade: 3/4 of the
+    # surface; 0.7 leaves room for a neighbour's pale pixels that join the measurement).
+    min_red_fraction: Annotated[float, Field(ge=0, le=1)] = 0.7
     # Points farther than this behind a target's centre are the gutter or background, not obstacles.
     table_screen_mm: Annotated[float, Field(gt=0, le=1000)] = 60.0
     # Blobs farther from the camera than this are out of the arms' reach (the next row, say).

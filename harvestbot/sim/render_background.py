@@ -1,0 +1,193 @@
+"""What lies behind the table in the simulated camera's view: the polytunnel plastic, the next row
+(its gutter, foliage and a few distant berries), the ground, table legs, and clutter including red
+things that are not berries (signs, crates, hoses).
+
+Objects live in the row frame so they move with the base; the layer is cached per scene and base
+position because it does not change while the arms work (frames then differ by noise only).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from harvestbot.core.geometry import RigidTransform
+from harvestbot.core.types import CameraIntrinsics
+from harvestbot.sim.render_materials import Illumination
+from harvestbot.sim.scene import Scene
+
+F32 = npt.NDArray[np.float32]
+
+#: The next row's gutter front is this far behind ours (a 1.5 m path between tables).
+NEXT_ROW_OFFSET_MM = 1500.0
+#: Ground level in the arm frame (table tops stand about 1.2 m high).
+GROUND_Z_MM = -700.0
+#: Table legs every this many mm along the row.
+LEG_SPACING_MM = 1250.0
+#: Cache this many background layers (one per image area in use).
+_CACHE_SIZE = 8
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Background:
+    """HSV planes (float32) and depth (float32 mm, inf = no return) of the background."""
+
+    hue: F32
+    sat: F32
+    val: F32
+    depth: F32
+
+
+_cache: OrderedDict[tuple[object, ...], Background] = OrderedDict()
+_lock = threading.Lock()
+
+
+def background(
+    scene: Scene,
+    scene_key: int,
+    base_x_mm: float,
+    intr: CameraIntrinsics,
+    camera_from_row: RigidTransform,
+    illum: Illumination,
+) -> Background:
+    """The background layer (cached; the arrays must be copied before writing into them)."""
+    key = (
+        scene_key,
+        scene.name,
+        round(base_x_mm, 1),
+        intr,
+        tuple(np.round(camera_from_row.as_matrix().ravel(), 4)),
+        round(illum.sunlight, 2),
+    )
+    with _lock:
+        hit = _cache.get(key)
+        if hit is not None:
+            _cache.move_to_end(key)
+            return hit
+    bg = _draw(scene, scene_key, intr, camera_from_row, illum)
+    with _lock:
+        _cache[key] = bg
+        while len(_cache) > _CACHE_SIZE:
+            _cache.popitem(last=False)
+    return bg
+
+
+def _project(
+    points_row: npt.NDArray[np.float64], camera_from_row: RigidTransform, intr: CameraIntrinsics
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    cam = camera_from_row.apply(points_row)
+    z = np.maximum(cam[:, 2], 1.0)
+    uv = np.stack([intr.fx * cam[:, 0] / z + intr.cx, intr.fy * cam[:, 1] / z + intr.cy], axis=1)
+    return uv, cam[:, 2]
+
+
+def _draw(
+    scene: Scene,
+    scene_key: int,
+    intr: CameraIntrinsics,
+    camera_from_row: RigidTransform,
+    illum: Illumination,
+) -> Background:
+    rng = np.random.default_rng([scene_key, 0xB6])
+    w, h = intr.width, intr.height
+    hue = np.zeros((h, w), np.float32)
+    sat = np.zeros((h, w), np.float32)
+    val = np.zeros((h, w), np.float32)
+    depth = np.full((h, w), np.inf, np.float32)
+    table = scene.table
+    cam_origin = camera_from_row.inverse().translation
+    far_y = table.front_y_mm + NEXT_ROW_OFFSET_MM
+
+    def fill(poly: npt.NDArray[np.float64], colour: tuple[float, float, float], z: float) -> None:
+        uv, zs = _project(poly, camera_from_row, intr)
+        if np.all(zs <= 1.0):
+            return
+        m = np.zeros((h, w), np.uint8)
+        cv2.fillPoly(m, [np.round(uv).astype(np.int32)], 1)
+        sel = m.astype(bool) & (z < depth)
+        hue[sel], sat[sel], val[sel] = colour
+        depth[sel] = z
+
+    # Tunnel plastic: bright, nearly colourless, with folds; no depth return (too far).
+    cols = np.arange(w, dtype=np.float32)
+    folds = 1.0 + 0.06 * np.sin(cols / (w / 7.0) + rng.uniform(0, 6.28))
+    plastic = illum.material(rng.uniform(15, 30), rng.uniform(8, 25), rng.uniform(205, 240))
+    hue[:] = plastic.h
+    sat[:] = plastic.s
+    val[:] = np.clip(plastic.v * folds[None, :], 0, 255)
+    rows = np.arange(h, dtype=np.float32)[:, None]
+    val *= (1.0 - 0.15 * rows / h).astype(np.float32)  # darker towards the ground
+    # Ground (black woven ground cover or soil) below the horizon, with its depth per row.
+    ground = illum.material(*(rng.choice([(100.0, 10.0, 40.0), (15.0, 60.0, 90.0)])))
+    x0 = cam_origin[0] - 4000.0
+    x1 = cam_origin[0] + 4000.0
+    for y_near, y_far in ((cam_origin[1] + 600.0, far_y + 300.0),):
+        poly = np.array(
+            [[x0, y_near, GROUND_Z_MM], [x1, y_near, GROUND_Z_MM], [x1, y_far, GROUND_Z_MM],
+             [x0, y_far, GROUND_Z_MM]]
+        )  # fmt: skip
+        fill(poly, (ground.h, ground.s, ground.v), float(far_y - cam_origin[1]))
+    # The next row: gutter band, foliage above and below it, a few distant berries.
+    gutter = illum.material(100, 12, 38)
+    foliage_z = (table.top_z_mm - 260.0, table.top_z_mm + 180.0)
+    for k in range(int((x1 - x0) // 120)):
+        fx = x0 + k * 120 + rng.uniform(-40, 40)
+        fz = rng.uniform(*foliage_z)
+        size = rng.uniform(60, 160)
+        leaf = illum.leaf(rng)
+        ell = np.array([[fx + size * np.cos(a), far_y + 40, fz + 0.6 * size * np.sin(a)]
+                        for a in np.linspace(0, 2 * np.pi, 12, endpoint=False)])  # fmt: skip
+        fill(
+            ell, (leaf.h, leaf.s, leaf.v * rng.uniform(0.6, 1.0)), float(far_y + 40 - cam_origin[1])
+        )
+    under = table.top_z_mm - table.thickness_mm
+    band = np.array(
+        [[x0, far_y, table.top_z_mm], [x1, far_y, table.top_z_mm], [x1, far_y, under],
+         [x0, far_y, under]]
+    )  # fmt: skip
+    fill(band, (gutter.h, gutter.s, gutter.v), float(far_y - cam_origin[1]))
+    for _ in range(int(rng.integers(0, 6))):
+        bx = rng.uniform(x0 + 2000, x1 - 2000)
+        bz = rng.uniform(table.top_z_mm - 250, table.top_z_mm - 60)
+        berry = illum.ripe_berry(rng)
+        r = rng.uniform(12, 20)
+        disc = np.array([[bx + r * np.cos(a), far_y + 20, bz + r * 1.2 * np.sin(a)]
+                         for a in np.linspace(0, 2 * np.pi, 10, endpoint=False)])  # fmt: skip
+        fill(disc, (berry.h, berry.s, berry.v), float(far_y + 20 - cam_origin[1]))
+    # Our table's legs (galvanised posts), from the ground to the gutter's underside.
+    steel = illum.material(105, 18, 120)
+    leg_y = table.front_y_mm + table.depth_mm / 2
+    start = np.floor((x0 - table.x_start_mm) / LEG_SPACING_MM) * LEG_SPACING_MM + table.x_start_mm
+    for lx in np.arange(start, x1, LEG_SPACING_MM):
+        if not table.x_start_mm - 50 <= lx <= table.x_end_mm + 50:
+            continue
+        bottom = table.top_z_mm - table.thickness_mm
+        post = np.array([[lx - 20, leg_y, GROUND_Z_MM], [lx + 20, leg_y, GROUND_Z_MM],
+                         [lx + 20, leg_y, bottom], [lx - 20, leg_y, bottom]])  # fmt: skip
+        fill(post, (steel.h, steel.s, steel.v), float(leg_y - cam_origin[1]))
+    # Clutter: a red sign on a tunnel hoop, a red crate on the path, a hose, a white label board.
+    for _ in range(int(rng.integers(0, 3))):
+        colour = illum.red_prop(rng)
+        kind = rng.choice(["sign", "crate", "hose"])
+        cx = rng.uniform(cam_origin[0] - 900, cam_origin[0] + 900)
+        if kind == "sign":
+            y, z, sw, sh = far_y + 600, rng.uniform(table.top_z_mm, table.top_z_mm + 500), 300, 200
+        elif kind == "crate":
+            y, z, sw, sh = far_y - 700, GROUND_Z_MM + 150, 400, 300
+        else:
+            y, z, sw, sh = far_y - 200, GROUND_Z_MM + rng.uniform(20, 300), 1500, 25
+        rect = np.array([[cx - sw / 2, y, z - sh / 2], [cx + sw / 2, y, z - sh / 2],
+                         [cx + sw / 2, y, z + sh / 2], [cx - sw / 2, y, z + sh / 2]])  # fmt: skip
+        fill(rect, (colour.h, colour.s, colour.v), float(y - cam_origin[1]))
+    # Low-frequency mottling so no background region is one flat colour.
+    small = rng.normal(1.0, 0.08, size=(max(2, h // 24), max(2, w // 24))).astype(np.float32)
+    val *= cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC)
+    np.clip(val, 0, 255, out=val)
+    for a in (hue, sat, val, depth):
+        a.setflags(write=False)
+    return Background(hue, sat, val, depth)

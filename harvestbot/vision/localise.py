@@ -1,0 +1,89 @@
+"""3D localisation of a segmented berry: robust depth inside its mask, back-projection with the
+intrinsics, the camera-to-arm extrinsic, and the diameter in millimetres.
+
+The depth camera sees the berry's front surface. For a round fruit the median depth of the
+visible surface lies ``SURFACE_TO_CENTRE * radius`` in front of its centre (the median of
+``sqrt(1 - rho^2)`` over a disc is ``sqrt(1/2)``), so the centre is pushed back by that amount.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from harvestbot.core.geometry import RigidTransform, Vec3
+from harvestbot.core.types import CameraIntrinsics
+from harvestbot.vision.segment import Blob
+
+#: Median visible-surface depth lies this many radii in front of a round berry's centre.
+SURFACE_TO_CENTRE = 0.707
+#: Depth samples farther than this from the median belong to something else (a leaf edge behind,
+#: a neighbour in front) and are dropped before the second median.
+OUTLIER_MM = 25.0
+#: Fewer valid depth samples than this share of the mask (and than MIN_DEPTH_SAMPLES) and the
+#: depth is unusable: too many holes.
+MIN_VALID_SHARE = 0.15
+MIN_DEPTH_SAMPLES = 6
+
+
+@dataclass(frozen=True, slots=True)
+class Localised:
+    """A berry in 3D: centre in the camera and arm frames (mm) and its size."""
+
+    center_camera_mm: Vec3
+    center_arm_mm: Vec3
+    diameter_mm: float
+    height_mm: float
+    surface_depth_mm: float
+
+
+def berry_depth(
+    blob: Blob, depth_mm: npt.NDArray[np.uint16], depth_min_mm: float, depth_max_mm: float
+) -> float | None:
+    """Robust median depth (mm) of the berry's visible surface, or None when unusable.
+
+    The mask is eroded by one pixel first: edge pixels mix berry and background depths.
+    """
+    x0, y0, x1, y1 = blob.bbox_px
+    roi = depth_mm[y0:y1, x0:x1]
+    mask = blob.mask
+    if min(mask.shape) >= 5:
+        eroded = cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+        if eroded.sum() >= MIN_DEPTH_SAMPLES:
+            mask = eroded
+    values = roi[mask]
+    values = values[(values >= depth_min_mm) & (values <= depth_max_mm)]
+    if values.size < max(MIN_DEPTH_SAMPLES, MIN_VALID_SHARE * mask.sum()):
+        return None
+    med = float(np.median(values))
+    near = values[np.abs(values.astype(np.float32) - med) <= OUTLIER_MM]
+    return float(np.median(near)) if near.size >= MIN_DEPTH_SAMPLES else med
+
+
+def localise(
+    blob: Blob,
+    surface_mm: float,
+    intrinsics: CameraIntrinsics,
+    arm_from_camera: RigidTransform,
+) -> Localised:
+    """Back-project a berry whose visible surface lies at ``surface_mm`` from the camera."""
+    diameter_mm = blob.diameter_px * surface_mm / intrinsics.fx
+    z = surface_mm + SURFACE_TO_CENTRE * diameter_mm / 2
+    # The size is measured at the silhouette, which lies at the centre's depth: refine once.
+    diameter_mm = blob.diameter_px * z / intrinsics.fx
+    z = surface_mm + SURFACE_TO_CENTRE * diameter_mm / 2
+    u, v = blob.center_px
+    # OpenCV convention: the centre of pixel index (u, v) is at (u, v).
+    x = (u - intrinsics.cx) * z / intrinsics.fx
+    y = (v - intrinsics.cy) * z / intrinsics.fy
+    cam = Vec3(x, y, z)
+    return Localised(
+        center_camera_mm=cam,
+        center_arm_mm=arm_from_camera.apply_vec(cam),
+        diameter_mm=diameter_mm,
+        height_mm=blob.height_px * z / intrinsics.fy,
+        surface_depth_mm=surface_mm,
+    )

@@ -1,0 +1,199 @@
+"""The per-frame perception pipeline: frame (+ sunlight reading) -> ripe berries in the arm frame
+with their obstacle blocks.
+
+``Perception`` holds only frozen configuration, so one instance may serve several threads at once
+(``asyncio.to_thread(perception.process, frame, sunlight)``); nothing is cached between calls.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from harvestbot.config.models import CameraConfig, PlanningConfig, VisionConfig
+from harvestbot.core.errors import ConfigurationError
+from harvestbot.core.types import Detection, RgbdFrame
+from harvestbot.vision.blocks import obstacle_blocks
+from harvestbot.vision.light import HsvWindow, ThresholdMode, estimate_light, threshold_window
+from harvestbot.vision.localise import berry_depth, localise
+from harvestbot.vision.segment import Rejected, SegmentationMode, segment
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class PerceptionResult:
+    """Everything one frame produced.
+
+    ``detections`` are ripe berries (``xyz_mm``/``diameter_mm`` in the arm frame when depth was
+    usable); ``rejected`` are blobs that were not, with the reason; ``window`` is the HSV threshold
+    window used and ``light`` the sunlight level it was built for (``light_source`` says whether
+    that came from the gripper's reading, the image itself, or the fixed setting);
+    ``timings_ms`` has one entry per stage and ``total``.
+    """
+
+    frame_id: int
+    timestamp_s: float
+    detections: list[Detection]
+    rejected: list[Rejected]
+    window: HsvWindow
+    light: float
+    light_source: str
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+
+class Perception:
+    """Ripe-berry detection and localisation for one camera.
+
+    ``segmentation`` and ``threshold_mode`` override the config: ``segmentation="paper"`` with
+    ``threshold_mode="adaptive"`` is the paper's system; ``"improved"`` adds hole filling,
+    splitting of touching berries, shape rejection and a one-sided S/V window.
+    """
+
+    def __init__(
+        self,
+        vision: VisionConfig,
+        camera: CameraConfig,
+        planning: PlanningConfig,
+        *,
+        segmentation: SegmentationMode | None = None,
+        threshold_mode: ThresholdMode | None = None,
+    ) -> None:
+        self.vision = vision
+        self.camera = camera
+        self.planning = planning
+        self.segmentation: SegmentationMode = segmentation or vision.segmentation
+        self.threshold_mode: ThresholdMode = threshold_mode or vision.threshold_mode
+        self.arm_from_camera = camera.extrinsic.arm_from_camera()
+        self.camera_from_arm = self.arm_from_camera.inverse()
+
+    def window(self, sunlight: float) -> HsvWindow:
+        """The threshold window this pipeline uses at a sunlight reading."""
+        return threshold_window(
+            self.vision,
+            sunlight,
+            mode=self.threshold_mode,
+            open_upper=self.segmentation == "improved",
+        )
+
+    def process(self, frame: RgbdFrame, sunlight: float | None) -> PerceptionResult:
+        """Detect and localise ripe berries in one frame.
+
+        ``sunlight`` is the gripper's IR reading taken for this frame; None estimates the light
+        level from the image (plain photographs). Depth may be all zeros (no depth camera): then
+        detections carry no 3D position and ``depth_ok`` is False.
+        """
+        f = 1000.0 / cv2.getTickFrequency()
+        t0 = cv2.getTickCount()
+        color = frame.color_bgr
+        if color.ndim != 3 or color.shape[2] != 3 or color.dtype != np.uint8:
+            raise ConfigurationError(
+                f"expected an HxWx3 uint8 BGR image, got shape {color.shape} {color.dtype}",
+                key=f"frame {frame.frame_id}",
+            )
+        # RGB2HSV on BGR data mirrors the hue (red -> 120): one inRange pass, no wrap-around.
+        hsv: npt.NDArray[np.uint8] = np.asarray(cv2.cvtColor(color, cv2.COLOR_RGB2HSV))
+        t1 = cv2.getTickCount()
+        if sunlight is None:
+            light, source = estimate_light(hsv, self.vision, mirrored=True), "image"
+        else:
+            light, source = float(sunlight), "ir"
+        if self.threshold_mode == "fixed":
+            source = "fixed"
+        window = self.window(light)
+        intr = frame.intrinsics
+        depth = frame.depth_mm
+        has_depth = depth.shape == color.shape[:2] and bool(depth.any())
+        t2 = cv2.getTickCount()
+        seg = segment(
+            hsv,
+            window,
+            mode=self.segmentation,
+            morph_kernel_px=self.vision.morph_kernel_px,
+            min_red_fraction=self.vision.min_red_fraction,
+            depth_mm=frame.depth_mm if has_depth else None,
+        )
+        cam = self.camera
+        detections: list[Detection] = []
+        rejected = list(seg.rejected)
+        localise_ticks = 0
+        block_ticks = 0
+        for blob in seg.blobs:
+            ta = cv2.getTickCount()
+            surface = (
+                berry_depth(blob, depth, cam.depth_min_mm, cam.depth_max_mm) if has_depth else None
+            )
+            if surface is None:
+                localise_ticks += cv2.getTickCount() - ta
+                detections.append(
+                    Detection(
+                        bbox_px=blob.bbox_px,
+                        centroid_px=blob.center_px,
+                        diameter_px=blob.diameter_px,
+                        score=blob.score,
+                        ripeness=blob.ripeness,
+                        mask=blob.mask,
+                    )
+                )
+                continue
+            loc = localise(blob, surface, intr, self.arm_from_camera)
+            v = self.vision
+            if loc.center_camera_mm.z > v.max_range_mm:
+                rejected.append(Rejected(blob.bbox_px, "out of reach (too far from the camera)"))
+                localise_ticks += cv2.getTickCount() - ta
+                continue
+            if not v.min_berry_diameter_mm <= loc.diameter_mm <= v.max_berry_diameter_mm:
+                rejected.append(
+                    Rejected(blob.bbox_px, f"{loc.diameter_mm:.0f} mm cannot be a berry")
+                )
+                localise_ticks += cv2.getTickCount() - ta
+                continue
+            tb = cv2.getTickCount()
+            localise_ticks += tb - ta
+            blocks = obstacle_blocks(
+                loc,
+                blob,
+                depth,
+                intr,
+                self.arm_from_camera,
+                self.camera_from_arm,
+                threshold=self.planning.point_threshold,
+                table_screen_mm=v.table_screen_mm,
+                depth_min_mm=cam.depth_min_mm,
+                depth_max_mm=cam.depth_max_mm,
+            )
+            block_ticks += cv2.getTickCount() - tb
+            detections.append(
+                Detection(
+                    bbox_px=blob.bbox_px,
+                    centroid_px=blob.center_px,
+                    diameter_px=blob.diameter_px,
+                    score=blob.score,
+                    ripeness=blob.ripeness,
+                    mask=blob.mask,
+                    xyz_mm=loc.center_arm_mm,
+                    diameter_mm=loc.diameter_mm,
+                    depth_ok=True,
+                    blocks=blocks,
+                )
+            )
+        t4 = cv2.getTickCount()
+        timings = {
+            "hsv": (t1 - t0) * f,
+            "window": (t2 - t1) * f,
+            **seg.timings_ms,
+            "localise": localise_ticks * f,
+            "blocks": block_ticks * f,
+            "total": (t4 - t0) * f,
+        }
+        return PerceptionResult(
+            frame_id=frame.frame_id,
+            timestamp_s=frame.timestamp_s,
+            detections=detections,
+            rejected=rejected,
+            window=window,
+            light=light,
+            light_source=source,
+            timings_ms=timings,
+        )
