@@ -293,6 +293,13 @@ def plan_order(
     starts = {**default_starts(config), **(starts or {})}
     for a in used:
         workspaces[a].require(starts[a], f"start of {a.label}")
+    if arms == 2:
+        gap = starts[ArmId.ARM2].x - starts[ArmId.ARM1].x
+        if gap < safety:
+            raise PlanningError(
+                f"the arms start {gap:.0f} mm apart in x, closer than the safety distance "
+                f"{safety:.0f} mm (or crossed)"
+            )
 
     valid, unreachable = _validate(targets)
     planner = _Planner(config, workspaces, {t.target_id: t for t in valid}, rule)

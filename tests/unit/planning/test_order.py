@@ -120,6 +120,8 @@ def test_unreachable_and_bad_targets_are_marked_not_raised():
 def test_bad_requests_raise_planning_errors():
     with pytest.raises(PlanningError, match="start of arm2"):
         plan_order([], 2, CFG, "paper", {ArmId.ARM2: Vec3(100, 0, 0)})
+    with pytest.raises(PlanningError, match="closer than the safety distance"):
+        plan_order([], 2, CFG, "paper", {ArmId.ARM1: Vec3(500, 0, 0), ArmId.ARM2: Vec3(600, 0, 0)})
     with pytest.raises(PlanningError, match="duplicate"):
         plan_order([berry("a", 100), berry("a", 200)], 2, CFG)
     with pytest.raises(PlanningError, match="method"):
