@@ -14,35 +14,18 @@ from harvestbot.config.models import RobotConfig
 from harvestbot.core.clock import ScaledClock
 from harvestbot.core.geometry import Vec3
 from harvestbot.core.types import ArmId
-from harvestbot.sim.can_emulator.rig import emulated_can_robot, near_home
+from harvestbot.sim.can_emulator.rig import emulated_can_robot, near_home, quick_config
 from harvestbot.sim.direct_arm import DirectRobot
 
 #: The contract tests run the clock this much faster than real time (the wire rig less, as
 #: real CAN latency grows in clock time with the speed-up).
 CLOCK_SPEED = {"can": 6.0, "direct": 25.0}
-#: Test values for the wire timeouts (the defaults suit a real bus; these a virtual one).
-TEST_SDO_TIMEOUT_S = 0.05
-TEST_HEARTBEAT_PERIOD_S = 0.05
-TEST_HEARTBEAT_TIMEOUT_S = 0.25
-
 _channels = itertools.count()
 
 
-def fast_config(**can: Any) -> RobotConfig:
+def fast_config() -> RobotConfig:
     """The default robot on a fresh virtual channel, with faster homing and short timeouts."""
-    data = RobotConfig().model_dump(mode="python")
-    data["can"].update(
-        channel=f"contract-{next(_channels)}",
-        sdo_timeout_s=TEST_SDO_TIMEOUT_S,
-        heartbeat_period_s=TEST_HEARTBEAT_PERIOD_S,
-        heartbeat_timeout_s=TEST_HEARTBEAT_TIMEOUT_S,
-        **can,
-    )
-    for arm in data["arms"]:
-        for axis in ("x", "y", "z"):
-            arm[axis]["homing_speed_mm_s"] = 100.0
-    data["punnet_station"]["axis"]["homing_speed_mm_s"] = 100.0
-    return RobotConfig.model_validate(data)
+    return quick_config(f"contract-{next(_channels)}")
 
 
 @dataclass

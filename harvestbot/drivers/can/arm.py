@@ -11,7 +11,8 @@ from __future__ import annotations
 import asyncio
 import math
 from collections import deque
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Coroutine
+from typing import Any
 
 from harvestbot.config.models import ArmConfig, CanConfig, MotionConfig
 from harvestbot.core.errors import DeviceError, SafetyError
@@ -34,6 +35,26 @@ SUBSCRIBER_QUEUE = 256
 LIMIT_EPSILON_MM = 1e-6
 
 AXES = (Axis.X, Axis.Y, Axis.Z)
+
+
+async def all_or_none(coros: dict[str, Coroutine[Any, Any, None]]) -> None:
+    """Run the named coroutines together; on the first failure cancel the rest (no task is
+    left behind) and raise that failure itself (not an ExceptionGroup)."""
+    tasks = [asyncio.create_task(c, name=name) for name, c in coros.items()]
+    try:
+        _done, pending = await asyncio.wait(tasks, return_when=asyncio.FIRST_EXCEPTION)
+    except BaseException:
+        for t in tasks:
+            t.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
+        raise
+    for t in pending:
+        t.cancel()
+    await asyncio.gather(*pending, return_exceptions=True)
+    failures = [t.exception() for t in tasks if not t.cancelled()]  # retrieves every one
+    for failure in failures:
+        if failure is not None:
+            raise failure
 
 
 class CanArm:
@@ -210,23 +231,23 @@ class CanArm:
         try:
             for a in self.axes.values():
                 a.halted = self._paused
-            await asyncio.gather(
-                *(
-                    self.axes[axis].start_move(
+            await all_or_none(
+                {
+                    f"{self.device}-{axis.value}-set-point": self.axes[axis].start_move(
                         getattr(target, axis.value), max(profiles[axis].v_peak, 1.0)
                     )
                     for axis in AXES
-                )
+                }
             )
             paused_before = self._paused_time()
             limit = plan.duration * MOVE_TIMEOUT_FACTOR + MOVE_TIMEOUT_MARGIN_S
-            await asyncio.gather(
-                *(
-                    self.axes[axis].wait_arrived(
+            await all_or_none(
+                {
+                    f"{self.device}-{axis.value}-arrive": self.axes[axis].wait_arrived(
                         lambda: limit + self._paused_time() - paused_before
                     )
                     for axis in AXES
-                )
+                }
             )
         except BaseException:
             # Cancelled or failed: halt what still moves, and keep it held until the next move.

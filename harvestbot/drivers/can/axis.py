@@ -205,6 +205,8 @@ class Cia402Axis:
         while True:
             if not allow_fault and self.faulted:
                 raise self.error(self.fault_reason or "fault")
+            if not allow_fault and self.stopped_reason is not None:
+                raise self.error(f"{self.stopped_reason}; reset needed")
             if done():
                 return
             limit = timeout_s() if callable(timeout_s) else timeout_s

@@ -2,9 +2,9 @@
 services the arms need (NMT, expedited SDO client, SYNC producer, heartbeat producer and consumer,
 EMCY consumer) and the per-node frame dispatch the axes subscribe to.
 
-Wire timeouts (SDO answers) are real time, because CAN latency does not scale with a simulated
-clock; periods (SYNC, heartbeat) and the heartbeat consumer run on the injected Clock, so the
-emulated drives and the controller agree when the simulator runs faster than real time.
+Wire timeouts (SDO answers, heartbeat consumer) are real time, because CAN latency and loop
+stalls do not scale with a simulated clock; periods (SYNC, heartbeat production) run on the
+injected Clock, so a sped-up simulation only makes heartbeats more frequent, never late.
 """
 
 from __future__ import annotations
@@ -46,18 +46,19 @@ class NodeLink:
     device: str
     axis: str | None
     state: codec.NmtState | None = None
-    last_heartbeat_s: float | None = None
+    last_heartbeat_s: float | None = None  # time.monotonic() of the last heartbeat
     online: bool = False
     expect_pdos: bool = False
     tpdo_cycle: list[int] = field(default_factory=lambda: [-1, -1])
     tpdo_expected: int = 0  # TPDOs owed for closed SYNC cycles
     tpdo_received: int = 0
+    tpdo_open: int = 0  # TPDOs received in the still open cycle
     tpdo_late: int = 0  # TPDOs missing when their cycle closed (late or lost)
 
     @property
     def tpdo_lost(self) -> int:
-        """TPDOs owed and never received."""
-        return max(0, self.tpdo_expected - self.tpdo_received)
+        """TPDOs owed for closed cycles and never received (a late one is not lost)."""
+        return max(0, self.tpdo_expected - (self.tpdo_received - self.tpdo_open))
 
 
 @dataclass
@@ -267,6 +268,7 @@ class CanNetwork:
         if link is not None and function in (codec.TPDO1_BASE, codec.TPDO2_BASE):
             link.tpdo_cycle[0 if function == codec.TPDO1_BASE else 1] = self.cycle
             link.tpdo_received += 1
+            link.tpdo_open += 1
         for handler in self._handlers.get(frame.cob_id, ()):
             handler(frame, wall_s)
 
@@ -274,7 +276,7 @@ class CanNetwork:
         link = self.nodes.get(node_id)
         if link is None:
             return
-        link.last_heartbeat_s = self.clock.now()
+        link.last_heartbeat_s = time.monotonic()
         link.state = state
         link.online = True
         if state == codec.NmtState.BOOT_UP:
@@ -320,7 +322,9 @@ class CanNetwork:
     def _count_lost_pdos(self) -> None:
         # Called just before the next SYNC: each expecting node owed two TPDOs for this cycle.
         for link in self.nodes.values():
+            open_count, link.tpdo_open = link.tpdo_open, 0
             if not link.expect_pdos or self.cycle == 0:
+                link.tpdo_received -= open_count  # not owed: do not count them either
                 continue
             link.tpdo_expected += 2
             for k in (0, 1):
@@ -338,7 +342,7 @@ class CanNetwork:
         period = min(self.config.heartbeat_period_s, self.config.heartbeat_timeout_s / 2)
         while True:
             await self.clock.sleep(period)
-            now = self.clock.now()
+            now = time.monotonic()  # consumer timeouts are wire timeouts: real time
             for link in self.nodes.values():
                 seen = link.last_heartbeat_s
                 if (

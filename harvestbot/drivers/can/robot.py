@@ -20,7 +20,7 @@ from harvestbot.core.clock import Clock
 from harvestbot.core.errors import DeviceError
 from harvestbot.core.types import ArmId
 from harvestbot.drivers.can import codec
-from harvestbot.drivers.can.arm import CanArm
+from harvestbot.drivers.can.arm import CanArm, all_or_none
 from harvestbot.drivers.can.axis import STATE_CHANGE_TIMEOUT_S, Cia402Axis
 from harvestbot.drivers.can.network import CanNetwork
 from harvestbot.drivers.can.station import CanPunnetStation
@@ -82,13 +82,13 @@ class CanRobot:
     async def _bring_up(self) -> None:
         net = self.network
         net.nmt(codec.NmtCommand.ENTER_PRE_OPERATIONAL, 0)
-        await asyncio.gather(*(axis.configure() for axis in self.axes))
+        await all_or_none({f"configure-{a.node_id}": a.configure() for a in self.axes})
         net.nmt(codec.NmtCommand.START, 0)
         net.start_sync()
         for axis in self.axes:
             axis.link.expect_pdos = True
-        await asyncio.gather(*(self._first_status(axis) for axis in self.axes))
-        await asyncio.gather(*(axis.recover() for axis in self.axes))
+        await all_or_none({f"first-status-{a.node_id}": self._first_status(a) for a in self.axes})
+        await all_or_none({f"enable-{a.node_id}": a.recover() for a in self.axes})
 
     async def _first_status(self, axis: Cia402Axis) -> None:
         await axis._wait(

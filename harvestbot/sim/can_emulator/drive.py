@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import random
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -353,7 +354,7 @@ class DriveEmulator:
                 self._nmt(command, now)
             return
         if frame.cob_id == codec.HEARTBEAT_BASE + self.controller_node:
-            self.controller_seen_s = now
+            self.controller_seen_s = time.monotonic()  # consumer timeout: real (wire) time
             return
         if self.nmt == codec.NmtState.STOPPED:
             return

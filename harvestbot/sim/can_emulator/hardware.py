@@ -13,6 +13,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import random
+import time
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
 
@@ -126,6 +127,8 @@ class EmulatedCanHardware:
         self._notifier: can.Notifier | None = None
         self._tasks: list[asyncio.Task[None]] = []
         self.frames_seen = 0
+        #: When set, every frame a drive receives is appended here as (clock time, node, frame).
+        self.record: list[tuple[float, int, codec.Frame]] | None = None
 
     # --- lifecycle -------------------------------------------------------------------------------
     @classmethod
@@ -212,6 +215,8 @@ class EmulatedCanHardware:
             now = self.clock.now()
             for drive in self._recipients(frame):
                 if self.faults.incoming(drive.node, frame):
+                    if self.record is not None:
+                        self.record.append((now, drive.node, frame))
                     drive.handle(frame, now)
 
     def _recipients(self, frame: codec.Frame) -> list[DriveEmulator]:
@@ -247,7 +252,8 @@ class EmulatedCanHardware:
         consumer = drive.values[(0x1016, 1)]
         timeout_ms = consumer & 0xFFFF
         seen = drive.controller_seen_s
-        if consumer and timeout_ms and seen is not None and now - seen > timeout_ms / 1000:
+        late = seen is not None and time.monotonic() - seen > timeout_ms / 1000
+        if consumer and timeout_ms and late:
             drive.controller_seen_s = None  # one event per loss, as CiA 301 specifies
             drive.fault(0x8130, now)
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 from collections.abc import AsyncIterator
 from dataclasses import dataclass
+from typing import Any
 
 from harvestbot.config.models import RobotConfig
 from harvestbot.core.clock import Clock
@@ -37,6 +38,33 @@ async def emulated_can_robot(
         CanRobot.open(config, clock) as robot,
     ):
         yield EmulatedCanRig(hw, robot)
+
+
+#: Wire timeouts for runs on the virtual bus (the config defaults suit a real bus).
+QUICK_SDO_TIMEOUT_S = 0.05
+QUICK_HEARTBEAT_PERIOD_S = 0.05
+QUICK_HEARTBEAT_TIMEOUT_S = 0.5
+#: Homing speed of every axis in quick runs (the default 50 mm/s is a cautious real value).
+QUICK_HOMING_SPEED_MM_S = 100.0
+
+
+def quick_config(channel: str, base: RobotConfig | None = None, **can: Any) -> RobotConfig:
+    """``base`` (default: the default robot) on ``channel`` with short wire timeouts and faster
+    homing: for tests, the bench and ``--sim`` commands on the virtual bus."""
+    data = (base or RobotConfig()).model_dump(mode="python")
+    data["can"].update(
+        interface="virtual",
+        channel=channel,
+        sdo_timeout_s=QUICK_SDO_TIMEOUT_S,
+        heartbeat_period_s=QUICK_HEARTBEAT_PERIOD_S,
+        heartbeat_timeout_s=QUICK_HEARTBEAT_TIMEOUT_S,
+    )
+    data["can"].update(can)
+    for arm in data["arms"]:
+        for axis in ("x", "y", "z"):
+            arm[axis]["homing_speed_mm_s"] = QUICK_HOMING_SPEED_MM_S
+    data["punnet_station"]["axis"]["homing_speed_mm_s"] = QUICK_HOMING_SPEED_MM_S
+    return RobotConfig.model_validate(data)
 
 
 def near_home(config: RobotConfig, distance_mm: float = 20.0) -> dict[str, float]:
