@@ -133,3 +133,11 @@ def restart(plan: PickPlan, start: Vec3, motion: MotionConfig) -> PickPlan:
     moved = PickPhase(first.name, first.kind, start, first.end, t)
     sep = replace(plan.separation, start=start)
     return PickPlan(plan.target_id, start, sep, plan.waypoints, (moved, *plan.phases[1:]))
+
+
+def punnet_swap_duration_s(position: Vec3, station: Vec3, motion: MotionConfig) -> float:
+    """Predicted seconds to take a full punnet from ``position`` to the punnet station, exchange it
+    (``motion.punnet_swap_time_s``: release, verify, pick a new one) and come back."""
+    v, a = motion.max_velocity_mm_s, motion.acceleration_mm_s2
+    travel = fast_move_time(position, station, v, a) + fast_move_time(station, position, v, a)
+    return travel + motion.punnet_swap_time_s

@@ -238,3 +238,12 @@ def test_more_berries_than_the_exact_limit_use_the_heuristic_safely():
     assert best.violations() == [] and paper.violations() == []
     assert sum(len(a.targets) for a in best.arms) == 16
     assert best.makespan_s <= paper.makespan_s + 0.5
+
+
+def test_punnet_swap_time_adds_the_trip_to_the_configured_exchange():
+    from harvestbot.planning.pick import punnet_swap_duration_s
+
+    here, station = Vec3(600, 300, 250), Vec3(0, 100, 250)
+    t = punnet_swap_duration_s(here, station, CFG.motion)
+    trip = 600 / 600 + 600 / 2000  # x dominates: 600 mm at 600 mm/s, 2000 mm/s^2
+    assert t == pytest.approx(CFG.motion.punnet_swap_time_s + 2 * trip)
