@@ -43,6 +43,11 @@ HEADING_TOLERANCE_RAD = math.radians(3.0)
 STEER_TOLERANCE_RAD = math.radians(0.5)
 #: Braking deceleration for an obstacle stop, in multiples of the normal acceleration.
 EMERGENCY_DECEL_FACTOR = 3.0
+#: The simulated base drives onto the goal to within this (a real one stops within the goal
+#: tolerance); it keeps edge times equal to the shared trapezoid model's.
+SETTLE_M = 0.001
+#: Longest integration step: a stalled loop catches up at most this much at once.
+MAX_STEP_S = 0.5
 #: Detours on one free edge before the base falls back to waiting (a planner that gives up).
 MAX_DETOURS = 5
 #: Actions the base knows (EdgeAction values; the Protocol passes strings).
@@ -196,10 +201,12 @@ class SimBase:
             raise DeviceError("base", "stopped while driving (stop() was called)")
 
     async def _tick(self) -> float:
-        dt = self.config.control_period_s
-        await self.clock.sleep(dt)
+        """Sleep one control period; returns the clock time that really passed (a loaded
+        machine on a ScaledClock may oversleep), capped at MAX_STEP_S."""
+        t0 = self.clock.now()
+        await self.clock.sleep(self.config.control_period_s)
         self._check_stop()
-        return dt
+        return min(MAX_STEP_S, max(0.0, self.clock.now() - t0))
 
     async def _steer(self, targets: list[float]) -> None:
         rate = math.radians(self.config.steer_rate_deg_s)
@@ -225,7 +232,7 @@ class SimBase:
         while abs(err := wrap_angle(heading - self._yaw)) > 1e-9:
             dt = await self._tick()
             turn = max(-rate * dt, min(rate * dt, err))
-            self._yaw_rate = turn / dt
+            self._yaw_rate = turn / dt if dt > 0 else 0.0
             self._yaw = wrap_angle(self._yaw + turn)
         self._yaw_rate = 0.0
 
@@ -274,7 +281,7 @@ class SimBase:
         otherwise the base stops and waits for it. ``watch`` False ignores obstacles (the detour
         leg, which the planner has already cleared)."""
         accel = self.config.acceleration_m_s2
-        tolerance = self.config.goal_tolerance_m
+        tolerance = SETTLE_M  # the simulated base can drive onto the goal exactly
         sign = -1.0 if reverse else 1.0
         speed = abs(self._speed_m_s)
         was_blocked = False
@@ -301,7 +308,7 @@ class SimBase:
                 # Waypoint following: stop and wait, never go round (paper section 4).
                 speed = max(0.0, speed - EMERGENCY_DECEL_FACTOR * accel * dt)
             else:
-                brake = math.sqrt(2 * accel * max(0.0, remaining - tolerance / 2))
+                brake = math.sqrt(2 * accel * remaining)
                 wanted = min(speed_m_s, brake)
                 speed = min(wanted, speed + accel * dt) if speed < wanted else wanted
             step = min(speed * dt, remaining)

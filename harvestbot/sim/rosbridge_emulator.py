@@ -35,7 +35,7 @@ from harvestbot.core.clock import Clock
 from harvestbot.core.errors import DeviceError
 from harvestbot.core.types import BasePose
 from harvestbot.drivers.platform import messages as m
-from harvestbot.sim.base import SimBase
+from harvestbot.sim.base import MAX_STEP_S, SimBase
 
 
 class RosbridgeEmulator:
@@ -200,18 +200,20 @@ class RosbridgeEmulator:
 
     async def _run(self) -> None:
         c = self.config
+        last = self.clock.now()
         while True:
             await self.clock.sleep(c.control_period_s)
+            now = self.clock.now()
+            dt, last = min(MAX_STEP_S, now - last), now  # what really passed on the clock
             goal_active = self._goal_task is not None and not self._goal_task.done()
             if not goal_active:
                 if self.clock.now() - self._last_cmd_s > c.watchdog_s:
                     # The base's cmd_vel timeout: no fresh Twist, no motion.
                     self._twist = (0.0, 0.0, 0.0)
                     self.base.command_velocity(0.0, 0.0, 0.0)
-                self.base.integrate(c.control_period_s)
+                self.base.integrate(dt)
             if self.odometry_paused:
                 continue
-            now = self.clock.now()
             vx, vy, wz = self._twist if not goal_active else (self.base.speed_m_s, 0.0, 0.0)
             odom = m.publish(c.odom_topic, m.odometry(self.base.pose(), vx, vy, wz, now))
             flag = m.publish(c.obstacle_topic, {"data": self.base.obstacle})
