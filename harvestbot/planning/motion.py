@@ -147,11 +147,11 @@ def move_time(start: Vec3, end: Vec3, v_max: float, accel: float) -> float:
 def axis_time(distance_mm: float, v_max: float, accel: float) -> float:
     """Seconds of the fastest one-axis profile over ``distance_mm`` (the same closed form as
     ``Trapezoid.plan(...).duration``, without building the profile; planners call it often)."""
+    if v_max <= 0 or accel <= 0:
+        raise ValueError("v_max and accel must be positive")
     d = abs(distance_mm)
     if d == 0:
         return 0.0
-    if v_max <= 0 or accel <= 0:
-        raise ValueError("v_max and accel must be positive")
     v_peak = min(v_max, math.sqrt(d * accel))
     return d / v_peak + v_peak / accel
 

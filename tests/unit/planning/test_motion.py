@@ -47,3 +47,11 @@ def test_axes_arrive_together(x0, y0, z0, x1, y1, z1):
 def test_rejects_bad_limits():
     with pytest.raises(ValueError, match="positive"):
         Trapezoid.plan(0, 1, 0, 1)
+
+
+@given(pos, pos, pos, pos, pos, pos, st.floats(1, 600), st.floats(10, 20_000))
+def test_fast_move_time_equals_move_time(x0, y0, z0, x1, y1, z1, v, a):
+    from harvestbot.planning.motion import fast_move_time
+
+    start, end = Vec3(x0, y0, z0), Vec3(x1, y1, z1)
+    assert fast_move_time(start, end, v, a) == pytest.approx(move_time(start, end, v, a), rel=1e-12)
