@@ -139,6 +139,7 @@ class OperatorGate:
         self._client_failures: dict[int, int] = {}
         self._client_next_ok_s: dict[int, float] = {}
         self._global_failures: deque[float] = deque()
+        self.locked_out_attempts = 0
 
     @property
     def token_required(self) -> bool:
@@ -165,6 +166,7 @@ class OperatorGate:
             if len(self._global_failures) >= GLOBAL_FAILURES_PER_WINDOW:
                 wait = max(wait, self._global_failures[0] + GLOBAL_WINDOW_S - now)
             if wait > 0:
+                self.locked_out_attempts += 1
                 return AttemptResult(Attempt.LOCKED_OUT, retry_after_s=wait)
             if hmac.compare_digest(candidate.strip().encode("utf-8"), self._token):
                 self._operators.add(client_id)

@@ -81,10 +81,10 @@ class ClientControls:
 
         @unlock.on_click
         def _(event: viser.GuiEvent[Any]) -> None:
-            if event.client_id != self.client_id:
+            if event.client_id not in (None, self.client_id):
                 return
             candidate = self._token_box.value
-            self._token_box.value = ""  # never leave the token in the page
+            self._token_box.value = ""  # type: ignore[misc]  # never leave the token in the page
             result = self._gate.attempt(self.client_id, candidate)
             if result.outcome is Attempt.GRANTED:
                 log.info("client %s entered the operator token", self.client_id)
@@ -160,7 +160,7 @@ class ClientControls:
 
         @lock.on_click
         def _(event: viser.GuiEvent[Any]) -> None:
-            if event.client_id == self.client_id and self._gate.token_required:
+            if event.client_id in (None, self.client_id) and self._gate.token_required:
                 self.lock()
 
     def lock(self) -> None:

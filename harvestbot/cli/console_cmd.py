@@ -65,19 +65,19 @@ def scene_view(scene: Scene, version: int = 1) -> SceneView:
         plants.append(
             PlantView(
                 plant_id=plant.id,
-                crown_mm=tuple(plant.crown_mm),
-                leaves_mm=tuple(tuple(leaf.center_mm) for leaf in plant.leaves),
+                crown_mm=plant.crown_mm,
+                leaves_mm=tuple(leaf.center_mm for leaf in plant.leaves),
             )
         )
         for b in plant.berries:
             berries.append(
                 BerryView(
                     berry_id=b.id,
-                    position_mm=tuple(b.center_mm),
+                    position_mm=b.center_mm,
                     diameter_mm=b.diameter_mm,
                     ripeness=b.ripeness,
                     state="target" if b.target else "hanging",
-                    anchor_mm=tuple(b.peduncle.anchor_mm),
+                    anchor_mm=b.peduncle.anchor_mm,
                 )
             )
     return SceneView(

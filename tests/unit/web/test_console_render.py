@@ -1,0 +1,82 @@
+"""What the console shows: panel text from a snapshot, the annotated image, the 3D scene."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from harvestbot.state import Event, EventLevel, FrameView, RunState
+from web import panels
+from web.fake_link import FakeRobotLink
+from web.scene3d import ZONE_BAD_RGB, ZONE_OK_RGB
+
+
+def _snapshot(**changes):
+    return dataclasses.replace(FakeRobotLink(clock=lambda: 0.0).snapshot(), **changes)
+
+
+def test_state_badge_names_the_state_and_escapes_messages():
+    html = panels.state_html(_snapshot(run_state=RunState.ESTOPPED, message="<b>x</b> & y"))
+    assert 'data-state="estopped"' in html and "RUN: ESTOPPED" in html
+    assert "&lt;b&gt;x&lt;/b&gt; &amp; y" in html
+
+
+def test_counters_and_devices_show_the_numbers():
+    snap = _snapshot(devices={"gripper1": "faulted: no reply", "camera": "normal"})
+    c = dataclasses.replace(snap.counters, picked=17, targets=20, first_attempt_rate=0.75)
+    html = panels.counters_html(dataclasses.replace(snap, counters=c))
+    assert '<b id="hb-picked">17</b> of 20' in html and "75 %" in html
+    dev = panels.devices_html(dataclasses.replace(snap, rail_violation=True))
+    assert "faulted: no reply" in dev and "VIOLATION" in dev
+
+
+def test_event_log_is_newest_first_and_escaped():
+    events = (
+        Event(1.0, EventLevel.INFO, "arm1", "first"),
+        Event(2.0, EventLevel.ERROR, "gripper_2", "*bold* [link](x)"),
+    )
+    md = panels.events_markdown(_snapshot(events=events))
+    lines = md.splitlines()
+    assert "gripper\\_2" in lines[0] and "\\*bold\\*" in lines[0] and "first" in lines[1]
+
+
+def test_cycle_series_are_aligned_per_arm():
+    t, a1, a2 = panels.cycle_series(
+        _snapshot(cycle_times=((1.0, 1, 5.0), (2.0, 2, 6.0), (3.0, 1, 4.0)))
+    )
+    assert t.tolist() == [1.0, 2.0, 3.0]
+    assert a1.tolist() == [5.0, 5.0, 4.0] and a2.tolist() == [0.0, 6.0, 6.0]
+
+
+def test_detections_are_drawn_scaled_on_the_image():
+    img = np.zeros((100, 100, 3), np.uint8)
+    frame = FrameView(
+        frame_id=1, time_s=0.0, image_bgr=img, scale=0.5, detections=(((40, 40, 80, 80), 0.9),),
+        points_mm=np.zeros((0, 3), np.float32), colors_rgb=np.zeros((0, 3), np.uint8),
+    )  # fmt: skip
+    out = panels.annotate(frame)
+    assert out.shape == (100, 100, 3)
+    assert out[20, 40:60].any() and out[60, 20].any()  # box edges at the scaled position
+    assert not out[40, 40].any()  # inside the box stays untouched
+    assert not img.any()  # the link's frame is not modified
+
+
+def test_render_of_a_snapshot_moves_arms_and_colours_the_rail_zone(make_console, link):
+    console = make_console(token=None)
+    scene3d = console._scene3d
+    snap = link.snapshot()
+    moved = dataclasses.replace(
+        snap,
+        time_s=snap.time_s + 1.0,
+        arms=(dataclasses.replace(snap.arms[0], position_mm=(100.0, 200.0, 300.0)), snap.arms[1]),
+        rail_violation=True,
+    )
+    scene3d.draw_snapshot(moved)
+    gripper = scene3d._arm_handles[1]["gripper"]
+    assert np.allclose(gripper.position, (0.1, 0.2, 0.3 - 0.045))
+    assert tuple(scene3d._zone.color) == ZONE_BAD_RGB
+    scene3d.draw_snapshot(dataclasses.replace(moved, rail_violation=False))
+    assert tuple(scene3d._zone.color) == ZONE_OK_RGB
+    # The slow parts are redrawn only when the scene version changes.
+    assert not scene3d.draw_scene(link.scene())
