@@ -70,11 +70,18 @@ def surface_points_mm(
 
 
 def estimate_section(distances_mm: Distances3, geometry: MouthGeometry) -> SectionEstimate | None:
-    """Centroid and diameter of the section the sensors see; None with fewer than two hits or
-    when the three points are (nearly) collinear."""
+    """Centroid and diameter of the section the sensors see; None with fewer than two hits.
+    Three hits that define no circle (two coincide, or collinear) fall back to the two farthest."""
     points = surface_points_mm(distances_mm, geometry)
     if len(points) == 3:
-        return _circumcircle([p for _, p in points])
+        circle = _circumcircle([p for _, p in points])
+        if circle is not None:
+            return circle
+        # Two hits coincide (the section touches the point where two rays cross) or the points
+        # are collinear: the two farthest apart carry the information.
+        pairs = [(points[0], points[1]), (points[0], points[2]), (points[1], points[2])]
+        a, b = max(pairs, key=lambda ab: math.dist(ab[0][1], ab[1][1]))
+        return _two_point_circle([a, b], geometry)
     if len(points) == 2:
         return _two_point_circle(points, geometry)
     return None

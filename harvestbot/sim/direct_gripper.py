@@ -9,7 +9,7 @@ The Gripper contract suite (tests/contract/test_gripper_contract.py) holds the t
 
 from __future__ import annotations
 
-from collections.abc import AsyncIterator
+from collections.abc import AsyncGenerator
 
 from harvestbot.config import GripperConfig, MotionConfig
 from harvestbot.core.clock import Clock, SystemClock
@@ -101,7 +101,7 @@ class DirectGripper:
         self._need_emitters("READ_IR")
         return self._reading(self.world.ir_distances_mm())
 
-    async def stream_ir(self, rate_hz: float) -> AsyncIterator[IrReading]:
+    async def stream_ir(self, rate_hz: float) -> AsyncGenerator[IrReading, None]:
         """Readings every ``1 / rate_hz`` s of clock time until closed (or the emitters go off)."""
         if not 0 < rate_hz <= MAX_STREAM_HZ:
             raise ValueError(f"IR stream rate must be in (0, {MAX_STREAM_HZ}] Hz, got {rate_hz}")

@@ -23,7 +23,7 @@ import asyncio
 import contextlib
 import logging
 from collections import deque
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncGenerator, Callable
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any, TypeVar
@@ -425,7 +425,12 @@ class SerialGripper:
         loop = asyncio.get_running_loop()
         for attempt in range(retries + 1):
             conn = self._conn
-            if conn is None or conn.transport is None:
+            # A transport that is closing lost its port (a failed write aborts it at once, the
+            # connection_lost callback follows from a worker thread): wait for the reconnect.
+            if conn is None or conn.transport is None or conn.transport.is_closing():
+                if self.state is LinkState.READY:
+                    self._ready.clear()  # the supervisor sets it again once reconnected
+                    self.state = LinkState.DISCONNECTED
                 raise DeviceError(self.device, f"serial link lost ({self.url})")
             future: asyncio.Future[Frame] = loop.create_future()
             self._pending = _Pending(seq, type_, future)
@@ -538,7 +543,7 @@ class SerialGripper:
         sample: m.IrSample = self._parse(await self._request(m.MsgType.READ_IR), m.unpack_ir)
         return self._reading(sample.distances_mm)
 
-    async def stream_ir(self, rate_hz: float) -> AsyncIterator[IrReading]:
+    async def stream_ir(self, rate_hz: float) -> AsyncGenerator[IrReading, None]:
         """IR readings at ``rate_hz`` until the iterator is closed (``contextlib.aclosing``)."""
         if not 0 < rate_hz <= MAX_STREAM_HZ:
             raise ValueError(f"IR stream rate must be in (0, {MAX_STREAM_HZ}] Hz, got {rate_hz}")

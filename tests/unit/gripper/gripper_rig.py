@@ -6,9 +6,10 @@ from harvestbot.drivers.gripper import GripperTimeouts
 from harvestbot.sim.gripper_fw import FirmwareTiming
 
 TIMING = FirmwareTiming.fast()
-#: Short so every fault resolves in well under a second; the bounds in the tests derive from them.
+#: Short so every fault resolves in well under a second (the bounds in the tests derive from
+#: them), long enough that a loaded CI machine does not time out a healthy reply.
 TIMEOUTS = GripperTimeouts(
-    reply_s=0.05, retries=2, banner_s=0.3, reconnect_s=0.6, fingers_s=0.2, cut_s=0.2, clamps_s=0.2
+    reply_s=0.1, retries=2, banner_s=0.3, reconnect_s=0.6, fingers_s=0.3, cut_s=0.3, clamps_s=0.3
 )
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import assume, given
+from hypothesis import assume, example, given
 from hypothesis import strategies as st
 
 from harvestbot.core.ir_section import (
@@ -20,13 +20,13 @@ G = MouthGeometry(45.0, (90.0, 210.0, 330.0), 45.0)
 
 
 @given(st.floats(-10, 10), st.floats(-10, 10), st.floats(8, 44))
+@example(0.0, 4.0, 8.0)  # touches the crossing of two rays: two hits coincide
 def test_three_hits_recover_the_circle(x, y, diameter):
     assume(math.hypot(x, y) + diameter / 2 < G.radius_mm - 0.5)  # inside the mouth
     d = circle_distances_mm((x, y), diameter, G)
     assume(all(v is not None for v in d))
     est = estimate_section(d, G)
     assert est is not None
-    assert est.sensors_used == 3
     assert est.centroid_mm == pytest.approx((x, y), abs=1e-6)
     assert est.diameter_mm == pytest.approx(diameter, abs=1e-6)
 
