@@ -10,6 +10,7 @@ from the median because it also builds the restricted graph for the robot type.
 from __future__ import annotations
 
 import argparse
+import asyncio
 import os
 import platform
 import random
@@ -22,8 +23,20 @@ from typing import Any
 import yaml
 
 from harvestbot.cli.map_cmd import ROOT
-from harvestbot.navigation import harvest_tour, load_map, route, synthetic_farm, validate_map
+from harvestbot.config import RobotConfig
+from harvestbot.control.navigator import Navigator
+from harvestbot.core.clock import VirtualClock
+from harvestbot.navigation import (
+    TopoMap,
+    Tour,
+    harvest_tour,
+    load_map,
+    route,
+    synthetic_farm,
+    validate_map,
+)
 from harvestbot.navigation.tmap2 import load_tmap2, synthesize_tmap2
+from harvestbot.sim.base import SimBase
 
 HELP = "route, tour and tmap2 import timings (targets 50 ms, 5 ms, 1 s)"
 TARGET_ROUTE_MS = 50.0
@@ -53,6 +66,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     t0 = time.perf_counter()
     first = route(farm, "station", far[len(far) // 2], robot)
     route_first_ms = _ms(t0)
+    far_ms = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        route(farm, far[len(far) // 2], "station", robot)
+        far_ms.append(_ms(t0))
     names = [n.name for n in farm.nodes() if n.restriction.allows(robot)]
     route_ms: list[float] = []
     lengths: list[float] = []
@@ -91,6 +109,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     route_med = statistics.median(route_ms)
     tour_med = statistics.median(tour_ms)
     import_med = statistics.median(import_s)
+    drive = asyncio.run(_drive_tour(paper, tour))
     return {
         "conditions": {
             "python": platform.python_version(),
@@ -104,11 +123,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             "farm_edges": farm.graph.number_of_edges(),
             "first_ms": route_first_ms,
             "first_nodes": len(first.nodes),
+            "far_back_median_ms": statistics.median(far_ms),
             "median_ms": route_med,
             "max_ms": max(route_ms),
             "mean_length_m": statistics.fmean(lengths),
             "target_ms": TARGET_ROUTE_MS,
-            "ok": max(route_first_ms, route_med) <= TARGET_ROUTE_MS,
+            "ok": max(route_first_ms, route_med, max(far_ms)) <= TARGET_ROUTE_MS,
         },
         "tour": {
             "image_areas": len(tour.stops),
@@ -127,12 +147,33 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             "target_s": TARGET_IMPORT_S,
             "ok": max(import_s) <= TARGET_IMPORT_S,
         },
+        "drive": drive,
+    }
+
+
+async def _drive_tour(tmap: TopoMap, tour: Tour) -> dict[str, Any]:
+    """The tour driven by the navigator on the simulated base (VirtualClock): simulated time."""
+    config = RobotConfig()
+    clock = VirtualClock()
+    base = SimBase(config.platform, clock, tmap.station.pose)
+    nav = Navigator(base, tmap, clock, config)
+    t0 = time.perf_counter()
+    task = asyncio.create_task(nav.follow(tour.legs))
+    while not task.done():
+        await clock.advance(1.0)
+    await task
+    return {
+        "sim_s": clock.now(),
+        "real_s": time.perf_counter() - t0,
+        "odometer_m": base.odometer_m,
+        "tour_m": tour.length_m,
     }
 
 
 def report(result: dict[str, Any]) -> str:
     """The figures as text."""
     c, r, t, i = result["conditions"], result["route"], result["tour"], result["import"]
+    d = result["drive"]
 
     def ok(flag: bool) -> str:
         return "ok" if flag else "MISSED"
@@ -142,13 +183,17 @@ def report(result: dict[str, Any]) -> str:
             f"python {c['python']}, {c['cpus']} cpus, load {c['load_avg_1min']:.2f}, "
             f"{c['repeat']} runs, robot {c['robot_type']}",
             f"route  farm {r['farm_nodes']} nodes/{r['farm_edges']} edges: first "
-            f"{r['first_ms']:.1f} ms, median {r['median_ms']:.2f} ms, max {r['max_ms']:.2f} ms "
-            f"(target {r['target_ms']:.0f} ms) {ok(r['ok'])}",
+            f"{r['first_ms']:.1f} ms (station to tunnel 99, {r['first_nodes']} nodes, incl. the "
+            f"restricted graph), back {r['far_back_median_ms']:.2f} ms, random pairs median "
+            f"{r['median_ms']:.2f} ms, max {r['max_ms']:.2f} ms (target {r['target_ms']:.0f} ms) "
+            f"{ok(r['ok'])}",
             f"tour   paper tunnel {t['image_areas']} image areas, {t['legs']} legs: first "
             f"{t['first_ms']:.2f} ms, median {t['median_ms']:.2f} ms (target "
             f"{t['target_ms']:.0f} ms) {ok(t['ok'])}",
             f"import tmap2 {i['tmap2_nodes']} nodes/{i['tmap2_edges']} edges "
             f"({i['file_bytes'] / 1e3:.0f} kB): median {i['median_s'] * 1000:.0f} ms, max "
             f"{i['max_s'] * 1000:.0f} ms (target {i['target_s']:.0f} s) {ok(i['ok'])}",
+            f"drive  paper tour on the simulated base: {d['sim_s']:.0f} s simulated in "
+            f"{d['real_s']:.2f} s real, odometer {d['odometer_m']:.1f} m of {d['tour_m']:.1f} m",
         ]
     )
