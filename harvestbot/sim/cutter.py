@@ -1,9 +1,12 @@
 """The cut model: does the cutter sever a peduncle when it fires?
 
 The cutter's blade closes across the mouth at the top of the fingers (the cutter plane, at the
-gripper's z). A berry's peduncle is modelled as a polyline from its calyx (the top of the fruit,
-along the fruit's tilted axis) through the point it is tangled with, if any, up to its anchor on
-the plant. When the cut fires (docs/simulation.md):
+gripper's z). A berry's peduncle runs from its calyx (the top of the fruit, along the fruit's
+tilted axis) to its anchor on the plant: the fruit's weight makes it leave the calyx vertically
+and it bends over towards the anchor (a quadratic Bezier whose control point lies above the calyx
+at the anchor's height). A tangled peduncle is pulled taut to the point it is tangled with: a
+straight line from the calyx through that point to the anchor. When the cut fires
+(docs/simulation.md):
 
 - the calyx is above the cutter plane: the blade closes on the fruit, nothing is severed
   (the scanning control stopped too low, or the fruit rides on the rim);
@@ -58,6 +61,25 @@ def calyx_position(spec: BerrySpec, centre: Point3) -> Point3:
         centre[1] + up * math.sin(tilt) * math.sin(az),
         centre[2] + up * math.cos(tilt),
     )
+
+
+#: Points of the sampled Bezier peduncle (enough for sub-millimetre crossing points).
+_PEDUNCLE_SAMPLES = 32
+
+
+def peduncle_path(calyx: Point3, anchor: Point3, ties: Sequence[Point3] = ()) -> list[Point3]:
+    """The peduncle as a polyline from the calyx to the anchor (see the module docstring)."""
+    if ties:
+        return [calyx, *ties, anchor]
+    cx, cy, cz = calyx
+    ax, ay, az = anchor
+    out: list[Point3] = []
+    for i in range(_PEDUNCLE_SAMPLES + 1):
+        t = i / _PEDUNCLE_SAMPLES
+        # B(t) = (1-t)^2 C + 2t(1-t) P + t^2 A with P = (C.x, C.y, A.z).
+        h = t * t
+        out.append((cx + h * (ax - cx), cy + h * (ay - cy), cz + (2 * t - t * t) * (az - cz)))
+    return out
 
 
 def crossing_point(path: Sequence[Point3], z_mm: float) -> tuple[float, float] | None:

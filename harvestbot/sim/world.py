@@ -37,13 +37,14 @@ from harvestbot.core.clock import Clock
 from harvestbot.core.errors import ConfigurationError, HarvestbotError
 from harvestbot.core.geometry import Vec3
 from harvestbot.core.ir_section import Distances3, MouthGeometry
-from harvestbot.core.types import ArmId, BasePose
+from harvestbot.core.types import ArmId, BasePose, FailureCause
 from harvestbot.sim.cutter import (
     CutParams,
     CutVerdict,
     calyx_position,
     cut_draw,
     judge_cut,
+    peduncle_path,
 )
 from harvestbot.sim.gripper_sensors import (
     Capsule,
@@ -821,9 +822,11 @@ class World:
             for bid in sl.berries_in_mouth(arm):
                 in_mouth.append(bid)
                 e = self._berries[bid]
-                path = [calyx_position(e.spec, sl.berry_xyz(bid))]
-                path += self._tie_points(row, e)
-                path.append(e.init.anchor_mm)
+                path = peduncle_path(
+                    calyx_position(e.spec, sl.berry_xyz(bid)),
+                    e.init.anchor_mm,
+                    self._tie_points(row, e),
+                )
                 k = self._cut_counts.get(bid, 0)
                 self._cut_counts[bid] = k + 1
                 verdict, off = judge_cut(
@@ -888,6 +891,35 @@ class World:
             elif t in row.crowns:
                 out.append(row.crowns[t])
         return out
+
+    # -- what the mechanisms say ------------------------------------------------------------------
+
+    def mechanism_causes(self, record: CutRecord, target_id: str) -> tuple[FailureCause, ...]:
+        """The Table 3 categories the world's mechanisms show for one cut aimed at a target.
+
+        Empty when the target was severed alone. Categories that need the controller's or the
+        vision's knowledge (not detected, not segmented, unreachable, swinging: compare
+        :meth:`displacement_since` with the perception snapshot) are not decided here.
+        """
+        causes: list[FailureCause] = []
+        if target_id in record.too_big:
+            causes.append(FailureCause.TOO_BIG)
+        if any(a == target_id or b == target_id for a, b in record.tangles_dragged):
+            causes.append(FailureCause.TANGLED)
+        if record.unripe_swallowed:
+            causes.append(FailureCause.UNRIPE_SWALLOWED)
+        if target_id in record.severed:
+            return tuple(causes)
+        verdict = next((p.verdict for p in record.peduncles if p.berry_id == target_id), None)
+        if verdict is not None and not causes:
+            causes.append(FailureCause.NOT_CUT)
+        if target_id not in record.entered and not causes:
+            causes.append(FailureCause.LOCALISATION)  # the mouth never got round the target
+        return tuple(causes)
+
+    def displacement_since(self, snapshot: Mapping[str, Vec3], berry_id: str) -> float:
+        """How far a berry is now (mm) from where a :meth:`snapshot_positions` saw it."""
+        return self.berry_center_mm(berry_id).distance_to(snapshot[berry_id])
 
     # -- accounting -------------------------------------------------------------------------------
 

@@ -8,6 +8,7 @@ import pytest
 from worldkit import A1, berry, come_under, lift_and_cut, move, retreat, scene
 
 from harvestbot.core.geometry import Vec3
+from harvestbot.core.types import FailureCause
 from harvestbot.sim.cutter import CutVerdict
 from harvestbot.sim.physics import (
     PhysicsParams,
@@ -208,3 +209,17 @@ def test_a_settled_plant_is_not_stepped() -> None:
     w.step(10.0)
     assert w.stats()["slice_steps"] == before  # nothing moves, no gripper near: frozen
     assert PhysicsParams().dt_s == pytest.approx(0.01)
+
+
+def test_mechanism_causes_name_the_table_3_categories() -> None:
+    w = _world(berry("big", 600.0, diameter=50.0), berry("ok", 800.0))
+    rec = lift_and_cut(w, A1, 600.0, 300.0, 270.0, 380.0)
+    assert w.mechanism_causes(rec, "big") == (FailureCause.TOO_BIG,)
+    retreat(w, A1)
+    rec = lift_and_cut(w, A1, 800.0, 300.0, Z_BELOW, Z_CUT)
+    assert w.mechanism_causes(rec, "ok") == ()
+    retreat(w, A1)
+    rec = lift_and_cut(w, A1, 700.0, 300.0, Z_BELOW, Z_CUT)  # nothing there
+    assert w.mechanism_causes(rec, "big") == (FailureCause.LOCALISATION,)
+    snap = {"big": Vec3(600.0, 300.0, 330.0)}
+    assert w.displacement_since(snap, "big") < 1.0
