@@ -43,7 +43,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=200,
         help="extra 12-berry areas timed for the planning-time percentiles (default 200)",
     )
+    parser.add_argument(
+        "--safety-areas",
+        type=int,
+        default=0,
+        help="also check this many random areas (0-12 berries anywhere on the rail, random "
+        "blocks and starts) for safety violations with both orders (default 0)",
+    )
     add_config_option(parser)
+
+
+def safety_area(
+    rng: np.random.Generator, config: RobotConfig
+) -> tuple[list[Target], dict[ArmId, Vec3]]:
+    """A stress area: 0-12 berries anywhere on the rail (some out of reach), random blocks, and
+    random start positions at least the safety distance apart."""
+    n = int(rng.integers(0, 13))
+    out: list[Target] = []
+    for i in range(n):
+        p = Vec3(
+            float(rng.uniform(0, config.rail.length_mm)),
+            float(rng.uniform(240, 360)),
+            float(rng.uniform(200, 440)),
+        )
+        bottom = {b for b in BlockName if rng.random() < 0.5}
+        top = {b for b in BlockName if rng.random() < 0.5}
+        out.append(Target(f"s{i}", p, float(rng.uniform(15, 55)), blocks_from_names(bottom, top)))
+    x1 = float(rng.uniform(0, 600))
+    x2 = float(rng.uniform(max(600.0, x1 + config.rail.safety_distance_mm), 1200))
+    return out, {ArmId.ARM1: Vec3(x1, 0, 0), ArmId.ARM2: Vec3(x2, 0, 0)}
 
 
 def random_area(rng: np.random.Generator, n: int, tag: str = "") -> list[Target]:
@@ -132,6 +160,16 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             cpu_ms[method].append((time.thread_time() - c0) * 1000)
             timing_ms[method].append((time.perf_counter() - t0) * 1000)
     load_after = os.getloadavg()[0]
+    if not 0 <= args.safety_areas <= 1_000_000:
+        raise ConfigurationError("must be 0-1000000", key="--safety-areas")
+    stress = {"areas": args.safety_areas, "plans": 0, "violations": 0, "picks": 0}
+    for _ in range(args.safety_areas):
+        targets, starts = safety_area(rng, config)
+        for method in ("paper", "optimal"):
+            plan = plan_order(targets, 2, config, method, starts)  # type: ignore[arg-type]
+            stress["plans"] += 1
+            stress["violations"] += len(plan.violations())
+            stress["picks"] += sum(len(a.targets) for a in plan.arms)
 
     def speedups(sel: list[dict[str, Any]]) -> dict[str, Any]:
         if not sel:
@@ -184,6 +222,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             for m, v in timing_ms.items()
         },
         "load_average_1min": [round(load_before, 2), round(load_after, 2)],
+        "safety_check": stress,
         "cpus": os.cpu_count(),
     }
 
@@ -219,6 +258,12 @@ def report(result: dict[str, Any]) -> str:
             f"  planning time, 12 berries, both arms, {m}: wall p50 {t['p50']} / p99 {t['p99']} / "
             f"max {t['max']} ms; CPU p50 {t['cpu_p50']} / p99 {t['cpu_p99']} / max "
             f"{t['cpu_max']} ms ({t['areas']} areas)"
+        )
+    st = result["safety_check"]
+    if st["areas"]:
+        lines.append(
+            f"  safety check: {st['areas']} random areas, {st['plans']} plans, {st['picks']} "
+            f"picks: {st['violations']} violations"
         )
     la = result["load_average_1min"]
     lines.append(f"  load average while timing: {la[0]} -> {la[1]} on {result['cpus']} CPUs")
