@@ -290,6 +290,18 @@ def _loose_berries(plant: _PlantBuilder, count: int, avoid: list[BerrySpec]) -> 
             break
 
 
+def _drop_clashes(plant: _PlantBuilder, others: list[BerrySpec]) -> None:
+    """Remove the plant's berries that would overlap a neighbouring plant's (and ties to them)."""
+    gone = {b.id for b in plant.berries if _clashes(b.center_mm, b.diameter_mm, others)}
+    if not gone:
+        return
+    kept = [b for b in plant.berries if b.id not in gone]
+    plant.berries[:] = [
+        b.model_copy(update={"tangled_with": tuple(t for t in b.tangled_with if t not in gone)})
+        for b in kept
+    ]
+
+
 def generate_type_scene(growth: GrowthType | str, seed: int) -> Scene:
     """One image area (1200 mm of table) holding one cluster of the given growth type."""
     growth = GrowthType(growth)
@@ -334,6 +346,7 @@ def generate_row(length_mm: float, seed: int, *, sunlight: float | None = None) 
         targets = [] if kind is None else place_cluster(plant, kind, x)
         _loose_berries(plant, int(rng.integers(0, 3)), targets)
         _foliage(plant, int(rng.integers(1, 4)))
+        _drop_clashes(plant, [b for p in plants[-2:] for b in p.berries])
         plants.append(plant.build())
         x += float(rng.uniform(*PLANT_SPACING_MM))
         i += 1
