@@ -412,11 +412,15 @@ class PlantSlice:
                 h = math.hypot(dx, dy)
                 if h > d + 40.0:
                     continue
-                joint = pymunk.SlideJoint(a.body, b.body, (0, 0), (0, 0), min(h, d), _NO_LIMIT_MM)
+                touching = 1e-6 < h < d + p.touch_gap_mm
+                # Touching pairs (gap up to touch_gap_mm) are in contact where they hang now.
+                joint = pymunk.SlideJoint(
+                    a.body, b.body, (0, 0), (0, 0), h if touching else min(h, d), _NO_LIMIT_MM
+                )
                 a.constraints.append(joint)
                 b.constraints.append(joint)
                 self.space.add(joint)
-                if h < d + p.touch_gap_mm and h > 1e-6:
+                if touching:
                     # A touching pair leans on each other with one force F along the pair's axis:
                     # each free point lies F/k inside the other, so the scene's positions are an
                     # exact equilibrium (spring forces balanced by the contacts) however many

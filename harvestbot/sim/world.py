@@ -202,11 +202,14 @@ class _BerryEntry:
 @dataclass(slots=True)
 class _Row:
     segments: list[tuple[Scene, float]]  # (scene, row-frame offset of its x_start)
-    slices: list[PlantSlice]
-    buckets: dict[int, list[int]]
+    plants: list[tuple[str, list[BerryInit], list[LeafInit], tuple[float, float, float]]]
     leaves: dict[str, tuple[int, tuple[float, float, float]]]
     crowns: dict[str, tuple[float, float, float]]
     length_mm: float
+    # The physics of a row is built when it is first needed (a tunnel has many rows).
+    slices: list[PlantSlice] = field(default_factory=list)
+    buckets: dict[int, list[int]] = field(default_factory=dict)
+    built: bool = False
 
 
 class World:
@@ -242,7 +245,7 @@ class World:
         self.base_pose: BasePose | None = None
         self._steps = 0
         self._t0 = clock.now() if clock is not None else 0.0
-        self._awake: set[int] = set(range(len(self._rows[0].slices)))
+        self._awake: set[int] = set(range(len(self._built(0).slices)))
         self._grippers: dict[ArmId, _Gripper] = {}
         for arm_cfg in self.config.arms:
             home = Vec3(arm_cfg.x.home_mm, arm_cfg.y.home_mm, arm_cfg.z.home_mm)
@@ -276,9 +279,10 @@ class World:
         return f"r{row}s{seg}/{local}" if self._prefix else local
 
     def _build_row(self, row: int, scenes: list[Scene]) -> _Row:
+        """Register a row's berries and leaves (the physics is built on first use)."""
         segments: list[tuple[Scene, float]] = []
         offset = 0.0
-        slices: list[PlantSlice] = []
+        plants: list[tuple[str, list[BerryInit], list[LeafInit], tuple[float, float, float]]] = []
         leaves: dict[str, tuple[int, tuple[float, float, float]]] = {}
         crowns: dict[str, tuple[float, float, float]] = {}
         for seg, scene in enumerate(scenes):
@@ -308,7 +312,7 @@ class World:
                         b,
                         row,
                         seg,
-                        len(slices),
+                        len(plants),
                         init,
                         self.physics.berry_density_g_mm3 * berry_volume_mm3(b),
                         ties,
@@ -317,23 +321,34 @@ class World:
                 for leaf in plant.leaves:
                     lid = self._wid(row, seg, leaf.id)
                     c = (leaf.center_mm[0] + dx, leaf.center_mm[1], leaf.center_mm[2])
-                    leaves[lid] = (len(slices), c)
+                    leaves[lid] = (len(plants), c)
                     linits.append(
                         LeafInit(
                             lid, *c, leaf.size_mm[0], leaf.size_mm[1], leaf.yaw_deg, leaf.pitch_deg
                         )
                     )
-                slices.append(PlantSlice(pid, inits, linits, self.physics, crown_xy_mm=crown[:2]))
+                plants.append((pid, inits, linits, crown))
             offset += scene.table.x_end_mm - scene.table.x_start_mm
-        buckets: dict[int, list[int]] = {}
+        return _Row(segments, plants, leaves, crowns, offset)
+
+    def _built(self, row: int) -> _Row:
+        """A row with its physics (built now if this is its first use)."""
+        r = self._rows[row]
+        if r.built:
+            return r
+        r.slices = [
+            PlantSlice(pid, inits, linits, self.physics, crown_xy_mm=crown[:2])
+            for pid, inits, linits, crown in r.plants
+        ]
         reach = self.physics.reach_mm
-        for i, sl in enumerate(slices):
+        for i, sl in enumerate(r.slices):
             x0, _, x1, _ = sl.bbox
             for k in range(
                 math.floor((x0 - reach) / _BUCKET_MM), math.floor((x1 + reach) / _BUCKET_MM) + 1
             ):
-                buckets.setdefault(k, []).append(i)
-        return _Row(segments, slices, buckets, leaves, crowns, offset)
+                r.buckets.setdefault(k, []).append(i)
+        r.built = True
+        return r
 
     # -- base -------------------------------------------------------------------------------------
 
@@ -352,7 +367,7 @@ class World:
         if row is not None and row != self.row_index:
             self._row(row)
             self.row_index = row
-            self._awake = set(range(len(self._rows[row].slices)))
+            self._awake = set(range(len(self._built(row).slices)))
         self.base_offset_mm = float(offset_mm)
 
     def set_base_pose(self, pose: BasePose) -> None:
@@ -518,7 +533,7 @@ class World:
         return e
 
     def _slice_of(self, e: _BerryEntry) -> PlantSlice:
-        return self._rows[e.row].slices[e.slice_index]
+        return self._built(e.row).slices[e.slice_index]
 
     def berry_center_mm(self, berry_id: str) -> Vec3:
         """Current centre of a berry in its row's frame (where it was when it was picked)."""

@@ -153,3 +153,15 @@ def test_bad_requests_name_what_is_wrong() -> None:
     assert issubclass(WorldError, HarvestbotError)
     wide = scene([berry("a", 600.0)]).model_copy(update={"table": TableSpec(x_end_mm=900.0)})
     assert World.from_scene(wide).row_length_mm() == 900.0
+
+
+def test_rows_are_built_when_first_used_and_each_has_its_own_frame() -> None:
+    w = World([[scene([berry("a", 600.0)], name="r0")], [scene([berry("a", 300.0)], name="r1")]])
+    assert w.rows == 2 and w.berry_ids(row=1) == ["r1s0/a"]
+    assert w.berry_ids() == ["r0s0/a", "r1s0/a"]
+    w.set_base(100.0, row=1)
+    assert w.ground_truth_berry("r1s0/a").center_arm_mm.x == pytest.approx(200.0)
+    w.give_punnet(A1)
+    rec = lift_and_cut(w, A1, 200.0, 300.0, 290.0, 361.0)
+    assert rec.severed == ("r1s0/a",)
+    assert not w.ground_truth_berry("r0s0/a").picked
