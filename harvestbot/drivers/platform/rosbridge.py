@@ -39,6 +39,8 @@ log = logging.getLogger(__name__)
 
 ACTIONS = ("forward", "sideways", "reverse", "free", "dock")
 WAYPOINT_ACTIONS = ("forward", "sideways", "reverse", "dock")
+#: A watchdog check that slept this many control periods or more is skipped (a stalled loop).
+OVERSLEPT_PERIODS = 4
 #: How long ``close`` waits for the socket's closing handshake (real seconds).
 CLOSE_TIMEOUT_S = 1.0
 
@@ -276,7 +278,12 @@ class RosbridgePlatform:
     async def _watchdog(self) -> None:
         c = self.config
         while self.state is LinkState.CONNECTED:
+            t0 = self.clock.now()
             await self.clock.sleep(c.control_period_s)
+            if self.clock.now() - t0 > OVERSLEPT_PERIODS * c.control_period_s:
+                # Our own loop stalled, not necessarily the link: let the reader catch up on
+                # what arrived meanwhile before judging the link.
+                continue
             silent_s = self.clock.now() - self._last_odom_s
             if self._first_odom.is_set() and silent_s > c.watchdog_s:
                 self._lose(
