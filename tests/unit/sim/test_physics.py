@@ -223,3 +223,38 @@ def test_mechanism_causes_name_the_table_3_categories() -> None:
     assert w.mechanism_causes(rec, "big") == (FailureCause.LOCALISATION,)
     snap = {"big": Vec3(600.0, 300.0, 330.0)}
     assert w.displacement_since(snap, "big") < 1.0
+
+
+def _sourced_run(chunk_s: float) -> list[tuple[float, float, float]]:
+    """A pick driven by a source callable, the world advanced in chunks of ``chunk_s``."""
+    w = World.from_scene(generate_type_scene("B", 2), seed=2)
+    c = w.ground_truth_berry(w.target_ids()[0]).center_arm_mm
+
+    def path(t: float) -> Vec3:  # under the berry, up through it, back down
+        z = c.z - 60.0 + 60.0 * min(t, 2.0) - 60.0 * max(0.0, t - 2.0)
+        return Vec3(c.x + 3.0, c.y, z)
+
+    w.set_gripper_source(A1, path)
+    k = 0
+    while k * chunk_s < 4.0:
+        k += 1
+        w.advance_to(min(4.0, k * chunk_s))
+    assert w.time_s == pytest.approx(4.0)
+    return [w.berry_center_mm(b).as_tuple() for b in w.berry_ids()]
+
+
+def test_results_do_not_depend_on_how_often_the_world_is_advanced() -> None:
+    assert _sourced_run(0.01) == _sourced_run(0.37) == _sourced_run(4.0)
+
+
+def test_an_episode_collects_until_the_cut_and_can_be_reset() -> None:
+    w = _world(berry("b1", 600.0))
+    come_under(w, A1, 600.0, 300.0, 300.0)
+    move(w, A1, Vec3(600.0, 300.0, 335.0), 60.0)
+    assert w.episode(A1).entered == {"b1"}
+    w.reset_episode(A1)
+    assert w.episode(A1).entered == set()
+    move(w, A1, Vec3(600.0, 300.0, Z_CUT), 60.0)
+    rec = w.on_cut(A1)
+    assert rec.entered == ("b1",) and rec.episode_started_s > 0.0
+    assert w.episode(A1).entered == set()  # a new episode began at the cut
