@@ -45,13 +45,19 @@ class PickPhase:
 
 @dataclass(frozen=True, slots=True)
 class PickPlan:
-    """The planned pick of one target from the start point ``start``."""
+    """The planned pick of one target from the start point ``start``.
+
+    The SEARCH_LIFT waypoint is where the IR sensors are predicted to see the berry's tip (plus
+    the stop overshoot); a controller lifts slowly until they do, at most to ``search_limit``
+    (the top of the target's box), and skips the target when nothing was seen by then.
+    """
 
     target_id: str
     start: Vec3
     separation: SeparationPlan
     waypoints: tuple[Waypoint, ...]
     phases: tuple[PickPhase, ...]
+    search_limit: Vec3
 
     @property
     def duration_s(self) -> float:
@@ -112,7 +118,8 @@ def plan_pick(
         t = fast_move_time(here, wp.position, wp.speed_mm_s, accel)
         phases.append(PickPhase(wp.kind.value, wp.kind, here, wp.position, t))
         here = wp.position
-    return PickPlan(target.target_id, start, sep, tuple(wps), tuple(phases))
+    limit = m.with_z(max(top_z, m.z))
+    return PickPlan(target.target_id, start, sep, tuple(wps), tuple(phases), limit)
 
 
 def pick_duration_s(
@@ -132,7 +139,7 @@ def restart(plan: PickPlan, start: Vec3, motion: MotionConfig) -> PickPlan:
     t = fast_move_time(start, first.end, plan.waypoints[0].speed_mm_s, motion.acceleration_mm_s2)
     moved = PickPhase(first.name, first.kind, start, first.end, t)
     sep = replace(plan.separation, start=start)
-    return PickPlan(plan.target_id, start, sep, plan.waypoints, (moved, *plan.phases[1:]))
+    return replace(plan, start=start, separation=sep, phases=(moved, *plan.phases[1:]))
 
 
 def punnet_swap_duration_s(position: Vec3, station: Vec3, motion: MotionConfig) -> float:
