@@ -13,8 +13,11 @@ from the first segment's start); grippers are given in the *arm frame*; with the
 Time: the world integrates at the fixed step ``PhysicsParams.dt_s``; ``advance_to(t)`` runs every
 whole step up to ``t``. With a ``clock`` the world advances itself to ``clock.now()`` whenever a
 sensor is read or an actuator acts, so emulators need not drive it. Gripper motion between two
-``set_gripper`` calls is linear over the time advanced; a source callable
-(``set_gripper_source``) gives the exact position at every step instead.
+``set_gripper`` calls is linear over the time advanced. A source callable
+(``set_gripper_source``) is asked for the position at every step; a source that only knows where
+the arm is *now* (it returns the same point for the middle and the end of an advance) is sampled
+once per advance and the gripper moves linearly from the previous sample, so a move between two
+syncs is swept, not jumped.
 
 What happened at each cut is kept as a :class:`CutRecord` (which berries were in the mouth,
 which were severed and why not, too-big berries riding on the rim, unripe berries swallowed,
@@ -177,6 +180,7 @@ class _Gripper:
     position: Vec3
     target: Vec3
     source: Callable[[float], Vec3] | None = None
+    sampled: bool | None = None
     fingers_open: bool = True
     clamps_open: bool = False
     punnet: Punnet | None = None
@@ -253,6 +257,7 @@ class World:
         self._glist = list(self._grippers.values())
         self._poses = [GripperPose(g.arm, 0.0, 0.0, 0.0) for g in self._glist]
         self._episodes = {g.arm: g.episode for g in self._glist}
+        self._interpolate: dict[ArmId, bool] = {}
         self.station_up = False
         self.station_empty = self.config.punnet_station.capacity_punnets
         self.station_full: list[Punnet] = []
@@ -416,10 +421,23 @@ class World:
         if fingers_open is not None:
             g.fingers_open = fingers_open
 
-    def set_gripper_source(self, arm: ArmId, source: Callable[[float], Vec3] | None) -> None:
-        """A callable giving the mouth's position (arm frame) at any time; None to stop using it."""
+    def set_gripper_source(
+        self,
+        arm: ArmId,
+        source: Callable[[float], Vec3] | None,
+        *,
+        sampled: bool | None = None,
+    ) -> None:
+        """A callable giving the mouth's position (arm frame) at a time; None to stop using it.
+
+        ``sampled``: True when the callable ignores its argument and reports where the arm is now
+        (then it is read once per advance and interpolated), False when it honours the time (read
+        at every step), None to tell per advance (see the module docstring).
+        """
         self.sync()
-        self._gripper(arm).source = source
+        g = self._gripper(arm)
+        g.source = source
+        g.sampled = sampled
 
     def gripper_position(self, arm: ArmId) -> Vec3:
         """The mouth's position (arm frame) at the world's time."""
@@ -470,6 +488,13 @@ class World:
         for g, pose in zip(grippers, poses, strict=True):
             pose.fingers_open = g.fingers_open
             episodes[g.arm] = g.episode
+            if g.source is not None:
+                end = g.source(t_end)
+                sampled = g.sampled
+                if sampled is None:  # a source of "now" gives one point for any time asked
+                    sampled = n > 1 and g.source(t_start + dt * (n // 2)) == end
+                g.target = end
+                self._interpolate[g.arm] = sampled
         for _ in range(n):
             t_k = self._t0 + (self._steps + 1) * dt
             near: dict[int, list[GripperPose]] = {}
@@ -502,7 +527,7 @@ class World:
         self.physics_cpu_s += time.process_time() - cpu0
 
     def _pose_arm(self, g: _Gripper, t: float, t_start: float, t_end: float) -> Vec3:
-        if g.source is not None:
+        if g.source is not None and not self._interpolate.get(g.arm, False):
             return g.source(t)
         if t >= t_end or g.position is g.target:
             return g.target

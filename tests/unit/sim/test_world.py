@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from worldkit import A1, berry, lift_and_cut, move, retreat, scene
+from worldkit import A1, LOW_Z_MM, berry, lift_and_cut, move, retreat, scene
 
 from harvestbot.core.clock import VirtualClock
 from harvestbot.core.errors import ConfigurationError, HarvestbotError
@@ -165,3 +165,16 @@ def test_rows_are_built_when_first_used_and_each_has_its_own_frame() -> None:
     rec = lift_and_cut(w, A1, 200.0, 300.0, 290.0, 361.0)
     assert rec.severed == ("r1s0/a",)
     assert not w.ground_truth_berry("r0s0/a").picked
+
+
+def test_a_source_of_now_is_swept_between_syncs_not_jumped() -> None:
+    w = World.from_scene(scene([berry("a", 600.0)]))
+    move(w, A1, Vec3(500.0, 300.0, LOW_Z_MM), 600.0)
+    move(w, A1, Vec3(500.0, 300.0, 335.0), 600.0)
+    now = {"p": Vec3(500.0, 300.0, 335.0)}
+    w.set_gripper_source(A1, lambda _t: now["p"])  # knows only where the arm is now
+    now["p"] = Vec3(700.0, 300.0, 335.0)
+    w.advance_to(w.time_s + 1.0)  # one sync after the whole move
+    assert w.gripper_position(A1).x == pytest.approx(700.0)
+    # The fingers swept through the berry: it was pushed, and it still swings.
+    assert w.ground_truth_berry("a").displacement_mm > 5.0
