@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 from worldkit import A1, berry, come_under, lift_and_cut, move, retreat, scene
@@ -258,3 +262,25 @@ def test_an_episode_collects_until_the_cut_and_can_be_reset() -> None:
     rec = w.on_cut(A1)
     assert rec.entered == ("b1",) and rec.episode_started_s > 0.0
     assert w.episode(A1).entered == set()  # a new episode began at the cut
+
+
+_RUN_IN_CHILD = """
+import sys
+sys.path.insert(0, {here!r})
+import test_physics
+print(repr(test_physics._scripted_run(4)))
+"""
+
+
+def test_physics_is_identical_across_processes_and_hash_seeds() -> None:
+    here = str(Path(__file__).parent)
+    outs = []
+    for hash_seed in ("1", "2"):
+        env = {**os.environ, "PYTHONHASHSEED": hash_seed}
+        code = _RUN_IN_CHILD.format(here=here)
+        done = subprocess.run(
+            [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=50
+        )
+        assert done.returncode == 0, done.stderr
+        outs.append(done.stdout)
+    assert outs[0] == outs[1] == repr(_scripted_run(4)) + "\n"
