@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import importlib
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +16,8 @@ import numpy as np
 
 from harvestbot.cli._common import add_config_option, add_json_option, config_from_args, print_json
 from harvestbot.config import RobotConfig
-from harvestbot.config.models import CameraDriver
+from harvestbot.config.models import CameraConfig, CameraDriver
+from harvestbot.core.clock import Clock, SystemClock
 from harvestbot.core.errors import ConfigurationError
 from harvestbot.devices import Camera
 from harvestbot.drivers.camera import ReplayCamera, ReplayFolder, record
@@ -48,19 +48,27 @@ def register(group: Any) -> None:
     check.set_defaults(handler=_check)
 
 
-async def make_sim_camera(config: RobotConfig, *, scene: str | None, seed: int) -> Camera:
-    """The simulated camera looking at ``scene`` (a scene YAML; default type D seed 1)."""
-    try:
-        module = importlib.import_module("harvestbot.sim.sim_camera")
-    except ModuleNotFoundError:
-        raise ConfigurationError(
-            "the simulated camera (harvestbot.sim.sim_camera) is not available in this build"
-        ) from None
+async def make_sim_camera(
+    config: RobotConfig,
+    *,
+    scene: str | Path | None,
+    seed: int,
+    clock: Clock | None = None,
+    camera: CameraConfig | None = None,
+) -> Camera:
+    """The simulated camera (``harvestbot.sim.sim_camera``) looking at a still ``scene`` (a scene
+    YAML; default type D seed 1) with the base at the row's start."""
     from harvestbot.sim.scene import load_scene
+    from harvestbot.sim.sim_camera import RenderInputs, SimCamera
 
-    loaded = load_scene(scene or DEFAULT_SCENE)
-    camera: Camera = module.SimCamera(loaded, config.camera, seed=seed)
-    return camera
+    inputs = RenderInputs(load_scene(scene or DEFAULT_SCENE))
+    return SimCamera(
+        lambda: inputs,
+        camera or config.camera,
+        clock or SystemClock(),
+        seed,
+        light=config.vision.light,
+    )
 
 
 async def _open(args: argparse.Namespace, config: RobotConfig) -> Camera:

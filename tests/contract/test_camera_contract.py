@@ -48,38 +48,43 @@ IMPLEMENTATIONS = [
 ]
 
 
-async def _sim_camera():
+async def _sim_camera(clock):
     from harvestbot.cli.hw_camera import make_sim_camera
+    from harvestbot.config import CameraConfig, RobotConfig
 
-    from harvestbot.config import RobotConfig
-
-    return await make_sim_camera(RobotConfig(), scene=None, seed=1)
+    # A quarter-size image keeps the renderer quick; the camera logic is the same.
+    small = CameraConfig(width=160, height=120, fx=115.5, fy=115.5, cx=80.0, cy=60.0)
+    return await make_sim_camera(RobotConfig(), scene=None, seed=1, clock=clock, camera=small)
 
 
 @pytest.fixture(params=IMPLEMENTATIONS)
-async def camera(request, tmp_path):
+async def rig(request, tmp_path):
+    """(camera, the clock its timestamps are on)."""
     kind = request.param
+    clock = SystemClock()
     if kind == "replay":
-        cam = ReplayCamera(write_folder(tmp_path / "rec", FRAMES))
+        cam = ReplayCamera(write_folder(tmp_path / "rec", FRAMES), clock=clock)
     elif kind == "streaming":
-        cam = await StreamingCamera(FolderSource(write_folder(tmp_path / "rec", FRAMES))).start()
+        source = FolderSource(write_folder(tmp_path / "rec", FRAMES))
+        cam = await StreamingCamera(source, clock=clock).start()
     elif kind == "sim":
-        cam = await _sim_camera()
+        cam = await _sim_camera(clock)
     else:
         if request.config.getoption("--camera") != "realsense":
             pytest.skip("needs --camera realsense")
         from harvestbot.config import CameraConfig
         from harvestbot.drivers.camera.realsense import open_realsense
 
-        cam = await open_realsense(CameraConfig())
+        cam = await open_realsense(CameraConfig(), clock=clock)
     try:
-        yield cam
+        yield cam, clock
     finally:
         await cam.close()
 
 
-def _clock(cam):
-    return getattr(cam, "clock", None) or SystemClock()
+@pytest.fixture
+def camera(rig):
+    return rig[0]
 
 
 async def test_is_a_camera(camera):
@@ -98,8 +103,8 @@ async def test_frames_match_the_intrinsics(camera):
     assert 0 <= intr.cx < intr.width and 0 <= intr.cy < intr.height
 
 
-async def test_frames_are_new_and_in_order(camera):
-    clock = _clock(camera)
+async def test_frames_are_new_and_in_order(rig):
+    camera, clock = rig
     last_id, last_t = None, None
     for _ in range(FRAMES + 2):  # past the end of a replay: it loops
         t0 = clock.now()

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 
 import numpy as np
+import pytest
 from camera_frames import synthetic_frame, write_folder
 
 from harvestbot.cli import main
@@ -39,3 +41,19 @@ def test_record_refuses_a_used_folder(tmp_path, capsys):
     argv = ["hw", "camera", "record", "--frames", "1", "--replay", str(src), str(src)]
     assert main(argv) == 2
     assert "not an empty folder" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("harvestbot.sim.sim_camera") is None, reason="no simulated camera"
+)
+def test_record_from_the_simulated_camera(tmp_path, capsys):
+    out = tmp_path / "sim"
+    argv = ["hw", "camera", "record", "--frames", "2", "--sim", str(out), "--json"]
+    assert main(argv) == 0
+    assert json.loads(capsys.readouterr().out)["frames"] == 2
+    replay = ReplayFolder(out)
+    color, depth = replay.read(1)
+    assert color.shape == (480, 640, 3)
+    assert depth.max() > 0
+    ts = [f.timestamp_s for f in replay.frames]
+    assert ts[1] > ts[0]
