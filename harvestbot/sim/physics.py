@@ -18,8 +18,8 @@ The model (docs/simulation.md, every number in :class:`PhysicsParams` with its s
   the mouth, out if it is outside.
 - A berry whose section at the rim would be wider than the mouth while its centre is over the
   mouth cannot enter: it rides on the rim (it is lifted with the gripper) and is recorded as too
-  big. A leaf lying across the mouth when the rim reaches it shelters the mouth: berries above it
-  ride on it.
+  big. A leaf lying across the mouth when the rim reaches it (flatter than the friction angle)
+  shelters the mouth: berries above it ride on it until it has bent ``leaf_max_lift_mm``.
 - Berries touch each other through per-pair minimum-distance constraints (pymunk ``SlideJoint``
   with a large max) at the contact distance of their 3D shapes; touching pairs lean on each other
   with ``preload_mm``, so picking one moves the other and sets it swinging (Table 3, B(3)).
@@ -272,6 +272,7 @@ class _Berry:
 class _Leaf:
     __slots__ = (
         "body",
+        "can_shelter",
         "core_mm",
         "half_mm",
         "init",
@@ -299,6 +300,8 @@ class _Leaf:
         self.on = False
         self.shelters: ArmId | None = None
         self.slipped: set[ArmId] = set()
+        # A leaf inclined more than the friction angle slides off a rising rim at once.
+        self.can_shelter = abs(pitch) < math.atan(params.friction)
 
     def distance_to(self, x: float, y: float) -> float:
         """Horizontal distance from a point to the leaf's centre line."""
@@ -638,7 +641,8 @@ class PlantSlice:
                 if d > self.params.outer_radius_mm + leaf.core_mm + 5.0:
                     continue
                 if (
-                    not leaf.on
+                    leaf.can_shelter
+                    and not leaf.on
                     and g.arm not in leaf.slipped
                     and d < 0.5 * r_in
                     and g.z_mm - leaf.z_low < 10.0
