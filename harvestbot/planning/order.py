@@ -290,6 +290,12 @@ def plan_order(
         else:
             ws = ws.with_x(max(ws.x[0], parked.park_x_mm + safety), ws.x[1])
         workspaces[used[0]] = ws
+    if arms == 2:
+        # Each arm must be able to get out of the other's way: arm 1 never works closer than the
+        # safety distance to arm 2's far end, and the other way round.
+        w1, w2 = workspaces[ArmId.ARM1], workspaces[ArmId.ARM2]
+        workspaces[ArmId.ARM1] = w1.with_x(w1.x[0], min(w1.x[1], w2.x[1] - safety))
+        workspaces[ArmId.ARM2] = w2.with_x(max(w2.x[0], w1.x[0] + safety), w2.x[1])
     starts = {**default_starts(config), **(starts or {})}
     for a in used:
         workspaces[a].require(starts[a], f"start of {a.label}")

@@ -247,3 +247,16 @@ def test_punnet_swap_time_adds_the_trip_to_the_configured_exchange():
     t = punnet_swap_duration_s(here, station, CFG.motion)
     trip = 600 / 600 + 600 / 2000  # x dominates: 600 mm at 600 mm/s, 2000 mm/s^2
     assert t == pytest.approx(CFG.motion.punnet_swap_time_s + 2 * trip)
+
+
+def test_a_wider_safety_distance_narrows_the_reach_instead_of_deadlocking():
+    from harvestbot.config.models import RailConfig
+
+    wide = CFG.model_copy(update={"rail": RailConfig(safety_distance_mm=600)})
+    ts = [berry(f"t{i}", 100 + 100 * i) for i in range(11)]
+    for method in ("paper", "optimal"):
+        plan = plan_order(ts, 2, wide, method)  # type: ignore[arg-type]
+        assert plan.violations() == []
+        reasons = {u.target_id: u.reason for u in plan.unreachable}
+        assert "t5" in reasons  # x = 600: neither arm can pick there and let the other pass
+        assert len(reasons) + sum(len(a.targets) for a in plan.arms) == 11
