@@ -190,13 +190,13 @@ def areas(draw):
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
-@given(areas(), st.floats(0, 600), st.floats(600, 1200))
-def test_no_safety_violation_for_either_order(ts, x1, x2):
+@given(areas(), st.floats(0, 600), st.floats(600, 1200), st.sampled_from(["paper", "improved"]))
+def test_no_safety_violation_for_either_order(ts, x1, x2, rule):
     starts = {ArmId.ARM1: Vec3(min(x1, 900), 0, 0), ArmId.ARM2: Vec3(max(x2, 300), 0, 0)}
     if starts[ArmId.ARM2].x - starts[ArmId.ARM1].x < CFG.rail.safety_distance_mm:
         starts = None
     for method in ("paper", "optimal"):
-        plan = plan_order(ts, 2, CFG, method, starts)  # type: ignore[arg-type]
+        plan = plan_order(ts, 2, CFG, method, starts, rule=rule)  # type: ignore[arg-type]
         assert plan.violations() == []
         planned = [t for a in plan.arms for t in a.targets]
         assert len(planned) + len(plan.unreachable) == len(ts)
