@@ -81,6 +81,7 @@ class PhysicsParams:
     preload_mm: float = 3.0
     touch_gap_mm: float = 3.0
     tie_slack_mm: float = 3.0
+    tie_max_force: float = 1.0e6
     mouth_radius_mm: float = 22.5
     finger_wall_mm: float = 12.0
     ring_segments: int = 24
@@ -490,6 +491,8 @@ class PlantSlice:
                 rest = math.hypot(ox - bx, oy - by)
                 anchor = (ox, oy) if other_body is self.space.static_body else (0.0, 0.0)
                 joint = pymunk.SlideJoint(b.body, other_body, (0, 0), anchor, 0.0, rest + slack)
+                # A tangle holds this much before it slips (the fingers always win in the end).
+                joint.max_force = self.params.tie_max_force
                 b.constraints.append(joint)
                 if other_id in self._berries:
                     self._berries[other_id].constraints.append(joint)

@@ -605,6 +605,16 @@ class World:
             too_big=s.diameter_mm > 2 * self.physics.mouth_radius_mm,
         )
 
+    def leaf_pose(self, leaf_id: str, row: int | None = None) -> tuple[Vec3, float]:
+        """A leaf's current centre (row frame, its scene height) and yaw in radians."""
+        self.sync()
+        r = self._built(self.row_index if row is None else row)
+        if leaf_id not in r.leaves:
+            raise WorldError(f"world: no leaf {leaf_id!r} in row {self.row_index}")
+        si, c = r.leaves[leaf_id]
+        x, y, yaw, _ = r.slices[si].leaf_pose(leaf_id)
+        return Vec3(x, y, c[2]), yaw
+
     def snapshot_positions(self, row: int | None = None) -> dict[str, Vec3]:
         """Current centres (row frame) of every berry still hanging in a row (default current)."""
         self.sync()

@@ -284,3 +284,18 @@ def test_physics_is_identical_across_processes_and_hash_seeds() -> None:
         assert done.returncode == 0, done.stderr
         outs.append(done.stdout)
     assert outs[0] == outs[1] == repr(_scripted_run(4)) + "\n"
+
+
+def test_a_peduncle_tangled_with_a_leaf_or_a_stem_is_held_by_it() -> None:
+    leaf = LeafSpec(id="l1", center_mm=(640.0, 330.0, 420.0), size_mm=(50.0, 80.0))
+    w = _world(berry("t", 600.0, tangled_with=("l1",)), leaves=(leaf,))
+    come_under(w, A1, 600.0, 300.0, 340.0)
+    move(w, A1, Vec3(570.0, 300.0, 340.0), 40.0)
+    assert w.episode(A1).ties_taut == {("t", "l1")}
+    # The leaf was dragged along by the stalk (it hangs higher than the gripper's rim).
+    centre, _ = w.leaf_pose("l1")
+    assert centre.x < 640.0 - 3.0
+    stem = _world(berry("s", 600.0, tangled_with=("p1",)))
+    rec = lift_and_cut(stem, A1, 600.0, 300.0, Z_BELOW, Z_CUT + 12.0)
+    # The stalk runs taut to the plant's crown behind: it leaves the mouth below the cutter.
+    assert rec.peduncles[0].verdict is CutVerdict.PEDUNCLE_OUTSIDE_BLADE
