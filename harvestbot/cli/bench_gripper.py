@@ -21,7 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of the gripper benchmark."""
     add_config_option(parser)
     parser.add_argument("--port", metavar="URL", help="a real gripper instead of the emulator")
-    parser.add_argument("--requests", type=int, default=500, help="requests to time (500)")
+    parser.add_argument("--requests", type=int, default=500, help="READ_IR requests to time (500)")
     parser.add_argument("--rate", type=float, default=None, help="IR stream rate, Hz (config)")
     parser.add_argument("--seconds", type=float, default=3.0, help="stream duration (3 s)")
 
@@ -38,7 +38,11 @@ async def _run(args: argparse.Namespace) -> dict[str, Any]:
         latency = await measure_round_trip(g, max(1, args.requests))
         stream = await measure_stream(g, rate, args.seconds)
         return {
-            "port": "emulator (pty)" if args.port is None else args.port,
+            "port": (
+                f"emulator (pty, UART modelled at {config.gripper.baud} baud)"
+                if args.port is None
+                else args.port
+            ),
             "latency": latency,
             "stream": stream,
             "target_stream_hz": TARGET_STREAM_HZ,
@@ -54,8 +58,9 @@ def report(result: dict[str, Any]) -> str:
     return "\n".join(
         [
             f"gripper link on {result['port']}",
-            f"  round trip ({lat['requests']} VERSION requests): median {lat['rtt_median_ms']:.3f}"
-            f" ms, p99 {lat['rtt_p99_ms']:.3f} ms, max {lat['rtt_max_ms']:.3f} ms",
+            f"  round trip ({lat['requests']} {lat['request']} requests): "
+            f"median {lat['rtt_median_ms']:.3f} ms, p99 {lat['rtt_p99_ms']:.3f} ms, "
+            f"max {lat['rtt_max_ms']:.3f} ms",
             f"  IR stream: {s['achieved_hz']:.1f} Hz achieved of {s['requested_hz']:g} requested "
             f"over {s['seconds']:.2f} s ({s['samples']} samples; max gap {s['max_gap_ms']:.1f} ms,"
             f" p99 gap {s['p99_gap_ms']:.1f} ms; lost {s['lost']}, dropped {s['dropped']})",

@@ -37,7 +37,7 @@ def register(group: Any) -> None:
     p = group.add_parser("gripper", help="the gripper over serial: ping, sensors, cut, clamps")
     sub = p.add_subparsers(dest="gripper_action", required=True, metavar="ACTION")
     ping = sub.add_parser("ping", help="firmware version, status and request round-trip latency")
-    ping.add_argument("--count", type=int, default=50, help="VERSION requests to time (50)")
+    ping.add_argument("--count", type=int, default=50, help="READ_IR requests to time (50)")
     sensors = sub.add_parser("sensors", help="sunlight, the three IR sensors, the punnet sensors")
     sensors.add_argument(
         "--stream", type=float, metavar="S", help="also stream IR for S seconds and report the rate"
@@ -69,7 +69,10 @@ async def open_gripper(
         from harvestbot.sim.gripper_world import StaticGripperWorld
 
         timing = FirmwareTiming.from_config(config.gripper, config.motion, boot_s=SIM_BOOT_S)
-        link = await start_emulated_gripper(StaticGripperWorld(), timing=timing)
+        # The emulated UART runs at the configured baud, so the figures include transmission time.
+        link = await start_emulated_gripper(
+            StaticGripperWorld(), timing=timing, baud=config.gripper.baud
+        )
         url = link.url
     gripper = SerialGripper(url, device=device, config=config.gripper, timeouts=timeouts)
     try:
@@ -144,8 +147,9 @@ def _text(out: dict[str, Any]) -> str:
         lines.append(f"  firmware {fw['id']!r}, protocol {fw['protocol']}")
         lines.append(f"  status {out['status']}")
         lines.append(
-            f"  round trip over {lat['requests']} requests: median {lat['rtt_median_ms']:.2f} ms, "
-            f"p99 {lat['rtt_p99_ms']:.2f} ms, max {lat['rtt_max_ms']:.2f} ms"
+            f"  round trip over {lat['requests']} {lat['request']} requests: "
+            f"median {lat['rtt_median_ms']:.2f} ms, p99 {lat['rtt_p99_ms']:.2f} ms, "
+            f"max {lat['rtt_max_ms']:.2f} ms"
         )
     if "ir" in out:
         ir = out["ir"]

@@ -9,8 +9,10 @@ the BOOT banner. Fault injection (``GripperFirmware`` methods and ``PtyLink.unpl
 bytes, CRC errors, lost replies, a reset, a stalled servo, the port vanishing (and coming back
 under the same stable path, like ``/dev/serial/by-id/...`` after a USB replug).
 
-What it does not model: the serial line's bit rate (a pty moves bytes as fast as both sides read)
-and the bootloader's reaction to bytes sent during the boot window (they are dropped).
+The UART's bit rate is modelled only when a link is given ``baud`` (bytes then take 10 bits each
+in both directions; otherwise a pty moves them at memory speed). What it does not model: the
+bootloader's reaction to bytes sent during the boot window (they are dropped), and a sketch's
+``Serial.write`` blocking when the line is saturated (bytes queue instead).
 """
 
 from __future__ import annotations
@@ -402,12 +404,29 @@ class GripperFirmware:
             await asyncio.sleep(max(0.0, delay))
 
 
+class SerialLine:
+    """One direction of a UART at ``baud`` (8N1: 10 bits a byte): when each chunk has arrived."""
+
+    def __init__(self, baud: int) -> None:
+        self.byte_s = 10.0 / baud
+        self.busy_until = 0.0
+
+    def delay_s(self, n_bytes: int, now: float) -> float:
+        """Seconds from ``now`` until the last of ``n_bytes`` sent now has crossed the line."""
+        start = max(now, self.busy_until)
+        self.busy_until = start + n_bytes * self.byte_s
+        return self.busy_until - now
+
+
 class PtyLink:
     """Serves a ``GripperFirmware`` on a pty pair under a stable path (a symlink to the slave).
 
     The host opens ``path`` like ``/dev/ttyUSB0``. The link notices the host opening the port (the
     board resets and boots, as an Uno does on DTR) and closing it. ``unplug`` makes the device
     disappear, optionally coming back after a delay under the same ``path`` (a new pty behind it).
+    With ``baud`` the link delays bytes in both directions as a UART at that rate would (a pty
+    alone moves them at memory speed); when the firmware sends more than the line carries, its
+    bytes queue (a real sketch's ``Serial.write`` would block instead).
     """
 
     def __init__(
@@ -416,9 +435,14 @@ class PtyLink:
         *,
         path: str | Path | None = None,
         reset_on_open: bool = True,
+        baud: int | None = None,
     ) -> None:
         self.firmware = firmware
         self.reset_on_open = reset_on_open
+        self.baud = baud
+        self._rx = SerialLine(baud) if baud else None
+        self._tx = SerialLine(baud) if baud else None
+        self._generation = 0  # bumps on every plug/unplug so delayed bytes of an old port vanish
         self._tmpdir: str | None = None
         if path is None:
             self._tmpdir = tempfile.mkdtemp(prefix="harvestbot-gripper-")
@@ -450,6 +474,7 @@ class PtyLink:
         flags = fcntl.fcntl(master, fcntl.F_GETFL)
         fcntl.fcntl(master, fcntl.F_SETFL, flags | os.O_NONBLOCK)
         self._master = master
+        self._generation += 1
         tmp = self.path.with_name(self.path.name + ".new")
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
@@ -477,7 +502,7 @@ class PtyLink:
                 await asyncio.sleep(OPEN_POLL_S)
             self.firmware.attach(self._write, cause=m.ResetCause.EXTERNAL, reset=self.reset_on_open)
             if first:
-                self.firmware.feed(first)
+                self._receive(first)
             closed: asyncio.Future[None] = loop.create_future()
 
             def readable(fut: asyncio.Future[None] = closed) -> None:
@@ -491,7 +516,7 @@ class PtyLink:
                     if not fut.done():
                         fut.set_result(None)
                     return
-                self.firmware.feed(data)
+                self._receive(data)
 
             loop.add_reader(master, readable)
             try:
@@ -501,8 +526,32 @@ class PtyLink:
                 self._out.clear()
                 self.firmware.detach()
 
+    def _receive(self, data: bytes) -> None:
+        """Bytes from the host reach the firmware once the line has carried them."""
+        if self._rx is None:
+            self.firmware.feed(data)
+            return
+        loop = asyncio.get_running_loop()
+        delay = self._rx.delay_s(len(data), loop.time())
+        loop.call_later(delay, self._deliver, self._generation, data, True)
+
+    def _deliver(self, generation: int, data: bytes, to_firmware: bool) -> None:
+        if generation != self._generation or self._master is None:
+            return  # the port was unplugged meanwhile
+        if to_firmware:
+            if self.firmware.connected:
+                self.firmware.feed(data)
+            return
+        self._out += data
+        self._flush()
+
     def _write(self, data: bytes) -> None:
         if self._master is None:
+            return
+        if self._tx is not None:
+            loop = asyncio.get_running_loop()
+            delay = self._tx.delay_s(len(data), loop.time())
+            loop.call_later(delay, self._deliver, self._generation, data, False)
             return
         self._out += data
         self._flush()
@@ -550,6 +599,7 @@ class PtyLink:
             self._task = None
         self.firmware.detach()
         await self.firmware.wait_idle()
+        self._generation += 1
         if self._master is not None:
             loop = asyncio.get_running_loop()
             loop.remove_writer(self._master)
@@ -644,8 +694,11 @@ async def start_emulated_gripper(
     path: str | Path | None = None,
     seed: int = 0,
     reset_on_open: bool = True,
+    baud: int | None = None,
 ) -> PtyLink:
     """A firmware emulator on a new pty; give ``link.url`` to the driver, ``await link.close()``
-    at the end. The composition root resolves a ``sim://NAME`` gripper port with this."""
+    at the end. The composition root resolves a ``sim://NAME`` gripper port with this. ``baud``
+    models the UART's transmission time (None: a pty's memory speed)."""
     firmware = GripperFirmware(world, timing=timing, seed=seed)
-    return await PtyLink(firmware, path=path, reset_on_open=reset_on_open).start()
+    link = PtyLink(firmware, path=path, reset_on_open=reset_on_open, baud=baud)
+    return await link.start()

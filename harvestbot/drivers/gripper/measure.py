@@ -22,14 +22,16 @@ def _percentile(values: list[float], q: float) -> float:
 
 
 async def measure_round_trip(gripper: SerialGripper, count: int) -> dict[str, Any]:
-    """Send ``count`` VERSION requests one after another; latency figures in milliseconds."""
+    """Send ``count`` READ_IR requests (the scanning loop's request: 7 bytes out, 17 back) one
+    after another; latency figures in milliseconds."""
     rtts: list[float] = []
     for _ in range(count):
         t0 = time.perf_counter()
-        await gripper.version()
+        await gripper.read_ir()
         rtts.append(time.perf_counter() - t0)
     ms = [r * 1000.0 for r in rtts]
     return {
+        "request": "READ_IR",
         "requests": count,
         "rtt_median_ms": statistics.median(ms),
         "rtt_p99_ms": _percentile(ms, 0.99),
