@@ -35,6 +35,7 @@ class SensorParams:
     """Noise and geometry of the simulated gripper sensors (sources in docs/simulation.md)."""
 
     ir_noise_mm: float = 0.5
+    ir_min_radius_mm: float = 2.0
     sunlight_rel_noise: float = 0.02
     sunlight_abs_noise: float = 1.0
     fill_noise_mm: float = 1.0
@@ -93,10 +94,17 @@ def ir_distances(
     geometry: MouthGeometry,
     rng: np.random.Generator,
     noise_mm: float,
+    min_radius_mm: float = 0.0,
 ) -> Distances3:
-    """What the three sensors read for these sections (gripper frame: x, y, radius) and leaves."""
+    """What the three sensors read for these sections (gripper frame: x, y, radius) and leaves.
+
+    Sections narrower than ``min_radius_mm`` (the IR spot) are not seen: the tip's first
+    millimetres, the calyx's last, and the peduncle.
+    """
     best: list[float | None] = [None, None, None]
     for cx, cy, r in sections:
+        if r < min_radius_mm:
+            continue
         for i, d in enumerate(circle_distances_mm((cx, cy), 2.0 * r, geometry)):
             current = best[i]
             if d is not None and (current is None or d < current):

@@ -766,6 +766,7 @@ class World:
             self.mouth,
             self._rng_ir[ArmId(arm)],
             self.sensors.ir_noise_mm if noise else 0.0,
+            self.sensors.ir_min_radius_mm,
         )
 
     def sunlight(self, arm: ArmId) -> float:

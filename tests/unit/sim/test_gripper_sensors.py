@@ -152,3 +152,11 @@ def test_cut_draws_are_reproducible_and_rare() -> None:
     draws = [cut_draw(7, f"b{i}", 0) for i in range(4000)]
     failures = sum(d < CutParams().failure_rate for d in draws) / len(draws)
     assert failures == pytest.approx(0.01, abs=0.005)
+
+
+def test_sections_narrower_than_the_ir_spot_are_not_seen() -> None:
+    rng = np.random.default_rng(0)
+    assert ir_distances([(0.0, 0.0, 1.5)], [], GEOM, rng, 0.0, 2.0) == (None, None, None)
+    assert ir_distances([(0.0, 0.0, 2.5)], [], GEOM, rng, 0.0, 2.0) == pytest.approx(
+        (20.0, 20.0, 20.0)
+    )
