@@ -6,7 +6,13 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
+import threading
+from collections.abc import Iterator
 from typing import Any
+
+import cv2
+import numpy as np
 
 from harvestbot.cli._common import add_config_option, config_from_args
 from harvestbot.cli.hw_gripper import open_gripper
@@ -24,6 +30,42 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--requests", type=int, default=500, help="READ_IR requests to time (500)")
     parser.add_argument("--rate", type=float, default=None, help="IR stream rate, Hz (config)")
     parser.add_argument("--seconds", type=float, default=3.0, help="stream duration (3 s)")
+    parser.add_argument(
+        "--load",
+        action="store_true",
+        help="run a perception-sized OpenCV load in a worker thread while measuring",
+    )
+
+
+@contextlib.contextmanager
+def perception_load(enabled: bool) -> Iterator[dict[str, int]]:
+    """While active, a worker thread runs colour thresholding and morphology on 640x480 frames
+    back to back (the vision pipeline's kind of work, which holds the GIL between calls)."""
+    stats = {"frames": 0}
+    if not enabled:
+        yield stats
+        return
+    stop = threading.Event()
+    rng = np.random.default_rng(0)
+    frame = rng.integers(0, 255, (480, 640, 3), dtype=np.uint8)
+    kernel = np.ones((5, 5), np.uint8)
+
+    def work() -> None:
+        while not stop.is_set():
+            hsv = cv2.cvtColor(frame, cv2.COLOR_BGR2HSV)
+            mask = cv2.inRange(hsv, (0, 100, 80), (10, 255, 255))
+            mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel)
+            cv2.connectedComponentsWithStats(mask)
+            float(np.mean(hsv[:, :, 1]))
+            stats["frames"] += 1
+
+    thread = threading.Thread(target=work, name="bench-perception-load", daemon=True)
+    thread.start()
+    try:
+        yield stats
+    finally:
+        stop.set()
+        thread.join()
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
@@ -35,9 +77,12 @@ async def _run(args: argparse.Namespace) -> dict[str, Any]:
     config = config_from_args(args)
     rate = args.rate or config.gripper.ir_stream_hz
     async with open_gripper(config, 1, args.port, sim=args.port is None) as g:
-        latency = await measure_round_trip(g, max(1, args.requests))
-        stream = await measure_stream(g, rate, args.seconds)
+        with perception_load(args.load) as load:
+            latency = await measure_round_trip(g, max(1, args.requests))
+            stream = await measure_stream(g, rate, args.seconds)
         return {
+            "perception_load": args.load,
+            "load_frames": load["frames"],
             "port": (
                 f"emulator (pty, UART modelled at {config.gripper.baud} baud)"
                 if args.port is None
@@ -57,7 +102,12 @@ def report(result: dict[str, Any]) -> str:
     ok = "met" if result["stream_target_met"] else "NOT met"
     return "\n".join(
         [
-            f"gripper link on {result['port']}",
+            f"gripper link on {result['port']}"
+            + (
+                f", perception load running ({result['load_frames']} frames processed)"
+                if result["perception_load"]
+                else ""
+            ),
             f"  round trip ({lat['requests']} {lat['request']} requests): "
             f"median {lat['rtt_median_ms']:.3f} ms, p99 {lat['rtt_p99_ms']:.3f} ms, "
             f"max {lat['rtt_max_ms']:.3f} ms",

@@ -49,7 +49,9 @@ def test_missing_port_is_one_clear_line(capsys):
 
 
 def test_bench(capsys):
-    out = run_json(capsys, "bench", "gripper", "--requests", "5", "--seconds", "0.1")
+    out = run_json(capsys, "bench", "gripper", "--requests", "5", "--seconds", "0.1", "--load")
     assert out["latency"]["requests"] == 5
     assert out["stream"]["samples"] > 1
+    assert out["perception_load"] is True
+    assert out["load_frames"] > 0
     assert "stream_target_met" in out
