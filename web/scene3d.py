@@ -105,6 +105,10 @@ class Scene3D:
     # ------------------------------------------------------------------ static parts
     def _build_static(self) -> None:
         s = self._s
+        # Shadows and the HDRI environment map cost seconds in software WebGL (a tablet or laptop
+        # without a GPU, headless CI): the page froze ~16 s after load with the default map.
+        s.configure_default_lights(enabled=True, cast_shadow=False)
+        s.configure_environment_map(hdri=None)
         s.add_grid(
             "/ground",
             width=4.0,
