@@ -257,9 +257,12 @@ class SerialGripper:
             conn = _Connection(self)
             return conn
 
+        # A second process on the same port (``hw gripper ping`` while the robot runs) would steal
+        # replies: lock the tty (flock) for real ports.
+        extra = {} if self.url.startswith("socket://") else {"exclusive": True}
         try:
             await serial_asyncio_fast.create_serial_connection(
-                loop, factory, self.url, baudrate=self.baud
+                loop, factory, self.url, baudrate=self.baud, **extra
             )
         except (serial.SerialException, OSError, ValueError) as e:
             raise DeviceError(self.device, f"cannot open {self.url}: {e}") from None

@@ -195,3 +195,10 @@ async def test_driver_over_a_socket():
     finally:
         await g.close()
         await link.close()
+
+
+async def test_a_second_driver_on_the_same_port_is_refused(rig):
+    other = SerialGripper(rig.link.url, device="gripper2", timeouts=TIMEOUTS)
+    with pytest.raises(DeviceError, match="gripper2: cannot open .*lock"):
+        await other.open()
+    assert (await rig.gripper.read_ir()).sees_object
