@@ -199,6 +199,6 @@ async def test_driver_over_a_socket():
 
 async def test_a_second_driver_on_the_same_port_is_refused(rig):
     other = SerialGripper(rig.link.url, device="gripper2", timeouts=TIMEOUTS)
-    with pytest.raises(DeviceError, match="gripper2: cannot open .*lock"):
+    with pytest.raises(DeviceError, match=r"gripper2: cannot open .*lock"):
         await other.open()
     assert (await rig.gripper.read_ir()).sees_object
