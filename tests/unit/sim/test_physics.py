@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import math
 import os
 import subprocess
@@ -299,3 +300,15 @@ def test_a_peduncle_tangled_with_a_leaf_or_a_stem_is_held_by_it() -> None:
     rec = lift_and_cut(stem, A1, 600.0, 300.0, Z_BELOW, Z_CUT + 12.0)
     # The stalk runs taut to the plant's crown behind: it leaves the mouth below the cutter.
     assert rec.peduncles[0].verdict is CutVerdict.PEDUNCLE_OUTSIDE_BLADE
+
+
+def test_bench_physics_reports_cost_per_simulated_second() -> None:
+    from harvestbot.cli import bench_physics
+
+    result = bench_physics.run(argparse.Namespace(seeds=1, row_mm=1200.0))
+    for name in ("one_arm_types", "two_arm_row"):
+        r = result[name]
+        assert r["simulated_s"] > 10.0 and r["physics_ms_per_simulated_s"] > 0.0
+        assert r["physics_speedup"] == pytest.approx(1000.0 / r["physics_ms_per_simulated_s"], 0.1)
+    assert result["one_arm_types"]["targets"] == 7  # one scene of each type: B and D are pairs
+    assert "real time" in bench_physics.report(result)
