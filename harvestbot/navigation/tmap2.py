@@ -268,6 +268,10 @@ def _add_edges(
             if lcas in ROW_ACTIONS and row_of.get(src) == row_of.get(target)
             else None
         )
+        if tmap.graph.has_edge(src, target) or src == target:
+            # Real files repeat an edge now and then (or loop on a node); the first one counts.
+            report.notes.append(f"{key}: repeats an edge or loops on its node; skipped")
+            continue
         chain = [src, target]
         if row is not None and spacing_m:
             pair = frozenset((src, target))

@@ -180,3 +180,12 @@ def test_load_tmap2_reports_bad_yaml(tmp_path):
     p.write_text("nodes: [\n")
     with pytest.raises(ConfigurationError, match="not valid YAML"):
         load_tmap2(p)
+
+
+def test_a_repeated_edge_is_skipped_with_a_note():
+    d = data()
+    edges = d["nodes"][1]["node"]["edges"]
+    edges.append({**edges[0], "edge_id": "r1-ca_r1-c0_again"})
+    report = import_tmap2(d, "x")
+    assert report.tmap.edge("r1-ca", "r1-c0").edge_id == "r1-ca_r1-c0"
+    assert any("r1-ca_r1-c0_again" in n and "skipped" in n for n in report.notes)
