@@ -12,7 +12,7 @@ import importlib
 from typing import Any
 
 #: Hardware areas; add a name here when adding a ``hw_<area>`` module.
-HW_MODULES: tuple[str, ...] = ("gripper", "camera")
+HW_MODULES: tuple[str, ...] = ("gripper", "camera", "can")
 
 
 def register(sub: Any) -> None:

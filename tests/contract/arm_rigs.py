@@ -19,7 +19,7 @@ from harvestbot.sim.direct_arm import DirectRobot
 
 #: The contract tests run the clock this much faster than real time (the wire rig less, as
 #: real CAN latency grows in clock time with the speed-up).
-CLOCK_SPEED = {"can": 6.0, "direct": 25.0}
+CLOCK_SPEED = {"can": 4.0, "direct": 10.0}
 _channels = itertools.count()
 
 

@@ -14,6 +14,7 @@ homes towards its negative limit switch (method 17) and works in non-negative co
 from __future__ import annotations
 
 import asyncio
+import time
 from collections.abc import Callable
 
 from harvestbot.config.models import AxisConfig, CanConfig, MotionConfig
@@ -32,6 +33,9 @@ HOMING_MARGIN_S = 3.0
 POSITION_WINDOW_MM = 0.5
 #: The quick-stop ramp (also used by halt) in mm/s^2: 600 mm/s stops in 20 ms (pause <= 50 ms).
 QUICK_STOP_DECELERATION_MM_S2 = 30_000.0
+#: A wait never times out before this much real time: handshakes cross the wire, whose latency
+#: does not shrink when the simulated clock runs faster than real time.
+WIRE_LATENCY_FLOOR_S = 1.0
 #: Software limits on the drive sit this far outside the configured workspace.
 SOFT_LIMIT_MARGIN_MM = 5.0
 
@@ -201,6 +205,7 @@ class Cia402Axis:
         """Wait until ``done()``; DeviceError on a fault, DeviceTimeout after ``timeout_s`` of
         clock time (a callable gives a moving deadline, e.g. paused time not counted)."""
         start = self.clock.now()
+        start_real = time.monotonic()
         loop = asyncio.get_running_loop()
         while True:
             if not allow_fault and self.faulted:
@@ -210,7 +215,8 @@ class Cia402Axis:
             if done():
                 return
             limit = timeout_s() if callable(timeout_s) else timeout_s
-            if self.clock.now() - start > limit:
+            late = self.clock.now() - start > limit
+            if late and time.monotonic() - start_real > WIRE_LATENCY_FLOOR_S:
                 raise DeviceTimeout(
                     self.device, f"{what}: not done within {limit:.2f} s", axis=self.axis_name
                 )
@@ -405,7 +411,8 @@ class Cia402Axis:
         counts = self.mm_to_counts(target_mm)
         velocity = max(1, round(abs(speed_mm_s) * self.counts_per_mm))
         if self.statusword & Sw.SET_POINT_ACK:
-            # The drive must have seen bit 4 low since the last set-point.
+            # The drive must have seen bit 4 low since the last set-point (say it again).
+            self._send_cw(self._motion_bits())
             await self._wait(
                 lambda: not self.statusword & Sw.SET_POINT_ACK,
                 SET_POINT_ACK_TIMEOUT_S,

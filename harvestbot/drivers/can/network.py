@@ -71,6 +71,7 @@ class NetworkStats:
     tx_errors: int = 0
     undecodable: int = 0
     sync_cycles: int = 0
+    stale_sdo: int = 0
 
 
 class CanNetwork:
@@ -91,6 +92,7 @@ class CanNetwork:
         self._bootup_callbacks: list[NodeCallback] = []
         self._emcy_callbacks: dict[int, list[EmcyCallback]] = {}
         self._sdo_pending: dict[int, asyncio.Future[codec.SdoMessage]] = {}
+        self._sdo_wanted: dict[int, tuple[int, int]] = {}
         self._sdo_locks: dict[int, asyncio.Lock] = {}
         self._queue: asyncio.Queue[codec.Frame] = asyncio.Queue()
         self._reader = can.AsyncBufferedReader()
@@ -207,6 +209,7 @@ class CanNetwork:
             for _attempt in range(self.config.sdo_retries + 1):
                 fut: asyncio.Future[codec.SdoMessage] = loop.create_future()
                 self._sdo_pending[node_id] = fut
+                self._sdo_wanted[node_id] = (index, sub)
                 self.send(request)
                 try:
                     async with asyncio.timeout(self.config.sdo_timeout_s):
@@ -253,8 +256,14 @@ class CanNetwork:
         function, node = frame.function, frame.node_id
         if function == codec.SDO_TX_BASE:
             fut = self._sdo_pending.get(node)
-            if fut is not None and not fut.done():
-                fut.set_result(codec.decode_sdo_response(frame))
+            answer = codec.decode_sdo_response(frame)
+            wanted = self._sdo_wanted.get(node)
+            if fut is None or fut.done():
+                return
+            if answer.kind != codec.SdoKind.ABORT and (answer.index, answer.subindex) != wanted:
+                self.stats.stale_sdo += 1  # a late answer to an earlier, timed-out request
+                return
+            fut.set_result(answer)
             return
         if function == codec.HEARTBEAT_BASE:
             self._heartbeat(*codec.decode_heartbeat(frame))

@@ -471,9 +471,16 @@ class DriveEmulator:
             self.update(now)
             self._controlword(value, now)
             return
-        self.values[(index, sub)] = value
+        self._store(index, sub, value)
         if (index, sub) == (0x1016, 1):
             self.controller_seen_s = None  # monitoring starts with the next heartbeat
+
+    def _store(self, index: int, sub: int, value: int) -> None:
+        if (index, sub) == (0x6060, 0) and value != self.values[(0x6060, 0)]:
+            # Entering homing mode shows "homing not started" (12 = 0, 10 = 1), never the
+            # result of an earlier homing, so a master cannot mistake an old result for a new one.
+            self.homing_attained = self.homing_error = False
+        self.values[(index, sub)] = value
 
     def _check_pdo_write(self, index: int, sub: int, value: int) -> None:
         if 0x1600 <= index <= 0x1603 or 0x1A00 <= index <= 0x1A03:
@@ -511,7 +518,7 @@ class DriveEmulator:
             if (e.index, e.sub) == (0x6040, 0):
                 cw = value  # the controlword acts last, after the mode and targets it goes with
             elif (e.index, e.sub) not in READ_ONLY:
-                self.values[(e.index, e.sub)] = value
+                self._store(e.index, e.sub, value)
         if cw is not None:
             self.update(now)
             self._controlword(cw, now)
@@ -617,6 +624,8 @@ class DriveEmulator:
     def _operate(self, old: int, cw: int, now: float) -> None:
         mode = self.values[(0x6060, 0)]
         rising = bool(cw & Cw.NEW_SET_POINT and not old & Cw.NEW_SET_POINT)
+        if not cw & Cw.NEW_SET_POINT:
+            self.ack = False  # the acknowledge follows bit 4 down, whatever the mode
         if mode == OpMode.HOMING:
             if rising and not self.homing:
                 self._start_homing(now)
@@ -624,8 +633,6 @@ class DriveEmulator:
         if mode != OpMode.PROFILE_POSITION:
             return
         halt_on, halt_off = cw & Cw.HALT and not old & Cw.HALT, old & Cw.HALT and not cw & Cw.HALT
-        if not cw & Cw.NEW_SET_POINT:
-            self.ack = False
         if rising:
             if self.fault_on_next_set_point is not None:
                 code, self.fault_on_next_set_point = self.fault_on_next_set_point, None

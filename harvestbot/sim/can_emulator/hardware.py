@@ -30,7 +30,7 @@ from harvestbot.sim.can_emulator.faults import FaultInjector
 
 #: Physics tick of the emulator (clock seconds): end-stops, stalls and heartbeats are checked
 #: at least this often (SYNCs and commands also advance it).
-EMULATOR_TICK_S = 0.01
+EMULATOR_TICK_S = 0.02
 #: Notifier poll timeout (python-can's default of 1 s would slow every shutdown).
 NOTIFIER_TIMEOUT_S = 0.05
 

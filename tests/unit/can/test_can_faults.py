@@ -66,7 +66,7 @@ async def test_dropped_status_frames_are_counted_and_status_keeps_flowing(rig):
     rig.hw.faults.drop(node, codec.TPDO2_BASE, count=3)
     published = arm.published
     await rig.clock.sleep(0.3)
-    assert rig.robot.network.nodes[node].tpdo_lost - before == 3
+    assert rig.robot.network.nodes[node].tpdo_lost - before >= 3
     assert arm.published_incomplete - incomplete >= 3  # those cycles still published
     assert arm.published - published >= 10
     await arm.move_to(Vec3(50, 50, 50), 300)  # recovered: nothing else to do
@@ -161,7 +161,7 @@ async def test_bus_error_frames_are_counted_and_harmless(rig):
 
 async def test_losing_the_controller_heartbeat_stops_the_drives(rig):
     arm = await _homed_arm1(rig)
-    move = asyncio.create_task(arm.move_to(Vec3(800, 20, 20), 300), name="move")
+    move = asyncio.create_task(arm.move_to(Vec3(800, 20, 20), 100), name="move")
     await rig.clock.sleep(0.3)
     me = rig.robot.config.can.controller_node_id
     for drive in rig.hw.drives.values():

@@ -1,0 +1,291 @@
+"""``harvestbot bench can``: the CAN side under load. Two arms and the punnet station stream
+status at 40 Hz (real time) while both arms move and a perception-sized OpenCV load runs in a
+worker thread; measured: latency from the newest status frame on the bus to the arm status a
+subscriber receives (median, p99), status frames lost, and how fast a pause and a quick stop
+take effect (command to axes halted, from the emulated drives' motion, and as first seen in the
+40 Hz status).
+
+Runs the real driver against the emulated drives on a virtual bus (python-can's ``virtual``
+interface: frames cross threads, no wire timing is modelled).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import os
+import statistics
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from harvestbot.cli._common import add_config_option, config_from_args
+from harvestbot.core.clock import SystemClock
+from harvestbot.core.geometry import Vec3
+from harvestbot.core.types import ArmId, ArmStatus
+from harvestbot.drivers.can.arm import CanArm
+from harvestbot.sim.can_emulator.hardware import EmulatedCanHardware
+from harvestbot.sim.can_emulator.rig import emulated_can_robot, near_home, quick_config
+
+HELP = "CAN status latency under perception load, frames lost, pause / quick-stop latency"
+#: Targets of issue 5.
+TARGET_P99_MS = 5.0
+TARGET_PAUSE_MS = 50.0
+TARGET_QUICK_STOP_MS = 30.0
+#: A status with a speed below this counts as halted.
+HALTED_MM_S = 1.0
+#: How long a stop may take at most before the bench gives up on one repetition (s).
+STOP_WAIT_S = 1.0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of the CAN benchmark."""
+    add_config_option(parser)
+    parser.add_argument("--seconds", type=float, default=10.0, help="streaming phase (10 s)")
+    parser.add_argument("--stops", type=int, default=10, help="pauses and quick stops (10)")
+    parser.add_argument("--no-load", action="store_true", help="without the perception load")
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """Measure; returns the figures."""
+    return asyncio.run(_run(args))
+
+
+class _PerceptionLoad:
+    """OpenCV work of the size of one perception frame, in a loop in a worker thread."""
+
+    def __init__(self) -> None:
+        self.frames = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="perception-load", daemon=True)
+
+    def _loop(self) -> None:
+        import cv2
+
+        rng = np.random.default_rng(0)
+        image = rng.integers(0, 255, (720, 1280, 3), dtype=np.uint8)
+        while not self._stop.is_set():
+            hsv = cv2.cvtColor(image, cv2.COLOR_BGR2HSV)
+            mask = cv2.inRange(hsv, (0, 80, 60), (12, 255, 255))
+            mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((5, 5), np.uint8))
+            blurred = cv2.GaussianBlur(image, (9, 9), 0)
+            cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+            float(blurred.mean())
+            self.frames += 1
+
+    def __enter__(self) -> _PerceptionLoad:
+        self.started = time.monotonic()
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.seconds = time.monotonic() - self.started
+
+
+def _percentile(values: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(values), q)) if values else float("nan")
+
+
+async def _run(args: argparse.Namespace) -> dict[str, Any]:
+    config = quick_config(f"bench-can-{os.getpid()}", base=config_from_args(args))
+    clock = SystemClock()
+    async with emulated_can_robot(config, clock, initial_mm=near_home(config)) as rig:
+        robot, hw = rig.robot, rig.hw
+        arms = [robot.arms[a] for a in (ArmId.ARM1, ArmId.ARM2) if a in robot.arms]
+        await asyncio.gather(*(a.home() for a in arms), robot.station.home())
+        load = None if args.no_load else _PerceptionLoad()
+        with load if load is not None else contextlib.nullcontext():
+            stream = await _stream(robot.network, arms, clock, args.seconds)
+            # Park the other arm well clear of the collision frame before each stop test.
+            await _park(arms, ArmId.ARM2, Vec3(1150.0, 50.0, 50.0))
+            pauses = await _stops(hw, arms[0], clock, args.stops, quick=False)
+            await _park(arms, ArmId.ARM1, Vec3(100.0, 50.0, 50.0))
+            quick = await _stops(hw, arms[-1], clock, max(1, args.stops // 2), quick=True)
+        loadavg = os.getloadavg()
+    result: dict[str, Any] = {
+        "conditions": {
+            "cpu_count": os.cpu_count(),
+            "loadavg_1min_after": round(loadavg[0], 2),
+            "perception_load": None
+            if load is None
+            else {
+                "frames": load.frames,
+                "fps": round(load.frames / load.seconds, 1),
+                "work": "720p BGR->HSV, inRange, 5x5 open, 9x9 Gaussian blur, contours",
+            },
+            "bus": "python-can virtual (frames cross threads; no bit timing)",
+        },
+        "stream": stream,
+        "pause": pauses,
+        "quick_stop": quick,
+    }
+    result["targets"] = {
+        "p99_latency_ms": TARGET_P99_MS,
+        "p99_met": stream["latency_p99_ms"] <= TARGET_P99_MS,
+        "zero_lost_met": stream["frames_lost"] == 0,
+        "pause_ms": TARGET_PAUSE_MS,
+        "pause_met": pauses["effect_max_ms"] <= TARGET_PAUSE_MS,
+        "quick_stop_ms": TARGET_QUICK_STOP_MS,
+        "quick_stop_met": quick["effect_max_ms"] <= TARGET_QUICK_STOP_MS,
+    }
+    return result
+
+
+async def _park(arms: list[CanArm], which: ArmId, where: Vec3) -> None:
+    for arm in arms:
+        if arm.arm_id == which:
+            await arm.move_to(where, 400.0)
+
+
+async def _stream(
+    network: Any, arms: list[CanArm], clock: SystemClock, seconds: float
+) -> dict[str, Any]:
+    latencies: list[float] = []
+    counts = {a.device: 0 for a in arms}
+
+    async def listen(arm: CanArm) -> None:
+        async for status in arm.subscribe():
+            now = time.time()
+            wall = arm.frame_wall_time(status)
+            if wall is not None:
+                latencies.append((now - wall) * 1000)
+            counts[arm.device] += 1
+
+    async def shuttle(arm: CanArm, a: Vec3, b: Vec3) -> None:
+        while True:
+            await arm.move_to(a, 500.0)
+            await arm.move_to(b, 500.0)
+
+    lost0, late0 = network.lost_pdos(), network.late_pdos()
+    incomplete0 = sum(a.published_incomplete for a in arms)
+    points = {
+        "arm1": (Vec3(100, 100, 100), Vec3(450, 400, 300)),
+        "arm2": (Vec3(1100, 100, 100), Vec3(750, 400, 300)),
+    }
+    tasks = [asyncio.create_task(listen(a), name=f"bench-listen-{a.device}") for a in arms]
+    tasks += [
+        asyncio.create_task(shuttle(a, *points[a.device]), name=f"bench-move-{a.device}")
+        for a in arms
+    ]
+    t0 = time.monotonic()
+    await clock.sleep(seconds)
+    elapsed = time.monotonic() - t0
+    for t in tasks:
+        t.cancel()
+    await asyncio.gather(*tasks, return_exceptions=True)
+    for arm in arms:
+        arm._hold = False
+    return {
+        "seconds": round(elapsed, 2),
+        "statuses": counts,
+        "expected_per_arm": round(elapsed / network.config.sync_period_s),
+        "latency_median_ms": round(statistics.median(latencies), 3) if latencies else None,
+        "latency_p99_ms": round(_percentile(latencies, 99), 3),
+        "latency_max_ms": round(max(latencies), 3) if latencies else None,
+        "frames_lost": network.lost_pdos() - lost0,
+        "frames_late": network.late_pdos() - late0,
+        "statuses_incomplete": sum(a.published_incomplete for a in arms) - incomplete0,
+    }
+
+
+async def _stops(
+    hw: EmulatedCanHardware, arm: CanArm, clock: SystemClock, n: int, *, quick: bool
+) -> dict[str, Any]:
+    """Command a pause (or quick stop) mid-move; time until every axis is halted."""
+    effect: list[float] = []
+    observed: list[float] = []
+    speeds: list[float] = []
+    one = arm.arm_id == ArmId.ARM1
+    a, b = (
+        (Vec3(100, 50, 50), Vec3(800, 400, 300))
+        if one
+        else (Vec3(1100, 50, 50), Vec3(950, 150, 150))
+    )
+    drives = [hw.drive(arm.arm_id, axis) for axis in ("x", "y", "z")]
+    for k in range(n):
+        start, end = (a, b) if k % 2 == 0 else (b, a)
+        await arm.move_to(start, 600.0)
+        move = asyncio.create_task(arm.move_to(end, 600.0), name="bench-stop-move")
+        duration_s = 0.35 if one else 0.2
+        await clock.sleep(duration_s)
+        speeds.append(arm.status().speed_mm_s)
+        for d in drives:
+            d.stop_done_s = None
+        t0 = clock.now()
+        await (arm.quick_stop() if quick else arm.pause())
+        seen = await _first_halted_status(arm, t0, clock)
+        done = [d.stop_done_s for d in drives if d.stop_done_s is not None]
+        if done:
+            effect.append((max(done) - t0) * 1000)
+        if seen is not None:
+            observed.append((seen - t0) * 1000)
+        if quick:
+            with contextlib.suppress(Exception):
+                await move
+            await arm.reset()
+            await arm.home()
+        else:
+            await arm.resume()
+            await move
+    return {
+        "repetitions": n,
+        "speed_at_command_mm_s": round(statistics.median(speeds), 1) if speeds else None,
+        "effect_median_ms": round(statistics.median(effect), 2) if effect else None,
+        "effect_max_ms": round(max(effect), 2) if effect else float("inf"),
+        "seen_in_status_median_ms": round(statistics.median(observed), 2) if observed else None,
+        "seen_in_status_max_ms": round(max(observed), 2) if observed else None,
+    }
+
+
+async def _first_halted_status(arm: CanArm, t0: float, clock: SystemClock) -> float | None:
+    async def wait() -> float:
+        status: ArmStatus
+        async for status in arm.subscribe():
+            if status.speed_mm_s < HALTED_MM_S:
+                return clock.now()
+        return clock.now()
+
+    try:
+        async with asyncio.timeout(STOP_WAIT_S):
+            return await wait()
+    except TimeoutError:
+        return None
+
+
+def report(result: dict[str, Any]) -> str:
+    """The figures as text."""
+    c, s, p, q, t = (result[k] for k in ("conditions", "stream", "pause", "quick_stop", "targets"))
+    load = c["perception_load"]
+    load_text = (
+        "no perception load"
+        if load is None
+        else (f"perception load {load['fps']} frames/s in a worker thread ({load['work']})")
+    )
+    yes = {True: "met", False: "NOT met"}
+    return "\n".join(
+        [
+            f"CAN bench on {c['bus']}; {c['cpu_count']} CPUs, "
+            f"load average {c['loadavg_1min_after']}",
+            f"  {load_text}",
+            f"  status stream {s['seconds']} s: {s['statuses']} "
+            f"(expected {s['expected_per_arm']} per arm)",
+            f"  latency frame -> subscriber: median {s['latency_median_ms']} ms, p99 "
+            f"{s['latency_p99_ms']} ms, max {s['latency_max_ms']} ms "
+            f"(target p99 <= {t['p99_latency_ms']} ms: {yes[t['p99_met']]})",
+            f"  status frames lost {s['frames_lost']} (late {s['frames_late']}, statuses published "
+            f"incomplete {s['statuses_incomplete']}; target 0 lost: {yes[t['zero_lost_met']]})",
+            f"  pause at {p['speed_at_command_mm_s']} mm/s: axes halted after median "
+            f"{p['effect_median_ms']} ms, max {p['effect_max_ms']} ms (target {t['pause_ms']} ms: "
+            f"{yes[t['pause_met']]}); seen in status after median "
+            f"{p['seen_in_status_median_ms']} ms",
+            f"  quick stop at {q['speed_at_command_mm_s']} mm/s: halted after median "
+            f"{q['effect_median_ms']} ms, max {q['effect_max_ms']} ms (target {t['quick_stop_ms']} "
+            f"ms: {yes[t['quick_stop_met']]}); seen in status after median "
+            f"{q['seen_in_status_median_ms']} ms",
+        ]
+    )
