@@ -62,26 +62,28 @@ async def open_gripper(
     port is ``sim://``."""
     url = port or config.arm(ArmId(arm)).gripper_port
     device = f"gripper{arm}"
-    timeouts = GripperTimeouts.from_config(config.gripper, config.motion)
-    link = None
     if sim or url.startswith("sim://"):
-        from harvestbot.sim.gripper_fw import FirmwareTiming, start_emulated_gripper
+        from harvestbot.sim.gripper_fw import emulated_serial_gripper
         from harvestbot.sim.gripper_world import StaticGripperWorld
 
-        timing = FirmwareTiming.from_config(config.gripper, config.motion, boot_s=SIM_BOOT_S)
         # The emulated UART runs at the configured baud, so the figures include transmission time.
-        link = await start_emulated_gripper(
-            StaticGripperWorld(), timing=timing, baud=config.gripper.baud
-        )
-        url = link.url
+        async with emulated_serial_gripper(
+            StaticGripperWorld(),
+            gripper=config.gripper,
+            motion=config.motion,
+            device=device,
+            boot_s=SIM_BOOT_S,
+            baud=config.gripper.baud,
+        ) as emulated:
+            yield emulated
+        return
+    timeouts = GripperTimeouts.from_config(config.gripper, config.motion)
     gripper = SerialGripper(url, device=device, config=config.gripper, timeouts=timeouts)
     try:
         await gripper.open()
         yield gripper
     finally:
         await gripper.close()
-        if link is not None:
-            await link.close()
 
 
 def _ir(r: IrReading) -> dict[str, Any]:

@@ -25,15 +25,18 @@ import os
 import random
 import tempfile
 import tty
-from collections.abc import Callable, Coroutine
+from collections.abc import AsyncIterator, Callable, Coroutine
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from harvestbot.config import GripperConfig, MotionConfig
 from harvestbot.drivers.gripper import messages as m
 from harvestbot.drivers.gripper.codec import Frame, FrameDecoder, encode_frame
 from harvestbot.sim.gripper_world import GripperWorld
+
+if TYPE_CHECKING:
+    from harvestbot.drivers.gripper import SerialGripper
 
 FIRMWARE_ID = "harvestbot-gripper-emu 2.1"
 #: The firmware's ADC range for the sunlight reading (10-bit).
@@ -702,3 +705,33 @@ async def start_emulated_gripper(
     firmware = GripperFirmware(world, timing=timing, seed=seed)
     link = PtyLink(firmware, path=path, reset_on_open=reset_on_open, baud=baud)
     return await link.start()
+
+
+@contextlib.asynccontextmanager
+async def emulated_serial_gripper(
+    world: GripperWorld,
+    *,
+    gripper: GripperConfig,
+    motion: MotionConfig,
+    device: str = "gripper1",
+    boot_s: float = 0.05,
+    baud: int | None = None,
+) -> AsyncIterator[SerialGripper]:
+    """The real driver connected to a firmware emulator on a pty, both from the robot config: how
+    the composition root serves a ``sim://`` gripper port. Closes both on exit."""
+    from harvestbot.drivers.gripper import GripperTimeouts, SerialGripper
+
+    timing = FirmwareTiming.from_config(gripper, motion, boot_s=boot_s)
+    link = await start_emulated_gripper(world, timing=timing, baud=baud)
+    driver = SerialGripper(
+        link.url,
+        device=device,
+        config=gripper,
+        timeouts=GripperTimeouts.from_config(gripper, motion),
+    )
+    try:
+        await driver.open()
+        yield driver
+    finally:
+        await driver.close()
+        await link.close()
