@@ -31,7 +31,6 @@ import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
@@ -66,6 +65,7 @@ from harvestbot.sim.physics import (
     PlantSlice,
     berry_volume_mm3,
 )
+from harvestbot.sim.render import Box
 from harvestbot.sim.scene import BerrySpec, Scene
 
 #: Width of the x buckets that find the plants near a gripper quickly.
@@ -103,7 +103,7 @@ class RenderInputs:
     base_x_mm: float
     berry_positions: Mapping[str, Vec3]
     hidden: frozenset[str]
-    occluders: tuple[Any, ...]
+    occluders: tuple[Box, ...]
 
 
 @dataclass(frozen=True, slots=True)
@@ -984,10 +984,8 @@ class World:
         }
 
 
-def _render_box(box: OccluderBox) -> Any:
-    """The renderer's Box for one occluder (imported here: the renderer is heavy)."""
-    from harvestbot.sim.render import Box
-
+def _render_box(box: OccluderBox) -> Box:
+    """The renderer's Box for one occluder."""
     return Box(box.min_mm, box.max_mm)
 
 

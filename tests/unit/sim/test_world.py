@@ -41,7 +41,6 @@ def test_row_frame_and_arm_frame_differ_by_the_base_offset() -> None:
 
 
 def test_render_inputs_follow_the_segment_in_front_of_the_camera() -> None:
-    pytest.importorskip("harvestbot.sim.render")
     s1 = scene([berry("a", 600.0)], name="one")
     s2 = scene([berry("b", 500.0)], name="two")
     w = World([[s1, s2]])
