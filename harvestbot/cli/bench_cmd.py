@@ -16,7 +16,15 @@ from typing import Any
 from harvestbot.cli._common import add_json_option, print_json
 
 #: Benchmarks in --help order; add a name here when adding a ``bench_<name>`` module.
-BENCHES: tuple[str, ...] = ("navigation", "planning", "gripper", "perception", "physics", "can", "console")
+BENCHES: tuple[str, ...] = (
+    "navigation",
+    "planning",
+    "gripper",
+    "perception",
+    "physics",
+    "can",
+    "console",
+)
 
 
 def register(sub: Any) -> None:

@@ -1,0 +1,301 @@
+"""``harvestbot bench console``: the operator console's two targets (issue 8).
+
+(a) Emergency stop from the click to every axis halted: for each trial the run is started, and
+    once an arm moves the console's e-stop button is pressed; the time is taken from the GUI
+    callback (the button's handler, as viser calls it) to the first snapshot in which the run is
+    ESTOPPED and every arm's speed is zero. The same is measured from a crafted browser's
+    websocket click (the message as a browser sends it, through viser's loop and pool).
+(b) The 40 Hz status latency: for every new Snapshot, the time from its sample (``time_s``, on
+    ``time.monotonic``) until the console has pushed it into viser's buffers; p50/p99 with no
+    browser connected and with three (raw websocket clients that read everything, as a browser
+    does; ``--browsers`` uses three headless Chromium pages instead). Also the link's own tick
+    interval p99, to show the status source is not slowed by the browsers.
+
+Only the fake link exists today; ``measure_estop`` and ``measure_status`` take any RobotLink, so
+the real controller's link plugs in unchanged.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Any
+
+from harvestbot.config.models import ConsoleConfig
+from harvestbot.state import Command, CommandKind, RobotLink, RunState, Snapshot
+from web.console import Console
+from web.fake_link import FakeRobotLink
+
+HELP = "console: e-stop click-to-halt time and 40 Hz status latency with 0 and 3 browsers"
+#: Target of issue 8 for the e-stop (s) and the allowed growth of the status p99 with 3 browsers.
+ESTOP_TARGET_S = 0.100
+STATUS_GROWTH_LIMIT = 0.10
+#: An arm counts as moving above this speed (mm/s).
+MOVING_MM_S = 20.0
+#: Waits for the link to reach a state (s): a start takes a homing phase first.
+STATE_TIMEOUT_S = 15.0
+#: The halted snapshot is looked for this often (s): well below the 40 Hz tick.
+POLL_S = 0.0002
+CHROMIUM = "/usr/bin/chromium"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of the console benchmark."""
+    parser.add_argument("--trials", type=int, default=20, help="e-stop trials (default 20)")
+    parser.add_argument(
+        "--seconds", type=float, default=10.0, help="status sampling per phase (default 10)"
+    )
+    parser.add_argument("--clients", type=int, default=3, help="browsers in phase 2 (default 3)")
+    parser.add_argument(
+        "--browsers", action="store_true", help="connect headless Chromium pages, not raw clients"
+    )
+
+
+def _pct(values: list[float], q: float) -> float:
+    if not values:
+        return float("nan")
+    s = sorted(values)
+    return s[min(len(s) - 1, max(0, round(q * (len(s) - 1))))]
+
+
+def wait_state(link: RobotLink, ok: Callable[[Snapshot], bool], timeout_s: float) -> Snapshot:
+    """Poll ``link`` until ``ok(snapshot)``; RuntimeError after ``timeout_s``."""
+    deadline = time.perf_counter() + timeout_s
+    while time.perf_counter() < deadline:
+        snap = link.snapshot()
+        if ok(snap):
+            return snap
+        time.sleep(POLL_S)
+    raise RuntimeError(f"the link did not reach the expected state within {timeout_s} s")
+
+
+def _halted(s: Snapshot) -> bool:
+    return s.run_state is RunState.ESTOPPED and all(a.speed_mm_s == 0.0 for a in s.arms)
+
+
+def measure_estop(link: RobotLink, press: Callable[[], None], trials: int) -> list[float]:
+    """Seconds from ``press()`` (the e-stop's GUI callback) to a halted snapshot, per trial."""
+    out = []
+    for _ in range(trials):
+        link.send(Command(CommandKind.RESET, source="bench"))
+        wait_state(link, lambda s: s.run_state is RunState.IDLE, STATE_TIMEOUT_S)
+        link.send(Command(CommandKind.START, source="bench"))
+        wait_state(
+            link,
+            lambda s: (
+                s.run_state is RunState.RUNNING and any(a.speed_mm_s > MOVING_MM_S for a in s.arms)
+            ),
+            STATE_TIMEOUT_S,
+        )
+        t0 = time.perf_counter()
+        press()
+        wait_state(link, _halted, STATE_TIMEOUT_S)
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def measure_status(console: Console, link: RobotLink, seconds: float) -> dict[str, float]:
+    """Status latency (sample -> pushed to viser) and the link's tick interval over ``seconds``."""
+    before = len(console.status_latencies_s())
+    ticks: list[float] = []
+    last: float | None = None
+    deadline = time.perf_counter() + seconds
+    while time.perf_counter() < deadline:
+        t = link.snapshot().time_s
+        if t != last:
+            if last is not None:
+                ticks.append(t - last)
+            last = t
+        time.sleep(0.001)
+    lat = console.status_latencies_s()[before:]
+    return {
+        "samples": len(lat),
+        "p50_ms": 1000 * _pct(lat, 0.50),
+        "p99_ms": 1000 * _pct(lat, 0.99),
+        "max_ms": 1000 * max(lat) if lat else float("nan"),
+        "tick_p99_ms": 1000 * _pct(ticks, 0.99),
+    }
+
+
+@contextmanager
+def raw_clients(port: int, n: int) -> Iterator[list[Any]]:
+    """``n`` websocket clients speaking viser's protocol, each reading everything it is sent."""
+    import msgspec.msgpack
+    import viser
+    from viser import _messages as vm
+    from websockets.sync.client import connect
+
+    stop = threading.Event()
+    conns, threads = [], []
+    for _ in range(n):
+        ws = connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"])  # type: ignore[list-item]
+        camera = vm.ViewerCameraMessage(
+            wxyz=(1.0, 0.0, 0.0, 0.0), position=(0.6, -1.4, 0.7), fov=1.0, near=0.01, far=100.0,
+            image_height=720, image_width=1280, look_at=(0.6, 0.3, 0.3), up_direction=(0, 0, 1),
+        )  # fmt: skip
+        ws.send(msgspec.msgpack.encode(camera.as_serializable_dict()))
+
+        def drain(ws: Any = ws) -> None:
+            while not stop.is_set():
+                try:
+                    ws.recv(timeout=0.2)
+                except TimeoutError:
+                    continue
+                except Exception:
+                    return
+
+        t = threading.Thread(target=drain, daemon=True)
+        t.start()
+        conns.append(ws)
+        threads.append(t)
+    try:
+        yield conns
+    finally:
+        stop.set()
+        for ws in conns:
+            ws.close()
+        for t in threads:
+            t.join(1.0)
+
+
+@contextmanager
+def browser_pages(url: str, n: int) -> Iterator[list[Any]]:
+    """``n`` headless Chromium pages showing the console (Debian's chromium, fresh profile)."""
+    import tempfile
+
+    from playwright.sync_api import sync_playwright
+
+    args = [
+        "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync",
+    ]  # fmt: skip
+    with sync_playwright() as p:
+        ctx = p.chromium.launch_persistent_context(
+            tempfile.mkdtemp(prefix="hb-bench-"), executable_path=CHROMIUM, args=args,
+            headless=True, viewport={"width": 1280, "height": 720},
+        )  # fmt: skip
+        pages = []
+        for _ in range(n):
+            page = ctx.new_page()
+            page.goto(url, timeout=60_000)
+            page.locator("#hb-run-state").wait_for(timeout=60_000)
+            pages.append(page)
+        try:
+            yield pages
+        finally:
+            ctx.close()
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """Measure both targets on the fake link."""
+    link = FakeRobotLink()
+    link.start()
+    console = Console(link, ConsoleConfig(host="127.0.0.1", port=0), token=None)
+    console.start()
+    try:
+        before = set(console.server.get_clients())
+        with raw_clients(console.port, 1):
+            cid = _new_client(console, before)
+            controls = console.controls(cid)
+            assert controls is not None
+            estop = controls.buttons["estop"]
+            callback = measure_estop(link, lambda: setattr(estop, "value", True), args.trials)
+        wire = _estop_over_websocket(console, link, max(1, args.trials // 2))
+        # Status latency while running (the arms move, panels and scene change).
+        link.send(Command(CommandKind.RESET, source="bench"))
+        wait_state(link, lambda s: s.run_state is RunState.IDLE, STATE_TIMEOUT_S)
+        link.send(Command(CommandKind.START, source="bench"))
+        wait_state(link, lambda s: s.run_state is RunState.RUNNING, STATE_TIMEOUT_S)
+        none = measure_status(console, link, args.seconds)
+        if args.browsers:
+            with browser_pages(console.url, args.clients):
+                some = measure_status(console, link, args.seconds)
+        else:
+            with raw_clients(console.port, args.clients):
+                time.sleep(0.5)  # let the clients receive the initial scene
+                some = measure_status(console, link, args.seconds)
+        stats = console.stats()
+    finally:
+        console.stop()
+        link.stop()
+    growth = some["p99_ms"] / none["p99_ms"] - 1.0
+    return {
+        "link": "fake",
+        "estop_callback_ms": _summary(callback),
+        "estop_websocket_ms": _summary(wire),
+        "estop_target_ms": 1000 * ESTOP_TARGET_S,
+        "estop_ok": max(callback) <= ESTOP_TARGET_S,
+        "status_0_clients": none,
+        f"status_{args.clients}_{'browsers' if args.browsers else 'ws_clients'}": some,
+        "status_p99_growth": round(growth, 3),
+        "status_ok": growth <= STATUS_GROWTH_LIMIT,
+        "console_renders": stats.renders,
+    }
+
+
+def _summary(values: list[float]) -> dict[str, float]:
+    ms = [1000 * v for v in values]
+    return {
+        "trials": len(ms),
+        "median": round(statistics.median(ms), 2),
+        "p99": round(_pct(ms, 0.99), 2),
+        "max": round(max(ms), 2),
+    }
+
+
+def _new_client(console: Console, before: set[int]) -> int:
+    """The id of a client that connected after ``before`` was taken, once it has its widgets."""
+    deadline = time.perf_counter() + STATE_TIMEOUT_S
+    while time.perf_counter() < deadline:
+        for cid in set(console.server.get_clients()) - before:
+            controls = console.controls(cid)
+            if controls is not None and "estop" in controls.buttons:
+                return cid
+        time.sleep(0.01)
+    raise RuntimeError("no client connected to the console")
+
+
+def _estop_over_websocket(console: Console, link: RobotLink, trials: int) -> list[float]:
+    """The e-stop clicked as a browser sends it: a GuiUpdateMessage over the websocket."""
+    import msgspec.msgpack
+    from viser import _messages as vm
+
+    before = set(console.server.get_clients())
+    with raw_clients(console.port, 1) as (ws,):
+        controls = console.controls(_new_client(console, before))
+        assert controls is not None
+        uuid = controls.buttons["estop"]._impl.uuid
+        payload = msgspec.msgpack.encode(
+            vm.GuiUpdateMessage(uuid=uuid, updates={"value": True}).as_serializable_dict()
+        )
+        return measure_estop(link, lambda: ws.send(payload), trials)
+
+
+def report(result: dict[str, Any]) -> str:
+    """The figures for a person."""
+    cb, ws = result["estop_callback_ms"], result["estop_websocket_ms"]
+    lines = [
+        f"link: {result['link']}",
+        f"e-stop, GUI callback -> every axis halted: median {cb['median']} ms, "
+        f"p99 {cb['p99']} ms, max {cb['max']} ms over {cb['trials']} trials "
+        f"(target <= {result['estop_target_ms']:.0f} ms: "
+        f"{'OK' if result['estop_ok'] else 'MISSED'})",
+        f"e-stop, browser websocket click -> halted: median {ws['median']} ms, max {ws['max']} ms",
+    ]
+    for key, value in result.items():
+        if key.startswith("status_") and isinstance(value, dict):
+            lines.append(
+                f"status latency ({key[7:].replace('_', ' ')}): p50 {value['p50_ms']:.1f} ms, "
+                f"p99 {value['p99_ms']:.1f} ms, max {value['max_ms']:.1f} ms "
+                f"({value['samples']} samples; link tick p99 {value['tick_p99_ms']:.1f} ms)"
+            )
+    lines.append(
+        f"status p99 growth with clients: {100 * result['status_p99_growth']:+.1f} % "
+        f"(target <= +{100 * STATUS_GROWTH_LIMIT:.0f} %: "
+        f"{'OK' if result['status_ok'] else 'MISSED'})"
+    )
+    return "\n".join(lines)
