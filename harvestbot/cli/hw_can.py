@@ -191,6 +191,8 @@ async def _arm_action(args: argparse.Namespace) -> dict[str, Any]:
         arm_id = _arm_id(args, robot.config)
         arm = robot.arms[arm_id]
         action = args.arm_command
+        if action == "move":
+            arm.check_target(Vec3(*args.xyz))  # refuse before homing, not after
         if action == "home" or (action == "move" and (args.home or args.sim)):
             await arm.home()
         if action == "move":
