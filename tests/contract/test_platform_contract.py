@@ -9,19 +9,26 @@ import asyncio
 import itertools
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import pytest
 
+from harvestbot.config import RobotConfig
 from harvestbot.config.models import PlatformConfig
+from harvestbot.control.navigator import Navigator
 from harvestbot.core.clock import ScaledClock
 from harvestbot.core.errors import DeviceError
 from harvestbot.core.types import BasePose
 from harvestbot.devices import Platform
 from harvestbot.drivers.platform import LinkState, RosbridgePlatform
 from harvestbot.drivers.platform import messages as m
+from harvestbot.navigation import load_map
 from harvestbot.sim.base import SimBase
 from harvestbot.sim.rosbridge_emulator import RosbridgeEmulator
 
+PAPER_MAP = load_map(
+    Path(__file__).resolve().parents[2] / "fixtures" / "maps" / "paper_tunnel.yaml"
+)
 #: Simulated seconds per real second in these tests.
 SPEED_UP = 20.0
 #: Position tolerance at the goal: the goal tolerance plus odometry lag over the wire.
@@ -256,3 +263,25 @@ def test_messages_round_trip():
         m.decode("{")
     with pytest.raises(DeviceError, match="malformed Bool"):
         m.parse_bool({"data": "yes"})
+
+
+async def test_the_navigator_drives_a_route_over_the_real_driver(link):
+    """The navigator's stop-and-wait works the same over rosbridge as on the simulated base."""
+    driver, emulator, clock = link
+    tmap = PAPER_MAP
+    config = RobotConfig(platform=driver.config)
+    # The emulated base starts at (0, 0) facing north: that is row1_south.
+    nav = Navigator(driver, tmap, clock, config)
+    assert nav.node == "row1_south"
+    oid = emulator.inject_obstacle(0.0, 2.6)  # between row1_ia01 and row1_ia02
+    kinds: list[str] = []
+    nav.add_listener(lambda e: kinds.append(str(e.data["kind"])))
+    task = asyncio.create_task(nav.go_to("row1_ia03"))
+    await clock.sleep(10.0)
+    assert not task.done() and "obstacle_wait" in kinds
+    assert emulator.base.pose().y_m < 2.6 - 0.3
+    emulator.remove_obstacle(oid)
+    await asyncio.wait_for(task, 10.0)
+    target = tmap.node("row1_ia03")
+    assert near(emulator.base.pose(), target.x_m, target.y_m)
+    assert kinds[-1] == "arrived" and "obstacle_clear" in kinds
