@@ -313,11 +313,12 @@ class _Leaf:
 
 
 class _GripperBody:
-    __slots__ = ("body", "closed", "disc", "parked", "ring", "x", "y")
+    __slots__ = ("body", "closed", "disc", "parked", "ring", "vx", "vy", "x", "y")
 
     def __init__(self, space: pymunk.Space, params: PhysicsParams) -> None:
         self.body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
         self.x, self.y = _PARK_MM, _PARK_MM
+        self.vx = self.vy = 0.0
         self.parked = True
         self.body.position = (self.x, self.y)
         n = params.ring_segments
@@ -342,6 +343,7 @@ class _GripperBody:
     def park(self) -> None:
         """Out of the way (the gripper is far from this plant)."""
         self.body.velocity = (0.0, 0.0)
+        self.vx = self.vy = 0.0
         self.x, self.y = _PARK_MM, _PARK_MM
         self.body.position = (self.x, self.y)
         self.parked = True
@@ -608,7 +610,9 @@ class PlantSlice:
                     gb.body.position = (g.x_mm, g.y_mm)
                     vx = vy = 0.0
                 # Otherwise driven by velocity to where the arm is at the end of the step.
-                gb.body.velocity = (vx, vy)
+                if vx != gb.vx or vy != gb.vy:
+                    gb.body.velocity = (vx, vy)
+                    gb.vx, gb.vy = vx, vy
                 gb.x, gb.y = g.x_mm, g.y_mm
                 gb.parked = False
                 g.vx_mm_s, g.vy_mm_s = vx, vy
@@ -640,6 +644,9 @@ class PlantSlice:
                         continue
                     # Bent as far as it goes: the leaf slides off the fingers and is pushed aside.
                     leaf.slipped.add(g.arm)
+                far = leaf.half_mm + self.params.outer_radius_mm + _SWING_BOUND_MM
+                if abs(g.x_mm - leaf.init.x_mm) > far or abs(g.y_mm - leaf.init.y_mm) > far:
+                    continue  # nowhere near (quick reject on the leaf's rest point)
                 d = leaf.distance_to(g.x_mm, g.y_mm)
                 if d > self.params.outer_radius_mm + leaf.core_mm + 5.0:
                     continue
