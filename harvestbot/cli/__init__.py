@@ -19,6 +19,7 @@ from harvestbot.core.errors import HarvestbotError
 COMMAND_MODULES = (
     "config_cmd",
     "scene_cmd",
+    "detect_cmd",
     "records_cmd",
     "calibrate_cmd",
     "hw_cmd",

@@ -11,7 +11,7 @@ import importlib
 from typing import Any
 
 #: Calibration areas; add a name here when adding a ``calibrate_<area>`` module.
-CALIBRATE_MODULES: tuple[str, ...] = ("repeatability",)
+CALIBRATE_MODULES: tuple[str, ...] = ("repeatability", "vision")
 
 
 def register(sub: Any) -> None:

@@ -56,6 +56,8 @@ SUN_DIRECTION_ROW = np.array([0.3, -0.45, 0.84]) / np.linalg.norm([0.3, -0.45, 0
 #: Peduncle and petiole diameters (mm).
 PEDUNCLE_DIAMETER_MM = 2.5
 PETIOLE_DIAMETER_MM = 3.5
+#: Samples along each stem curve (enough for a 250 mm peduncle at 1 px spacing at 0.9 m).
+STEM_SAMPLES = 160
 #: Expected number of red plant labels per metre of gutter.
 LABELS_PER_M = 0.6
 #: Depth noise: standard deviation at 1 m of the per-pixel and the spatially correlated parts
@@ -356,8 +358,9 @@ def _draw_leaf(
     """A trifoliate strawberry leaf: three ovate, serrated, veined leaflets on one plane."""
     rng = object_rng(key, leaf.id)
     rot = camera_from_row.rotation @ _leaf_rotation(leaf)
-    e1, e2, n = rot[:, 0], rot[:, 1], rot[:, 2]
-    c = camera_from_row.apply(np.array(leaf.center_mm))
+    # Python floats keep the pixel arrays in float32 (numpy scalars would promote them).
+    e1, e2, n = (rot[:, k].tolist() for k in range(3))
+    c = camera_from_row.apply(np.array(leaf.center_mm)).tolist()
     if c[2] <= 50:
         return
     radius = 0.6 * max(leaf.size_mm)
@@ -371,7 +374,8 @@ def _draw_leaf(
     ry = canvas.ry[y0:y1, None]
     denom = n[0] * rx + n[1] * ry + n[2]
     ok = np.abs(denom) > 0.06  # nearly edge-on leaves are too thin to show
-    t = np.where(ok, float(n @ c) / np.where(ok, denom, 1.0), -1.0).astype(np.float32)
+    n_dot_c = n[0] * c[0] + n[1] * c[1] + n[2] * c[2]
+    t = np.where(ok, n_dot_c / np.where(ok, denom, 1.0), -1.0).astype(np.float32)
     px, py, pz = rx * t - c[0], ry * t - c[1], t - c[2]
     a = px * e1[0] + py * e1[1] + pz * e1[2]
     b = px * e2[0] + py * e2[1] + pz * e2[2]
@@ -393,15 +397,15 @@ def _draw_leaf(
     if not mask.any():
         return
     colour = illum.leaf(rng)
-    facing = n if float(n @ c) < 0 else -n  # the side we see
-    underside = float(n @ c) > 0  # looking up at the leaf: its paler underside
-    diffuse = max(0.0, float(facing @ sun_cam))
+    sign = 1.0 if n_dot_c < 0 else -1.0  # the side we see faces the camera
+    underside = n_dot_c > 0  # looking up at the leaf: its paler underside
+    diffuse = max(0.0, sign * float(np.dot(n, sun_cam)))
     shade = 0.55 + 0.6 * diffuse * (0.5 + 0.5 * illum.sun)
     s = colour.s * (0.7 if underside else 1.0)
     val = np.full(t.shape, colour.v * shade * (1.15 if underside else 1.0), np.float32)
     val[vein] *= 0.82
-    val *= (1.0 + 0.06 * rng.standard_normal(t.shape)).astype(np.float32)
-    canvas.write(box, mask, t, colour.h + rng.uniform(-2, 2), s, val)
+    val *= 1.0 + 0.06 * _patch(canvas, t.shape, leaf.id)
+    canvas.write(box, mask, t, (colour.h + rng.uniform(-2, 2)) % 180.0, s, val)
 
 
 def _calyx_point(berry: BerrySpec, center: Vec3) -> F64:
@@ -444,50 +448,44 @@ def _draw_stems(
             )
     if not curves:
         return
-    us: list[F64] = []
-    vs: list[F64] = []
-    zs: list[F64] = []
-    cols: list[F64] = []
     intr = canvas.intr
-    for p0, p1, p2, diameter, colour in curves:
-        c0, c1, c2 = (camera_from_row.apply(p) for p in (p0, p1, p2))
-        if min(c0[2], c2[2]) < 50:
-            continue
-        length_px = (
-            intr.fx * (np.linalg.norm(c2 - c0) + np.linalg.norm(c1 - c0)) / min(c0[2], c2[2])
-        )
-        n = int(min(4000, max(4, 1.5 * length_px)))
-        s = np.linspace(0.0, 1.0, n)[:, None]
-        pts = (1 - s) ** 2 * c0 + 2 * (1 - s) * s * c1 + s * s * c2
-        z = pts[:, 2]
-        u = intr.fx * pts[:, 0] / z + intr.cx
-        v = intr.fy * pts[:, 1] / z + intr.cy
-        width_px = intr.fx * diameter / z
-        for off in (-0.5, 0.5) if float(np.median(width_px)) > 1.2 else (0.0,):
-            us.append(u + off)
-            vs.append(v)
-            zs.append(z)
-            cols.append(np.tile([colour.h, colour.s, colour.v], (n, 1)))
-    if not us:
-        return
-    u = np.rint(np.concatenate(us)).astype(np.int64)
-    v = np.rint(np.concatenate(vs)).astype(np.int64)
-    z = np.concatenate(zs).astype(np.float32)
-    col = np.concatenate(cols).astype(np.float32)
-    ok = (u >= 0) & (u < canvas.w) & (v >= 0) & (v < canvas.h)
-    u, v, z, col = u[ok], v[ok], z[ok], col[ok]
-    idx = v * canvas.w + u
-    order = np.lexsort((z, idx))  # nearest first within each pixel
-    idx, z, col = idx[order], z[order], col[order]
+    # All curves at once: quadratic Beziers sampled at STEM_SAMPLES points each.
+    ctrl = np.array([[c[0], c[1], c[2]] for c in curves])  # (n, 3, 3) row frame
+    cam = ctrl @ camera_from_row.rotation.T + camera_from_row.translation
+    s = np.linspace(0.0, 1.0, STEM_SAMPLES)[None, :, None]
+    pts = (
+        (1 - s) ** 2 * cam[:, None, 0] + 2 * (1 - s) * s * cam[:, None, 1] + s * s * cam[:, None, 2]
+    )
+    z = pts[..., 2]
+    ok = z > 50.0
+    zs = np.where(ok, z, 1.0)
+    u = intr.fx * pts[..., 0] / zs + intr.cx
+    v = intr.fy * pts[..., 1] / zs + intr.cy
+    colours = np.array([[c[4].h, c[4].s, c[4].v * (0.8 + 0.2 * illum.sun)] for c in curves])
+    width_px = np.array([c[3] for c in curves])[:, None] * intr.fx / zs
+    col = np.broadcast_to(colours[:, None, :], (*z.shape, 3))
+    # Thick enough stems cover two pixel columns.
+    u_all = np.concatenate([u - 0.5 * (width_px > 1.2), u + 0.5 * (width_px > 1.2)], axis=None)
+    v_all = np.concatenate([v, v], axis=None)
+    z_all = np.concatenate([z, z], axis=None).astype(np.float32)
+    ok_all = np.concatenate([ok, ok], axis=None)
+    col_all = np.concatenate([col.reshape(-1, 3), col.reshape(-1, 3)]).astype(np.float32)
+    ui = np.rint(u_all).astype(np.int64)
+    vi = np.rint(v_all).astype(np.int64)
+    keep = ok_all & (ui >= 0) & (ui < canvas.w) & (vi >= 0) & (vi < canvas.h)
+    idx = (vi * canvas.w + ui)[keep]
+    zk, ck = z_all[keep], col_all[keep]
+    order = np.lexsort((zk, idx))  # nearest first within each pixel
+    idx, zk, ck = idx[order], zk[order], ck[order]
     first = np.unique(idx, return_index=True)[1]
-    idx, z, col = idx[first], z[first], col[first]
+    idx, zk, ck = idx[first], zk[first], ck[first]
     flat_depth = canvas.depth.reshape(-1)
-    near = z < flat_depth[idx]
-    idx, z, col = idx[near], z[near], col[near]
-    flat_depth[idx] = z
-    canvas.hue.reshape(-1)[idx] = col[:, 0]
-    canvas.sat.reshape(-1)[idx] = col[:, 1]
-    canvas.val.reshape(-1)[idx] = col[:, 2] * (0.8 + 0.2 * illum.sun)
+    near = zk < flat_depth[idx]
+    idx, zk, ck = idx[near], zk[near], ck[near]
+    flat_depth[idx] = zk
+    canvas.hue.reshape(-1)[idx] = ck[:, 0]
+    canvas.sat.reshape(-1)[idx] = ck[:, 1]
+    canvas.val.reshape(-1)[idx] = ck[:, 2]
     canvas.ids.reshape(-1)[idx] = -1
 
 
@@ -512,10 +510,10 @@ def _draw_berry(
     sun_cam: F32,
 ) -> int:
     """Draw one berry; returns its flesh pixel count without occlusion."""
-    c = camera_from_row.apply(center_row.to_array())
+    c = camera_from_row.apply(center_row.to_array()).tolist()
     if c[2] <= 50:
         return 0
-    axis = camera_from_row.rotation @ _berry_axis_row(berry)
+    axis = (camera_from_row.rotation @ _berry_axis_row(berry)).tolist()
     radius, length = berry.diameter_mm / 2, berry.length_mm
     reach = max(radius, 0.6 * length) + 1.0
     u, v = _project(c, canvas.intr)
@@ -539,13 +537,14 @@ def _draw_berry(
     z = (c[2] + hh * axis[2] - front).astype(np.float32)
     # Surface normal of the body of revolution: radial part plus the profile's slope along the axis.
     dr = _radius_profile(hh + 0.5, radius, length) - _radius_profile(hh - 0.5, radius, length)
-    perp = np.array([-ay, ax, 0.0])
+    perp = (-ay, ax, 0.0)
     nx = lat * perp[0] - r * dr * axis[0]
     ny = lat * perp[1] - r * dr * axis[1]
     nz = -front - r * dr * axis[2]
     norm = np.sqrt(nx * nx + ny * ny + nz * nz) + 1e-6
     nx, ny, nz = nx / norm, ny / norm, nz / norm
-    diffuse = np.clip(nx * sun_cam[0] + ny * sun_cam[1] + nz * sun_cam[2], 0.0, 1.0)
+    sx, sy, sz = (float(v) for v in sun_cam)
+    diffuse = np.clip(nx * sx + ny * sy + nz * sz, 0.0, 1.0)
     contrast = 0.45 + 0.55 * illum.sun
     shade = (1.0 - contrast * 0.5) + contrast * diffuse
     rng = object_rng(key, berry.id)
@@ -575,11 +574,11 @@ def _draw_berry(
     hue = np.where(seeds, hue + 5.0, hue)
     sat = np.where(seeds, sat * 0.9, sat)
     val = np.where(seeds, val * 0.92, val)
-    texture = 1.0 + 0.05 * rng.standard_normal(hh.shape)
+    texture = 1.0 + 0.05 * _patch(canvas, hh.shape, berry.id)
     val = val * texture
     # Specular highlight (wet, waxy skin): desaturates and brightens; stronger in sun.
-    half = sun_cam + np.array([0.0, 0.0, -1.0], np.float32)
-    half /= np.linalg.norm(half)
+    half = (sun_cam + np.array([0.0, 0.0, -1.0], np.float32)).astype(np.float64)
+    half = (half / np.linalg.norm(half)).tolist()
     spec = np.clip(nx * half[0] + ny * half[1] + nz * half[2], 0.0, 1.0) ** 30
     spec *= (0.35 + 0.55 * illum.sun) * float(rng.uniform(0.6, 1.2))
     sat = sat * (1.0 - 0.85 * spec)
@@ -646,49 +645,63 @@ def _noise_tile(h: int, w: int) -> F32:
         return tile
 
 
+def _patch(canvas: _Canvas, shape: tuple[int, ...], object_id: str) -> F32:
+    """Standard-normal texture for one object: a crop of the noise tile at a place fixed by the
+    object's id, so an object keeps its texture from frame to frame."""
+    tile = _noise_tile(canvas.h, canvas.w)
+    code = zlib.crc32(object_id.encode())
+    oy, ox, ch = code % _NOISE_MARGIN, (code >> 8) % _NOISE_MARGIN, (code >> 16) % 3
+    return tile[oy : oy + shape[0], ox : ox + shape[1], ch]
+
+
 def _finish_colour(
     canvas: _Canvas, illum: Illumination, rng: np.random.Generator
 ) -> npt.NDArray[np.uint8]:
-    hsv = np.empty((canvas.h, canvas.w, 3), np.uint8)
-    hsv[..., 0] = np.mod(np.rint(canvas.hue), 180).astype(np.uint8)
-    hsv[..., 1] = np.clip(np.rint(canvas.sat), 0, 255).astype(np.uint8)
-    hsv[..., 2] = np.clip(np.rint(canvas.val), 0, 255).astype(np.uint8)
-    bgr = cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)
-    bgr = cv2.GaussianBlur(bgr, (3, 3), 0.6)
+    """HSV planes -> BGR with optics blur and sensor noise (stronger in dim light)."""
+    np.clip(canvas.sat, 0.0, 255.0, out=canvas.sat)
+    # OpenCV's float HSV: H in degrees, S and V in [0, 1].
+    hsv = cv2.merge([canvas.hue * 2.0, canvas.sat * (1 / 255), canvas.val * (1 / 255)])
+    bgr = cv2.GaussianBlur(cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR), (3, 3), 0.6)
     tile = _noise_tile(canvas.h, canvas.w)
     oy, ox = (int(v) for v in rng.integers(0, _NOISE_MARGIN, size=2))
     sd = NOISE_SD_DARK + (NOISE_SD_SUN - NOISE_SD_DARK) * illum.sun
-    noisy = bgr.astype(np.float32)
-    noisy += tile[oy : oy + canvas.h, ox : ox + canvas.w] * np.float32(sd)
-    out: npt.NDArray[np.uint8] = np.clip(noisy, 0, 255).astype(np.uint8)
+    noise = np.ascontiguousarray(tile[oy : oy + canvas.h, ox : ox + canvas.w])
+    bgr = cv2.scaleAdd(noise, sd / 255.0, bgr)
+    out: npt.NDArray[np.uint8] = cv2.convertScaleAbs(bgr, alpha=255.0)
     return out
+
+
+#: Standard-normal thresholds for depth holes: edges lose 60 %, black surfaces 35 %.
+_EDGE_HOLE_Z = 0.253
+_BLACK_HOLE_Z = -0.385
 
 
 def _finish_depth(
     canvas: _Canvas, camera: CameraConfig, rng: np.random.Generator
 ) -> npt.NDArray[np.uint16]:
+    """Camera z -> a 16-bit depth image with noise, holes and range limits (0 = no depth)."""
     z = canvas.depth
-    finite = np.isfinite(z)
-    zf = np.where(finite, z, 0.0).astype(np.float32)
-    metres2 = (zf / 1000.0) ** 2
+    finite = z < 1e9
+    zf = np.where(finite, z, np.float32(0.0))
+    metres2 = cv2.multiply(zf, zf, scale=1e-6)
     tile = _noise_tile(canvas.h, canvas.w)
     oy, ox = (int(v) for v in rng.integers(0, _NOISE_MARGIN, size=2))
-    white = tile[oy : oy + canvas.h, ox : ox + canvas.w, int(rng.integers(3))]
+    c_noise = int(rng.integers(3))
+    c_hole = (c_noise + 1 + int(rng.integers(2))) % 3
+    white = np.ascontiguousarray(tile[oy : oy + canvas.h, ox : ox + canvas.w, c_noise])
+    holes_n = tile[oy : oy + canvas.h, ox : ox + canvas.w, c_hole]
     coarse = rng.standard_normal((canvas.h // 40 + 2, canvas.w // 40 + 2)).astype(np.float32)
     smooth = cv2.resize(coarse, (canvas.w, canvas.h), interpolation=cv2.INTER_CUBIC)
-    noisy = zf + metres2 * (DEPTH_SIGMA_1M_MM * white + DEPTH_CORRELATED_SIGMA_1M_MM * smooth)
-    # Holes: stereo shadows at depth edges, black low-texture surfaces, random drop-outs.
-    edge = np.zeros(z.shape, bool)
-    jump_x = np.abs(np.diff(zf, axis=1)) > DEPTH_EDGE_MM
-    jump_y = np.abs(np.diff(zf, axis=0)) > DEPTH_EDGE_MM
-    edge[:, 1:] |= jump_x
-    edge[:, :-1] |= jump_x
-    edge[1:, :] |= jump_y
-    edge = cv2.dilate(edge.astype(np.uint8), np.ones((1, 3), np.uint8)).astype(bool)
-    u = rng.random(z.shape, dtype=np.float32)
-    holes = edge & (u < 0.6)
-    holes |= (canvas.val < 40) & (u < 0.35)
-    holes |= u < 0.004 * metres2 * np.sqrt(metres2)
+    sigma = cv2.addWeighted(white, DEPTH_SIGMA_1M_MM, smooth, DEPTH_CORRELATED_SIGMA_1M_MM, 0.0)
+    noisy = cv2.add(zf, cv2.multiply(metres2, sigma))
+    # Holes: stereo shadows at depth edges, black low-texture surfaces, random drop-outs whose
+    # rate grows with distance.
+    grad = cv2.morphologyEx(zf, cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8))
+    holes = (grad > DEPTH_EDGE_MM) & (holes_n < _EDGE_HOLE_Z)
+    holes |= (canvas.val < 40) & (holes_n < _BLACK_HOLE_Z)
+    holes |= holes_n < -3.2 + 0.6 * np.sqrt(metres2)
     valid = finite & ~holes & (noisy >= camera.depth_min_mm) & (noisy <= camera.depth_max_mm)
-    out: npt.NDArray[np.uint16] = np.where(valid, np.rint(noisy), 0).astype(np.uint16)
+    noisy += 0.5
+    noisy[~valid] = 0.0
+    out: npt.NDArray[np.uint16] = noisy.astype(np.uint16)
     return out

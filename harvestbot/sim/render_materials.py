@@ -11,8 +11,11 @@ generator so that no two berries, leaves or props share an exact colour.
 
 from __future__ import annotations
 
+import math
+import random
 import zlib
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -36,9 +39,33 @@ class Hsv:
     v: float
 
 
-def object_rng(scene_key: int, object_id: str, salt: int = 0) -> np.random.Generator:
-    """A generator that depends only on the scene and the object (stable across frames)."""
-    return np.random.default_rng([scene_key, zlib.crc32(object_id.encode()), salt])
+class Rand(Protocol):
+    """What the colour draws need: ``random.Random`` and ``numpy.random.Generator`` both fit."""
+
+    def random(self) -> float:
+        """Uniform in [0, 1)."""
+        ...
+
+    def uniform(self, low: float, high: float) -> float:
+        """Uniform in [low, high)."""
+        ...
+
+
+def gauss(rng: Rand, mean: float, sd: float) -> float:
+    """A normal draw from two uniforms (Box-Muller), for either kind of generator."""
+    u1 = max(float(rng.random()), 1e-12)
+    return mean + sd * math.sqrt(-2.0 * math.log(u1)) * math.cos(
+        2.0 * math.pi * float(rng.random())
+    )
+
+
+def object_rng(scene_key: int, object_id: str, salt: int = 0) -> random.Random:
+    """A generator that depends only on the scene and the object (stable across frames).
+
+    ``random.Random`` because it is created in microseconds; array noise comes from the
+    renderer's noise tile instead.
+    """
+    return random.Random((scene_key << 40) ^ (zlib.crc32(object_id.encode()) << 8) ^ salt)
 
 
 class Illumination:
@@ -58,14 +85,14 @@ class Illumination:
         """A material's colour at this light from its dim-light reference S and V."""
         return Hsv(h % 180.0, min(255.0, s_ref * self.s_factor), min(255.0, v_ref * self.v_factor))
 
-    def ripe_berry(self, rng: np.random.Generator) -> Hsv:
+    def ripe_berry(self, rng: Rand) -> Hsv:
         """Mean colour of one ripe berry: equations (1)-(2) plus the fit residual."""
-        hue = float(rng.normal(1.0, 2.2)) % 180.0
-        s = self.s_ripe + float(rng.normal(0.0, self.light.s_residual_sd))
-        v = self.v_ripe + float(rng.normal(0.0, self.light.v_residual_sd))
+        hue = gauss(rng, 1.0, 2.2) % 180.0
+        s = self.s_ripe + gauss(rng, 0.0, self.light.s_residual_sd)
+        v = self.v_ripe + gauss(rng, 0.0, self.light.v_residual_sd)
         return Hsv(hue, float(np.clip(s, 0, 255)), float(np.clip(v, 0, 255)))
 
-    def unripe_part(self, ripeness: float, rng: np.random.Generator) -> Hsv:
+    def unripe_part(self, ripeness: float, rng: Rand) -> Hsv:
         """The not-yet-red colour of a berry: green, whitish, or the pink-white shoulders."""
         if ripeness < 0.3:  # green
             return self.material(rng.uniform(34, 46), rng.uniform(120, 190), rng.uniform(120, 160))
@@ -74,32 +101,32 @@ class Illumination:
         # Shoulders of a turning berry: white to pale pink-orange.
         return self.material(rng.uniform(10, 28), rng.uniform(40, 110), rng.uniform(165, 205))
 
-    def turning_red(self, rng: np.random.Generator) -> Hsv:
+    def turning_red(self, rng: Rand) -> Hsv:
         """The red of a turning berry's tip: lighter and more orange than a ripe berry."""
         base = self.ripe_berry(rng)
         return Hsv(
             (base.h + rng.uniform(2, 5)) % 180, base.s * rng.uniform(0.72, 0.9), base.v * 1.08
         )
 
-    def calyx(self, rng: np.random.Generator) -> Hsv:
+    def calyx(self, rng: Rand) -> Hsv:
         """The green sepals on top of a berry."""
         return self.material(rng.uniform(36, 55), rng.uniform(130, 200), rng.uniform(80, 120))
 
-    def leaf(self, rng: np.random.Generator) -> Hsv:
+    def leaf(self, rng: Rand) -> Hsv:
         """A leaf: mostly green; now and then an old yellow-brown one."""
         if rng.random() < 0.1:
             return self.material(rng.uniform(16, 28), rng.uniform(110, 180), rng.uniform(80, 130))
         return self.material(rng.uniform(36, 58), rng.uniform(110, 210), rng.uniform(60, 140))
 
-    def stem(self, rng: np.random.Generator) -> Hsv:
+    def stem(self, rng: Rand) -> Hsv:
         """A peduncle or petiole: green, some red-tinged where the sun reaches them."""
         if rng.random() < 0.12:
             return self.material(rng.uniform(2, 12), rng.uniform(110, 170), rng.uniform(80, 120))
         return self.material(rng.uniform(30, 45), rng.uniform(90, 150), rng.uniform(70, 120))
 
-    def red_prop(self, rng: np.random.Generator) -> Hsv:
+    def red_prop(self, rng: Rand) -> Hsv:
         """A red non-berry object (plant label, sign, crate, tape): as red as a berry or redder."""
-        hue = float(rng.choice([rng.uniform(172, 180), rng.uniform(0, 6)])) % 180
+        hue = (rng.uniform(172, 180) if rng.random() < 0.5 else rng.uniform(0, 6)) % 180
         return self.material(hue, rng.uniform(150, 240), rng.uniform(110, 200))
 
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+import cv2
 import numpy as np
 import numpy.typing as npt
 
@@ -30,9 +31,8 @@ def mirror_hue(hue: float) -> float:
     return (120.0 - hue) % HUE_PERIOD
 
 
-#: Loose window that finds "some kind of red" when estimating the light level from an image.
-_LOOSE_S_MIN = 60
-_LOOSE_V_MIN = 50
+#: Rounds of the light estimate (each re-thresholds at the last estimate).
+_ESTIMATE_ROUNDS = 5
 #: Fewer red pixels than this and the image says nothing about the light level.
 _MIN_RED_PIXELS_FOR_ESTIMATE = 30
 
@@ -140,25 +140,16 @@ def threshold_window(
 def estimate_light(
     hsv: npt.NDArray[np.uint8], vision: VisionConfig, *, mirrored: bool = False
 ) -> float:
-    """The sunlight reading that best explains the image's red pixels (``--light auto``).
+    """The sunlight reading that best explains the image's ripe-looking pixels (``--light auto``).
 
-    ``hsv`` may be hue-mirrored (``mirrored``, see :func:`mirror_hue`). Takes the median S and V
-    of loosely red pixels and finds the x in [0, sunlight_max] whose
-    model values (equations 1-2) are closest, each axis weighted by its residual SD. With too few
-    red pixels (no fruit in view) it returns ``vision.fixed_light``.
+    ``hsv`` may be hue-mirrored (``mirrored``, see :func:`mirror_hue`). Starting mid-range (or
+    where the window is widest when nothing passes there), it takes the pixels inside the
+    (upper-open) window for the current estimate, cleans them with a small opening, and moves the
+    estimate to the reading whose model S and V (equations 1-2) are closest to their medians,
+    each weighted by its spread; a few rounds converge. With too few such pixels (no fruit in
+    view) it returns ``vision.fixed_light``.
     """
-    h = hsv[::2, ::2, 0]
-    s = hsv[::2, ::2, 1]
-    v = hsv[::2, ::2, 2]
-    half = vision.hue_half_width
-    centre = mirror_hue(vision.hue_center) if mirrored else vision.hue_center
-    hue_dist = np.minimum(np.abs(h.astype(np.int16) - round(centre)), 180)
-    hue_dist = np.minimum(hue_dist, HUE_PERIOD - hue_dist)
-    red = (hue_dist <= half) & (s >= _LOOSE_S_MIN) & (v >= _LOOSE_V_MIN)
-    if int(red.sum()) < _MIN_RED_PIXELS_FOR_ESTIMATE:
-        return float(vision.fixed_light)
-    s_med = float(np.median(s[red]))
-    v_med = float(np.median(v[red]))
+    small = np.ascontiguousarray(hsv[::2, ::2])
     light = vision.light
     xs = np.linspace(0.0, light.sunlight_max, 401)
     s_model = light.s2 * xs * xs + light.s1 * xs + light.s0
@@ -166,5 +157,23 @@ def estimate_light(
     # A median over pixels carries both the residual of the mean and part of the pixel spread.
     sd_s = max(float(np.hypot(light.s_residual_sd, vision.s_pixel_margin / 4)), 1.0)
     sd_v = max(float(np.hypot(light.v_residual_sd, vision.v_pixel_margin / 4)), 1.0)
-    cost = ((s_model - s_med) / sd_s) ** 2 + ((v_model - v_med) / sd_v) ** 2
-    return float(xs[int(np.argmin(cost))])
+    # Start mid-range; if nothing passes there, retry where the window is widest.
+    x = light.sunlight_max / 2
+    x_wide = float(xs[int(np.argmin(s_model))])
+    kernel = np.ones((2, 2), np.uint8)
+    for _ in range(_ESTIMATE_ROUNDS):
+        window = threshold_window(vision, x, mode="adaptive", open_upper=True)
+        mask: npt.NDArray[np.uint8] = np.zeros(small.shape[:2], np.uint8)
+        for lo, hi in window.ranges(mirrored=mirrored):
+            mask = np.asarray(cv2.bitwise_or(mask, cv2.inRange(small, lo, hi)))
+        sel = np.asarray(cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel)) > 0
+        if int(sel.sum()) < _MIN_RED_PIXELS_FOR_ESTIMATE:
+            if x == x_wide:
+                return float(vision.fixed_light)
+            x = x_wide
+            continue
+        s_med = float(np.median(small[..., 1][sel]))
+        v_med = float(np.median(small[..., 2][sel]))
+        cost = ((s_model - s_med) / sd_s) ** 2 + ((v_model - v_med) / sd_v) ** 2
+        x = float(xs[int(np.argmin(cost))])
+    return x

@@ -27,6 +27,13 @@ OUTLIER_MM = 25.0
 #: depth is unusable: too many holes.
 MIN_VALID_SHARE = 0.15
 MIN_DEPTH_SAMPLES = 6
+#: A berry's visible surface spans a few millimetres of depth (30th to 70th percentile about 0.3
+#: of its radius); a label or sign is flat. Below this central spread (mm) a blob is flat...
+FLAT_SPREAD_MM = 2.5
+#: ...and if this share of the pixels around it lie within FLUSH_MM of its depth it is painted on
+#: the surface behind (a berry hangs in front of whatever is behind it).
+FLUSH_SHARE = 0.7
+FLUSH_MM = 12.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,3 +94,42 @@ def localise(
         height_mm=blob.height_px * z / intrinsics.fy,
         surface_depth_mm=surface_mm,
     )
+
+
+def painted_on_surface(blob: Blob, depth_mm: npt.NDArray[np.uint16], surface_mm: float) -> bool:
+    """True when the blob is flat in depth and flush with its surroundings (a label on the
+    gutter, a sign on a post): the 3D cue that separates red paint from red fruit."""
+    x0, y0, x1, y1 = blob.bbox_px
+    values = depth_mm[y0:y1, x0:x1][blob.mask]
+    values = values[values > 0]
+    if values.size < 2 * MIN_DEPTH_SAMPLES:
+        return False
+    # The central spread ignores pixels of a stem or leaf edge in front.
+    p30, p70 = np.percentile(values, [30, 70])
+    if float(p70 - p30) >= FLAT_SPREAD_MM:
+        return False
+    pad = max(2, int(0.3 * blob.diameter_px))
+    height, width = depth_mm.shape
+    rx0, ry0 = max(0, x0 - pad), max(0, y0 - pad)
+    rx1, ry1 = min(width, x1 + pad), min(height, y1 + pad)
+    ring = np.ones((ry1 - ry0, rx1 - rx0), dtype=bool)
+    ring[y0 - ry0 : y1 - ry0, x0 - rx0 : x1 - rx0] &= ~blob.mask
+    around = depth_mm[ry0:ry1, rx0:rx1][ring]
+    around = around[around > 0].astype(np.float32)
+    if around.size < MIN_DEPTH_SAMPLES:
+        return False
+    flush = float(np.mean(np.abs(around - surface_mm) <= FLUSH_MM))
+    return flush >= FLUSH_SHARE
+
+
+def surroundings_depth(blob: Blob, depth_mm: npt.NDArray[np.uint16]) -> float | None:
+    """Median valid depth in the blob's box grown by half its size (for blobs whose own depth is
+    all holes: small, far ones), or None."""
+    x0, y0, x1, y1 = blob.bbox_px
+    pad = max(2, int(0.5 * max(x1 - x0, y1 - y0)))
+    height, width = depth_mm.shape
+    roi = depth_mm[
+        max(0, y0 - pad) : min(height, y1 + pad), max(0, x0 - pad) : min(width, x1 + pad)
+    ]
+    values = roi[roi > 0]
+    return float(np.median(values)) if values.size >= MIN_DEPTH_SAMPLES else None

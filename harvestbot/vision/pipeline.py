@@ -18,7 +18,12 @@ from harvestbot.core.errors import ConfigurationError
 from harvestbot.core.types import Detection, RgbdFrame
 from harvestbot.vision.blocks import obstacle_blocks
 from harvestbot.vision.light import HsvWindow, ThresholdMode, estimate_light, threshold_window
-from harvestbot.vision.localise import berry_depth, localise
+from harvestbot.vision.localise import (
+    berry_depth,
+    localise,
+    painted_on_surface,
+    surroundings_depth,
+)
 from harvestbot.vision.segment import Rejected, SegmentationMode, segment
 
 
@@ -126,6 +131,10 @@ class Perception:
             )
             if surface is None:
                 localise_ticks += cv2.getTickCount() - ta
+                around = surroundings_depth(blob, depth) if has_depth else None
+                if around is not None and around > self.vision.max_range_mm:
+                    rejected.append(Rejected(blob.bbox_px, "out of reach (no depth, far behind)"))
+                    continue
                 detections.append(
                     Detection(
                         bbox_px=blob.bbox_px,
@@ -136,6 +145,10 @@ class Perception:
                         mask=blob.mask,
                     )
                 )
+                continue
+            if self.segmentation == "improved" and painted_on_surface(blob, depth, surface):
+                rejected.append(Rejected(blob.bbox_px, "flat and flush with a surface (paint)"))
+                localise_ticks += cv2.getTickCount() - ta
                 continue
             loc = localise(blob, surface, intr, self.arm_from_camera)
             v = self.vision

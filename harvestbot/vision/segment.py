@@ -45,9 +45,9 @@ SPLIT_AREA_RATIO = 1.65
 SPLIT_MIN_AREA_PX = 60
 #: Two distance-transform peaks are separate berries only if the ridge between them dips below
 #: this share of the smaller peak (a neck).
-NECK_RATIO = 0.6
-#: Distance-transform maxima examined as lobe centres (plateaus give many equal pixels).
-MAX_PEAK_CANDIDATES = 12
+NECK_RATIO = 0.4
+#: Lobe centres examined per blob (each costs a ridge check).
+MAX_PEAK_CANDIDATES = 8
 #: A part smaller than this share of the blob after splitting is merged back (not a berry).
 MIN_PART_SHARE = 0.12
 #: Improved mode with depth: a gap this wide in the sorted depths of a blob separates surfaces
@@ -225,7 +225,9 @@ def _split_by_depth(
 ) -> list[tuple[BoolArray, tuple[int, int], bool]]:
     """Cut a blob into depth layers: its valid depths sorted, split wherever consecutive values
     jump by more than ``DEPTH_STEP_MM``; pixels without depth join the nearest layer."""
-    values = depth[component]
+    # Depths on the outline mix the berry with what is behind it: judge the interior only.
+    interior = cv2.erode(component.view(np.uint8), _CROSS).view(bool)
+    values = depth[interior]
     valid = values > 0
     if valid.sum() < 8:
         return [(component, origin, False)]
@@ -239,7 +241,7 @@ def _split_by_depth(
     d = depth.astype(np.float32)
     layer_masks = []
     for lo, hi in itertools.pairwise(edges):
-        layer = component & (d > lo) & (d <= hi)
+        layer = interior & (d > lo) & (d <= hi)
         if layer.sum() >= MIN_PART_SHARE * valid.sum():
             layer_masks.append(layer)
     if len(layer_masks) < 2:
@@ -259,6 +261,8 @@ def _split_by_depth(
             piece.astype(np.uint8), connectivity=8
         )
         for i in range(1, n):
+            if stats[i, cv2.CC_STAT_AREA] < MIN_PART_SHARE * area:
+                continue
             x, y, w, h = (int(v) for v in stats[i, :4])
             sub = labels[y : y + h, x : x + w] == i
             pieces.append((sub, (piece_origin[0] + x, piece_origin[1] + y), True))
@@ -316,17 +320,20 @@ def _peaks(dist: U8, r_max: float) -> list[tuple[float, float, float]]:
     k = _odd(max(3.0, r_max * 0.6))
     local_max = (dist >= cv2.dilate(dist, np.ones((k, k), np.uint8))) & (dist >= 0.45 * r_max)
     ys, xs = np.nonzero(local_max)
-    order = np.argsort(-dist[ys, xs])[:MAX_PEAK_CANDIDATES]
+    order = np.argsort(-dist[ys, xs])
     accepted: list[tuple[float, float, float]] = []
+    ridge_checks = 0
     for j in order:
         x, y, r = float(xs[j]), float(ys[j]), float(dist[ys[j], xs[j]])
-        ok = True
-        for ax, ay, ar in accepted:
-            gap = math.hypot(x - ax, y - ay)
-            if gap < max(r, ar) or _ridge_min(dist, (ax, ay), (x, y)) > NECK_RATIO * min(r, ar):
-                ok = False
-                break
-        if ok:
+        # Plateaus give many maxima inside one lobe: skip those inside an accepted circle.
+        if any(math.hypot(x - ax, y - ay) < max(r, ar) for ax, ay, ar in accepted):
+            continue
+        ridge_checks += 1
+        if ridge_checks > MAX_PEAK_CANDIDATES:
+            break
+        if all(
+            _ridge_min(dist, (ax, ay), (x, y)) <= NECK_RATIO * min(r, ar) for ax, ay, ar in accepted
+        ):
             accepted.append((x, y, r))
         if len(accepted) >= 4:
             break
@@ -395,10 +402,7 @@ def _describe(
         if _shading_range(m8, origin, hsv) < MIN_SHADING_RANGE:
             rejected.append(Rejected(bbox, "flat colour (painted, not a curved fruit)"))
             return
-    ripeness = _ripeness(m8, origin, area, hsv, pale, short)
-    if ripeness < min_red_fraction:
-        rejected.append(Rejected(bbox, f"not ripe (red fraction {ripeness:.2f})"))
-        return
+    # The widest horizontal section is the berry's centre (scene convention).
     widths = part.sum(axis=1, dtype=np.float32)
     if len(widths) >= 3:
         widths[1:-1] = 0.5 * widths[1:-1] + 0.25 * (widths[:-2] + widths[2:])
@@ -408,6 +412,10 @@ def _describe(
     cols = np.arange(w, dtype=np.float32)
     center_u = float((band.sum(axis=0) * cols).sum() / max(1, band.sum()))
     center_v = float(widest.mean())
+    ripeness = _ripeness(m8, origin, area, hsv, pale, short, center_v)
+    if ripeness < min_red_fraction:
+        rejected.append(Rejected(bbox, f"not ripe (red fraction {ripeness:.2f})"))
+        return
     moments = cv2.moments(m8, binaryImage=True)
     centroid = (x0 + moments["m10"] / moments["m00"], y0 + moments["m01"] / moments["m00"])
     # Score: how berry-like the outline is (solid, not elongated), in [0, 1].
@@ -469,11 +477,13 @@ def _ripeness(
     hsv: U8,
     pale_bounds: tuple[U8, U8],
     diameter_px: float,
+    center_v: float,
 ) -> float:
     """Share of the fruit that is red: red pixels over red plus the pale fruit joined to them.
 
     Strawberries ripen from the tip upwards, so the pale shoulders of a turning berry sit above
-    and beside its red part, within ``PALE_REACH`` diameters of it.
+    its red part (above its widest section, within its width and ``PALE_REACH`` diameters);
+    pale neighbours beside or below it are not its shoulders.
     """
     h, w = m8.shape
     x0, y0 = origin
@@ -489,6 +499,9 @@ def _ripeness(
     near = cv2.dilate(red, _disc(2 * reach + 1))
     pale = cv2.bitwise_and(pale, near)
     pale[red > 0] = 0
+    pale[max(0, y0 - ry0 + round(center_v)) :, :] = 0
+    pale[:, : max(0, x0 - rx0 - 1)] = 0
+    pale[:, x0 - rx0 + w + 1 :] = 0
     if not cv2.countNonZero(pale):
         return 1.0
     # Only pale pixels connected to the red part belong to this fruit.

@@ -1,0 +1,116 @@
+"""3D localisation and the obstacle blocks on synthetic depth images."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from harvestbot.config.models import CameraConfig
+from harvestbot.core.geometry import Vec3
+from harvestbot.core.types import BlockName
+from harvestbot.vision.blocks import block_bounds, obstacle_blocks
+from harvestbot.vision.localise import berry_depth, localise, painted_on_surface
+from harvestbot.vision.segment import Blob
+
+CAMERA = CameraConfig()
+INTR = CAMERA.intrinsics()
+ARM_FROM_CAMERA = CAMERA.extrinsic.arm_from_camera()
+CAMERA_FROM_ARM = ARM_FROM_CAMERA.inverse()
+
+
+def _project(p_arm: Vec3) -> tuple[float, float, float]:
+    c = CAMERA_FROM_ARM.apply_vec(p_arm)
+    return INTR.fx * c.x / c.z + INTR.cx, INTR.fy * c.y / c.z + INTR.cy, c.z
+
+
+def _sphere(depth: np.ndarray, centre: Vec3, radius: float) -> Blob:
+    """Draw a sphere's front surface into ``depth``; return its blob."""
+    u, v, z = _project(centre)
+    r_px = INTR.fx * radius / z
+    ys, xs = np.mgrid[0 : depth.shape[0], 0 : depth.shape[1]]
+    rho2 = ((xs - u) ** 2 + (ys - v) ** 2) / (r_px * r_px)
+    inside = rho2 < 1
+    depth[inside] = np.rint(z - radius * np.sqrt(1 - rho2[inside])).astype(np.uint16)
+    y0, y1 = int(ys[inside].min()), int(ys[inside].max()) + 1
+    x0, x1 = int(xs[inside].min()), int(xs[inside].max()) + 1
+    mask = inside[y0:y1, x0:x1]
+    return Blob(
+        bbox_px=(x0, y0, x1, y1), mask=mask, area_px=int(mask.sum()), centroid_px=(u, v),
+        center_px=(u, v), diameter_px=2 * r_px, height_px=2 * r_px, ripeness=1.0, score=1.0,
+    )  # fmt: skip
+
+
+def test_sphere_centre_and_diameter_recovered():
+    depth = np.full((480, 640), 1500, np.uint16)
+    centre = Vec3(500.0, 300.0, 350.0)
+    blob = _sphere(depth, centre, 17.0)
+    surface = berry_depth(blob, depth, 200, 3000)
+    assert surface is not None
+    loc = localise(blob, surface, INTR, ARM_FROM_CAMERA)
+    assert loc.center_arm_mm.distance_to(centre) < 3.0
+    assert loc.diameter_mm == pytest.approx(34.0, abs=2.0)
+
+
+def test_depth_with_too_many_holes_is_unusable():
+    depth = np.full((480, 640), 1500, np.uint16)
+    blob = _sphere(depth, Vec3(500.0, 300.0, 350.0), 17.0)
+    x0, y0, x1, y1 = blob.bbox_px
+    depth[y0:y1, x0:x1][blob.mask] = 0
+    assert berry_depth(blob, depth, 200, 3000) is None
+
+
+def test_flat_blob_flush_with_a_wall_is_paint():
+    depth = np.full((480, 640), 946, np.uint16)  # a flat gutter face
+    blob = _sphere(np.zeros_like(depth), Vec3(500.0, 380.0, 420.0), 15.0)
+    assert painted_on_surface(blob, depth, 946.0)
+    hanging = np.full((480, 640), 1500, np.uint16)
+    berry = _sphere(hanging, Vec3(500.0, 300.0, 350.0), 17.0)
+    assert not painted_on_surface(berry, hanging, float(berry_depth(berry, hanging, 200, 3000)))
+
+
+def _wall_points(depth: np.ndarray, lo: Vec3, hi: Vec3, step: float = 1.5) -> None:
+    """Fill the pixels that see a box's front face with the face's depth."""
+    for x in np.arange(lo.x, hi.x, step):
+        for z in np.arange(lo.z, hi.z, step):
+            u, v, d = _project(Vec3(float(x), lo.y, float(z)))
+            iu, iv = round(u), round(v)
+            if 0 <= iu < 640 and 0 <= iv < 480:
+                depth[iv, iu] = round(d)
+
+
+def test_blocks_find_an_obstacle_left_front_and_ignore_the_target():
+    depth = np.zeros((480, 640), np.uint16)
+    centre = Vec3(600.0, 300.0, 350.0)
+    blob = _sphere(depth, centre, 17.0)
+    surface = berry_depth(blob, depth, 200, 3000)
+    loc = localise(blob, float(surface), INTR, ARM_FROM_CAMERA)
+    w = loc.diameter_mm
+    bounds = block_bounds(loc.center_arm_mm.to_array(), w, loc.height_mm)
+    (x0, x1), (y0, y1), (z0, z1) = bounds[("top", BlockName.LF)]
+    # An unripe berry's face inside the top left-front block.
+    _wall_points(depth, Vec3(x0 + 2, (y0 + y1) / 2, z0 + 2), Vec3(x1 - 2, 0, z1 - 2))
+    blocks = obstacle_blocks(
+        loc, blob, depth, INTR, ARM_FROM_CAMERA, CAMERA_FROM_ARM, threshold=50,
+        table_screen_mm=60.0, depth_min_mm=200, depth_max_mm=3000,
+    )  # fmt: skip
+    assert blocks.top_occupied == {BlockName.LF}
+    assert blocks.bottom_occupied == frozenset()
+    assert sum(blocks.top.as_dict().values()) > 50  # the target's own points are excluded
+
+
+def test_bottom_blocks_and_table_screening():
+    depth = np.zeros((480, 640), np.uint16)
+    centre = Vec3(600.0, 300.0, 350.0)
+    blob = _sphere(depth, centre, 17.0)
+    loc = localise(blob, float(berry_depth(blob, depth, 200, 3000)), INTR, ARM_FROM_CAMERA)
+    bounds = block_bounds(loc.center_arm_mm.to_array(), loc.diameter_mm, loc.height_mm)
+    (x0, x1), (y0, y1), (z0, z1) = bounds[("bottom", BlockName.RF)]
+    _wall_points(depth, Vec3(x0 + 2, (y0 + y1) / 2, z0 + 5), Vec3(x1 - 2, 0, z1 - 5))
+    # A wall far behind (the gutter) in front of the camera's view below: screened out.
+    _wall_points(depth, Vec3(x0 - 60, 380.0, z0), Vec3(x0 - 10, 0, z1))
+    kw = {"threshold": 50, "depth_min_mm": 200, "depth_max_mm": 3000}
+    blocks = obstacle_blocks(
+        loc, blob, depth, INTR, ARM_FROM_CAMERA, CAMERA_FROM_ARM, table_screen_mm=60.0, **kw
+    )
+    assert blocks.bottom_occupied == {BlockName.RF}
+    assert blocks.top_occupied == frozenset()
