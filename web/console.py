@@ -120,8 +120,8 @@ class Console:
         server.gui.configure_theme(
             show_share_button=False, control_width="large", brand_color=(200, 30, 60)
         )
-        server.initial_camera.position = (0.6, -1.45, 0.75)
-        server.initial_camera.look_at = (0.6, 0.3, 0.28)
+        server.initial_camera.position = (0.6, -1.25, 0.62)
+        server.initial_camera.look_at = (0.6, 0.3, 0.25)
         self._build_panels(server)
         self._scene3d = Scene3D(server)
         server.on_client_connect(self._on_connect)

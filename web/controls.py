@@ -28,6 +28,8 @@ JOG_MIN_MM, JOG_MAX_MM, JOG_DEFAULT_MM = 1.0, 50.0, 10.0
 MAX_PATH_CHARS = 500
 _JOG_AXES = {"-X": (-1, 0, 0), "+X": (1, 0, 0), "-Y": (0, -1, 0), "+Y": (0, 1, 0)}
 _JOG_AXES |= {"-Z": (0, 0, -1), "+Z": (0, 0, 1)}
+#: The device dropdown's first entry: reset every faulted device (and clear an e-stop).
+RESET_ALL = "all faulted devices"
 #: Order values that put the client's widgets above the shared panels.
 ORDER_LOGIN = -100.0
 ORDER_CONTROLS = -90.0
@@ -118,7 +120,7 @@ class ClientControls:
             run = gui.add_button_group("Run", ("Start", "Pause", "Continue", "Stop"))
             home = gui.add_button("Home", icon=viser.Icon.HOME)
             arms = gui.add_button_group("Arms", ("One arm", "Two arms"))
-            device = gui.add_dropdown("Device", tuple(self._devices()) or ("arm1",))
+            device = gui.add_dropdown("Device", (RESET_ALL, *self._devices()))
             reset = gui.add_button("Reset device", icon=viser.Icon.REFRESH)
             added += [estop, run, home, arms, device, reset]
         manual_folder = gui.add_folder("Manual", order=ORDER_CONTROLS + 1, expand_by_default=False)
@@ -152,7 +154,7 @@ class ClientControls:
         home.on_click(self._cb(lambda: Command(CommandKind.HOME)))
         run.on_click(self._cb(lambda: _run_command(str(run.value))))
         arms.on_click(self._cb(lambda: Command(CommandKind.SET_ARMS, arms=_arms_of(arms.value))))
-        reset.on_click(self._cb(lambda: Command(CommandKind.RESET, device=str(device.value))))
+        reset.on_click(self._cb(lambda: _reset_command(str(device.value))))
         manual.on_update(self._cb(lambda: Command(CommandKind.MANUAL, on=bool(manual.value))))
         jog.on_click(self._cb(lambda: _jog_command(str(arm.value), str(jog.value), step.value)))
         drive.on_click(self._cb(lambda: Command(CommandKind.DRIVE_EDGE, node=str(node.value))))
@@ -197,7 +199,7 @@ class ClientControls:
 
     def update_options(self, devices: list[str], nodes: list[str]) -> None:
         """Refresh the device and node dropdowns (devices appear, the base moves)."""
-        for key, options in (("device", devices), ("node", nodes)):
+        for key, options in (("device", [RESET_ALL, *devices]), ("node", nodes)):
             handle = self.buttons.get(key)
             if handle is not None and options and tuple(handle.options) != tuple(options):
                 handle.options = tuple(options)
@@ -211,6 +213,10 @@ def _run_command(label: str) -> Command | None:
         "Stop": CommandKind.STOP,
     }.get(label)
     return None if kind is None else Command(kind)
+
+
+def _reset_command(device: str) -> Command:
+    return Command(CommandKind.RESET, device=None if device == RESET_ALL else device)
 
 
 def _arms_of(label: str) -> int:

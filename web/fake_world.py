@@ -75,7 +75,7 @@ def default_scene(seed: int = 1, berries_per_plant: int = 4) -> SceneView:
             ),
             size_mm=(RAIL_LENGTH_MM, TABLE_DEPTH_MM, TABLE_THICKNESS_MM),
         ),
-        BoxView(name="punnet_station", center_mm=(600.0, -120.0, 40.0), size_mm=(260, 160, 80)),
+        BoxView(name="punnet_station", center_mm=(600.0, -60.0, -170.0), size_mm=(260, 160, 80)),
     )
     return SceneView(
         version=1, boxes=boxes, berries=tuple(berries), map=default_map(), plants=tuple(plants)

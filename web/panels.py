@@ -26,7 +26,7 @@ STATE_COLOURS: dict[RunState, str] = {
 }
 #: Events shown in the log panel (newest first).
 EVENT_LINES = 12
-_LEVEL_MARK = {EventLevel.INFO: "·", EventLevel.WARNING: "⚠", EventLevel.ERROR: "⛔"}
+_LEVEL_MARK = {EventLevel.INFO: "·", EventLevel.WARNING: "⚠", EventLevel.ERROR: "**ERROR**"}
 
 
 def _html(text: str) -> str:

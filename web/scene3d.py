@@ -109,6 +109,11 @@ class Scene3D:
         # without a GPU, headless CI): the page froze ~16 s after load with the default map.
         s.configure_default_lights(enabled=True, cast_shadow=False)
         s.configure_environment_map(hdri=None)
+        # Without the map's light the default lights leave the sides black: fill in softly.
+        s.add_light_hemisphere(
+            "/lights/sky", sky_color=(255, 255, 255), ground_color=(120, 110, 100), intensity=1.6
+        )
+        s.add_light_ambient("/lights/ambient", intensity=0.6)
         s.add_grid(
             "/ground",
             width=4.0,

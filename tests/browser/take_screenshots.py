@@ -1,0 +1,106 @@
+"""Screenshots of the console on the fake link during a two-arm run (for docs and reviews).
+
+    .venv/bin/python tests/browser/take_screenshots.py [OUT_DIR]   # default out/screenshots
+
+Not a test: it starts a fake link and a console with a token, opens an operator and a viewer in
+Debian's headless Chromium, starts a two-arm run and saves what they see.
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from playwright.sync_api import sync_playwright
+
+from harvestbot.config.models import ConsoleConfig
+from harvestbot.state import Command, CommandKind, RunState
+from web.console import Console
+from web.fake_link import FakeRobotLink
+
+sys.path.insert(0, str(Path(__file__).parent))
+from conftest import CHROMIUM, CHROMIUM_ARGS, TOKEN, unlock
+
+VIEWPORT = {"width": 1600, "height": 1000}
+
+
+def _close_notifications(page) -> None:
+    """Dismiss notifications (the viewer warns that WebGL runs in software)."""
+    page.evaluate(
+        """() => document.querySelectorAll('[class*="Notification-root"] button')
+               .forEach((b) => b.click())"""
+    )
+    page.wait_for_timeout(500)
+
+
+def _wait_active_targets(link: FakeRobotLink, timeout_s: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        snap = link.snapshot()
+        if sum(bool(a.target_key) and a.activity in ("push", "lift") for a in snap.arms) >= 1:
+            return
+        time.sleep(0.02)
+
+
+def main(out_dir: str = "out/screenshots") -> None:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    link = FakeRobotLink(seed=3)
+    link.start()
+    console = Console(link, ConsoleConfig(port=0), token=TOKEN, render_hz=20.0)
+    console.start()
+    try:
+        with sync_playwright() as p:
+            ctx = p.chromium.launch_persistent_context(
+                tempfile.mkdtemp(prefix="hb-shots-"), executable_path=CHROMIUM,
+                args=CHROMIUM_ARGS, headless=True, viewport=VIEWPORT,
+            )  # fmt: skip
+            ctx.set_default_timeout(30_000)
+            operator = ctx.new_page()
+            operator.goto(console.url)
+            operator.locator("#hb-run-state").wait_for()
+            unlock(operator)
+            operator.get_by_role("button", name="EMERGENCY STOP").wait_for()
+            operator.get_by_role("button", name="Two arms").click()
+            operator.get_by_role("button", name="Start").click()
+            while link.snapshot().counters.picked < 6:
+                time.sleep(0.1)
+            _wait_active_targets(link)
+            time.sleep(0.6)
+            _close_notifications(operator)
+            operator.screenshot(path=str(out / "operator-two-arm-run.png"))
+            viewer = ctx.new_page()
+            viewer.goto(console.url)
+            viewer.locator("#hb-run-state").wait_for()
+            time.sleep(2.0)
+            _close_notifications(viewer)
+            viewer.screenshot(path=str(out / "viewer-read-only.png"))
+            # A close look at the targets: obstacle blocks and push paths of both arms.
+            _wait_active_targets(link)
+            cid = max(console.server.get_clients())
+            client = console.server.get_clients()[cid]
+            snap = link.snapshot()
+            x = sum(a.position_mm[0] for a in snap.arms) / 2000
+            client.camera.position = (x, -0.42, 0.30)
+            client.camera.look_at = (x, 0.33, 0.30)
+            time.sleep(1.5)
+            viewer.screenshot(path=str(out / "targets-blocks-and-paths.png"))
+            operator.get_by_role("button", name="EMERGENCY STOP").click()
+            while link.snapshot().run_state is not RunState.ESTOPPED:
+                time.sleep(0.02)
+            time.sleep(1.0)
+            _close_notifications(operator)
+            operator.screenshot(path=str(out / "operator-emergency-stop.png"))
+            ctx.close()
+    finally:
+        link.send(Command(CommandKind.RESET))
+        console.stop()
+        link.stop()
+    for f in sorted(out.glob("*.png")):
+        print(f)
+
+
+if __name__ == "__main__":
+    main(*sys.argv[1:])
