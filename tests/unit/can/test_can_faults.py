@@ -61,13 +61,14 @@ def _motion_frames_to(rig, node, since):
 async def test_dropped_status_frames_are_counted_and_status_keeps_flowing(rig):
     arm = await _homed_arm1(rig)
     node = arm.axes[Axis.Y].node_id
-    before = rig.robot.network.nodes[node].tpdo_lost
+    link = rig.robot.network.nodes[node]
     incomplete = arm.published_incomplete
     rig.hw.faults.drop(node, codec.TPDO2_BASE, count=3)
     published = arm.published
     await rig.clock.sleep(0.3)
-    assert rig.robot.network.nodes[node].tpdo_lost - before >= 3
-    assert arm.published_incomplete - incomplete >= 3  # those cycles still published
+    # Frames still in flight count as owed for a moment; once caught up exactly 3 are lost.
+    await _wait_for(lambda: link.tpdo_lost == 3)
+    assert arm.published_incomplete - incomplete >= 3  # those cycles were still published
     assert arm.published - published >= 10
     await arm.move_to(Vec3(50, 50, 50), 300)  # recovered: nothing else to do
 
