@@ -63,9 +63,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
     farm = synthetic_farm(100, 100)
     far = [n.name for n in farm.nodes() if n.name.startswith("t99_r2_ia")]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     first = route(farm, "station", far[len(far) // 2], robot)
     route_first_ms = _ms(t0)
+    route_first_cpu_ms = (time.process_time() - c0) * 1000.0
     far_ms = []
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -98,11 +99,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         path = Path(tmp) / "bench.tmap2"
         path.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
         import_s: list[float] = []
+        import_cpu_s: list[float] = []
         for _ in range(max(3, repeat // 5)):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             report = load_tmap2(path, spacing_m=1.2)
             validate_map(report.tmap, robot_type=robot)
             import_s.append(time.perf_counter() - t0)
+            import_cpu_s.append(time.process_time() - c0)
         size = path.stat().st_size
     nodes_in = len(data["nodes"])
     edges_in = sum(len(n["node"]["edges"]) for n in data["nodes"])
@@ -123,6 +126,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             "farm_edges": farm.graph.number_of_edges(),
             "first_ms": route_first_ms,
             "first_nodes": len(first.nodes),
+            "first_cpu_ms": route_first_cpu_ms,
             "far_back_median_ms": statistics.median(far_ms),
             "median_ms": route_med,
             "max_ms": max(route_ms),
@@ -144,6 +148,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             "file_bytes": size,
             "median_s": import_med,
             "max_s": max(import_s),
+            "median_cpu_s": statistics.median(import_cpu_s),
             "target_s": TARGET_IMPORT_S,
             "ok": max(import_s) <= TARGET_IMPORT_S,
         },
@@ -183,15 +188,17 @@ def report(result: dict[str, Any]) -> str:
             f"python {c['python']}, {c['cpus']} cpus, load {c['load_avg_1min']:.2f}, "
             f"{c['repeat']} runs, robot {c['robot_type']}",
             f"route  farm {r['farm_nodes']} nodes/{r['farm_edges']} edges: first "
-            f"{r['first_ms']:.1f} ms (station to tunnel 99, {r['first_nodes']} nodes, incl. the "
-            f"restricted graph), back {r['far_back_median_ms']:.2f} ms, random pairs median "
+            f"{r['first_ms']:.1f} ms (cpu {r['first_cpu_ms']:.1f} ms; station to tunnel 99, "
+            f"{r['first_nodes']} nodes, incl. the restricted graph), back "
+            f"{r['far_back_median_ms']:.2f} ms, random pairs median "
             f"{r['median_ms']:.2f} ms, max {r['max_ms']:.2f} ms (target {r['target_ms']:.0f} ms) "
             f"{ok(r['ok'])}",
             f"tour   paper tunnel {t['image_areas']} image areas, {t['legs']} legs: first "
             f"{t['first_ms']:.2f} ms, median {t['median_ms']:.2f} ms (target "
             f"{t['target_ms']:.0f} ms) {ok(t['ok'])}",
             f"import tmap2 {i['tmap2_nodes']} nodes/{i['tmap2_edges']} edges "
-            f"({i['file_bytes'] / 1e3:.0f} kB): median {i['median_s'] * 1000:.0f} ms, max "
+            f"({i['file_bytes'] / 1e3:.0f} kB): median {i['median_s'] * 1000:.0f} ms (cpu "
+            f"{i['median_cpu_s'] * 1000:.0f} ms), max "
             f"{i['max_s'] * 1000:.0f} ms (target {i['target_s']:.0f} s) {ok(i['ok'])}",
             f"drive  paper tour on the simulated base: {d['sim_s']:.0f} s simulated in "
             f"{d['real_s']:.2f} s real, odometer {d['odometer_m']:.1f} m of {d['tour_m']:.1f} m",
