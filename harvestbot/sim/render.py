@@ -195,7 +195,10 @@ def render_frame(
     sun_cam = (camera_from_row.rotation @ SUN_DIRECTION_ROW).astype(np.float32)
     positions = dict(berry_positions or {})
     hidden_set = set(hidden)
-    view_x = (base_x_mm - 200.0, base_x_mm + camera.view_width_mm(1600.0) + 400.0)
+    # Row-frame x range that can appear in the image (up to 1.6 m away, with a margin).
+    cam_x = float(camera_from_row.inverse().translation[0])
+    half_view = camera.view_width_mm(1600.0) / 2 + 150.0
+    view_x = (cam_x - half_view, cam_x + half_view)
 
     _draw_gutter(canvas, scene, key, camera_from_row, illum)
     _draw_labels(canvas, scene, key, camera_from_row, illum, view_x)
