@@ -8,6 +8,7 @@ improved and the paper pipeline and for fixed thresholds (the Figure 4 effect).
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 from typing import Any
@@ -74,19 +75,24 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     stage_ms: dict[str, list[float]] = {}
     total_ms: list[float] = []
     bare_ms: list[float] = []
+    # Thread CPU time as well: on a shared machine wall time includes waiting for a core.
+    total_cpu_ms: list[float] = []
+    bare_cpu_ms: list[float] = []
     detections = 0
     window = perception.window(200.0).ranges()[0]
     for r, light in frames:  # warm-up: first calls allocate
         perception.process(r.frame, light)
     for _ in range(max(1, args.repeats)):
         for r, light in frames:
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.thread_time()
             hsv = cv2.cvtColor(r.frame.color_bgr, cv2.COLOR_BGR2HSV)
             cv2.inRange(hsv, window[0], window[1])
             bare_ms.append((time.perf_counter() - t) * 1000)
-            t = time.perf_counter()
+            bare_cpu_ms.append((time.thread_time() - c) * 1000)
+            t, c = time.perf_counter(), time.thread_time()
             result = perception.process(r.frame, light)
             total_ms.append((time.perf_counter() - t) * 1000)
+            total_cpu_ms.append((time.thread_time() - c) * 1000)
             detections += len(result.detections)
             for stage, ms in result.timings_ms.items():
                 if stage != "total":
@@ -112,6 +118,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "total_ms": round(total, 3),
         "bare_pass_ms": round(bare, 3),
         "ratio": round(total / bare, 2) if bare > 0 else None,
+        "total_cpu": _stats(total_cpu_ms),
+        "bare_pass_cpu": _stats(bare_cpu_ms),
+        "ratio_cpu": (
+            round(statistics.median(total_cpu_ms) / statistics.median(bare_cpu_ms), 2)
+            if statistics.median(bare_cpu_ms) > 0
+            else None
+        ),
+        "load_average_1min": round(os.getloadavg()[0], 2),
     }
     if args.accuracy:
         seeds = range(args.accuracy_frames)
@@ -149,6 +163,11 @@ def report(result: dict[str, Any]) -> str:
     )
     lines.append(
         f"  ratio total/bare = {result['ratio']}  (render {result['render_ms_per_frame']} ms/frame)"
+    )
+    lines.append(
+        f"  thread CPU time: total {result['total_cpu']['median']:.3f} ms, bare pass "
+        f"{result['bare_pass_cpu']['median']:.3f} ms, ratio {result['ratio_cpu']}  "
+        f"(load average {result['load_average_1min']})"
     )
     for name, acc in result.get("accuracy", {}).items():
         o = acc["overall"]

@@ -13,8 +13,8 @@ are -y/+y, left/right -x/+x):
   (``w x 1.5 d``) and three times the target's height.
 
 A block is occupied when it holds more than ``threshold`` points (the paper: 50). Counts are
-"640x480-equivalent" points: when the cloud is sampled with a stride ``k`` or the image is wider
-than 640 px, each point counts ``k^2 * (640 / width)^2``, so the threshold keeps its meaning.
+"640x480-equivalent" points: the cloud is sampled with a stride ``k`` (2 at 640 px, scaled with
+the width) and each point counts ``k^2 * (640 / width)^2``, so the threshold keeps its meaning.
 The target's own pixels are excluded, and points farther than ``table_screen_mm`` behind the
 target's centre (the gutter, the next row) are screened out by distance.
 """
@@ -30,8 +30,10 @@ from harvestbot.vision.localise import Localised
 from harvestbot.vision.segment import REFERENCE_WIDTH_PX, Blob
 
 _TOP = (BlockName.LF, BlockName.LR, BlockName.F, BlockName.R, BlockName.RF, BlockName.RR)
-#: Images wider than this are sampled with a stride so a block sees about as many points as at 640.
-_STRIDE_WIDTH_PX = 800
+#: The cloud is sampled every this many pixels at 640 px width (more in wider images); each
+#: sampled point counts for stride^2 (640 / width)^2 points, so counts stay 640x480-equivalent
+#: and the paper's 50-point threshold keeps its meaning at a quarter of the work.
+BLOCK_STRIDE_AT_640 = 2
 
 
 def block_bounds(
@@ -84,14 +86,12 @@ def obstacle_blocks(
     w = max(target.diameter_mm, 1.0)
     h = max(target.height_mm, 1.0)
     height, width = depth_mm.shape
-    stride = 1 if width <= _STRIDE_WIDTH_PX else max(1, round(width / REFERENCE_WIDTH_PX))
+    stride = max(1, round(BLOCK_STRIDE_AT_640 * width / REFERENCE_WIDTH_PX))
     weight = stride * stride * (REFERENCE_WIDTH_PX / width) ** 2
     # The image region that can hold block points: project the corners of the whole ROI.
     lo = c + np.array([-1.5 * w, -1.5 * w, -h / 2 - 3 * h])
     hi = c + np.array([1.5 * w, 1.5 * w, h / 2])
-    corners = np.array(
-        [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
-    )
+    corners = np.where(_CORNER_PICK, hi, lo)
     cam = corners @ camera_from_arm.rotation.T + camera_from_arm.translation
     if np.any(cam[:, 2] <= 1.0):
         return _empty(threshold)
@@ -120,16 +120,21 @@ def obstacle_blocks(
     # p_arm - c = z * (R @ [rx, ry, 1]) + (t - c), with rx along columns and ry along rows.
     rx = ((np.arange(u0, u1, stride, dtype=np.float32) - intrinsics.cx) / intrinsics.fx)[None, :]
     ry = ((np.arange(v0, v1, stride, dtype=np.float32) - intrinsics.cy) / intrinsics.fy)[:, None]
-    rot = arm_from_camera.rotation
-    off = arm_from_camera.translation - c
-    dx = z * (rot[0, 0] * rx + rot[0, 1] * ry + rot[0, 2]) + off[0]
-    dy = z * (rot[1, 0] * rx + rot[1, 1] * ry + rot[1, 2]) + off[1]
-    dz = z * (rot[2, 0] * rx + rot[2, 1] * ry + rot[2, 2]) + off[2]
+    # Python floats keep the arithmetic in float32 (numpy float64 scalars would promote it).
+    rot = arm_from_camera.rotation.tolist()
+    off = (arm_from_camera.translation - c).tolist()
+    dx = z * (rot[0][0] * rx + rot[0][1] * ry + rot[0][2]) + off[0]
+    dy = z * (rot[1][0] * rx + rot[1][1] * ry + rot[1][2]) + off[1]
+    dz = z * (rot[2][0] * rx + rot[2][1] * ry + rot[2][2]) + off[2]
     counts = np.bincount(_block_codes(dx, dy, dz, w, h), minlength=12) * weight
     n = [round(float(v)) for v in counts]
     top = BlockCounts(**{b.value: n[i] for i, b in enumerate(_TOP)})
     bottom = BlockCounts(**{b.value: n[6 + i] for i, b in enumerate(_TOP)})
     return ObstacleBlocks(top=top, bottom=bottom, threshold=threshold)
+
+
+#: Which corners of the ROI box take the upper bound on each axis (all eight combinations).
+_CORNER_PICK = np.array([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)], dtype=bool)
 
 
 def _block_codes(
@@ -141,8 +146,9 @@ def _block_codes(
 ) -> npt.NDArray[np.intp]:
     """Block index of every point inside a block: ``2 * column + rear`` (column 0 left, 1 centre,
     2 right; rear 0/1), plus 6 for the bottom layer; that is ``_TOP`` order in each layer."""
-    d = w
-    col = np.floor(dx / w + 1.5)
+    d = w = float(w)
+    h = float(h)
+    col = np.floor(dx * (1.0 / w) + 1.5)
     inside = (col >= 0) & (col <= 2) & (np.abs(dy) < 1.5 * d) & (dz >= -3.5 * h) & (dz <= 0.5 * h)
     bottom = dz < -0.5 * h
     # The centre of the top layer is the target's own box, not a block.

@@ -65,9 +65,18 @@ def berry_depth(
     values = values[(values >= depth_min_mm) & (values <= depth_max_mm)]
     if values.size < max(MIN_DEPTH_SAMPLES, MIN_VALID_SHARE * mask.sum()):
         return None
-    med = float(np.median(values))
+    med = _median(values)
     near = values[np.abs(values.astype(np.float32) - med) <= OUTLIER_MM]
-    return float(np.median(near)) if near.size >= MIN_DEPTH_SAMPLES else med
+    return _median(near) if near.size >= MIN_DEPTH_SAMPLES else med
+
+
+def _median(values: npt.NDArray[np.uint16]) -> float:
+    """Median of a small array (a partition is cheaper than np.median's machinery)."""
+    k = values.size // 2
+    part = np.partition(values, k)
+    if values.size % 2:
+        return float(part[k])
+    return 0.5 * (float(part[k]) + float(part[:k].max()))
 
 
 def localise(
@@ -105,7 +114,8 @@ def painted_on_surface(blob: Blob, depth_mm: npt.NDArray[np.uint16], surface_mm:
     if values.size < 2 * MIN_DEPTH_SAMPLES:
         return False
     # The central spread ignores pixels of a stem or leaf edge in front.
-    p30, p70 = np.percentile(values, [30, 70])
+    ordered = np.sort(values)
+    p30, p70 = ordered[int(0.3 * (ordered.size - 1))], ordered[int(0.7 * (ordered.size - 1))]
     if float(p70 - p30) >= FLAT_SPREAD_MM:
         return False
     pad = max(2, int(0.3 * blob.diameter_px))
@@ -132,4 +142,4 @@ def surroundings_depth(blob: Blob, depth_mm: npt.NDArray[np.uint16]) -> float | 
         max(0, y0 - pad) : min(height, y1 + pad), max(0, x0 - pad) : min(width, x1 + pad)
     ]
     values = roi[roi > 0]
-    return float(np.median(values)) if values.size >= MIN_DEPTH_SAMPLES else None
+    return _median(values) if values.size >= MIN_DEPTH_SAMPLES else None
