@@ -510,6 +510,9 @@ class FakeRobotLink:
         self._target_states[key] = TargetState.ACTIVE
         self._attempts += 1
         self._target_attempts[key] = self._target_attempts.get(key, 0) + 1
+        self._target_views[key] = replace(
+            view, state=TargetState.ACTIVE, attempts=self._target_attempts[key]
+        )
         arm.waypoints = [
             ("approach" if i == 0 else "push" if i < len(view.path_mm) - 1 else "lift", Vec3(*p))
             for i, p in enumerate(view.path_mm)

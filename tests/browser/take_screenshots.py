@@ -36,12 +36,14 @@ def _close_notifications(page) -> None:
 
 
 def _wait_active_targets(link: FakeRobotLink, timeout_s: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
+    """Until both arms push into a target (or one does, after half the time)."""
+    start = time.monotonic()
+    while time.monotonic() < start + timeout_s:
         snap = link.snapshot()
-        if sum(bool(a.target_key) and a.activity in ("push", "lift") for a in snap.arms) >= 1:
+        pushing = sum(bool(a.target_key) and a.activity in ("push", "lift") for a in snap.arms)
+        if pushing == 2 or (pushing and time.monotonic() > start + timeout_s / 2):
             return
-        time.sleep(0.02)
+        time.sleep(0.005)
 
 
 def main(out_dir: str = "out/screenshots") -> None:
@@ -77,16 +79,27 @@ def main(out_dir: str = "out/screenshots") -> None:
             time.sleep(2.0)
             _close_notifications(viewer)
             viewer.screenshot(path=str(out / "viewer-read-only.png"))
-            # A close look at the targets: obstacle blocks and push paths of both arms.
-            _wait_active_targets(link)
+            # A close look at the targets: pause while an arm pushes into its target, so its
+            # obstacle blocks and push path stay on screen.
+            for _ in range(10):
+                _wait_active_targets(link)
+                link.send(Command(CommandKind.PAUSE, source="screenshots"))
+                time.sleep(0.1)
+                if any(a.target_key for a in link.snapshot().arms):
+                    break
+                link.send(Command(CommandKind.CONTINUE, source="screenshots"))
             cid = max(console.server.get_clients())
             client = console.server.get_clients()[cid]
             snap = link.snapshot()
-            x = sum(a.position_mm[0] for a in snap.arms) / 2000
-            client.camera.position = (x, -0.42, 0.30)
-            client.camera.look_at = (x, 0.33, 0.30)
+            key = next(a.target_key for a in snap.arms if a.target_key)
+            tx, ty, tz = (
+                v / 1000 for v in next(t for t in snap.targets if t.key == key).position_mm
+            )
+            client.camera.position = (tx + 0.12, ty - 0.42, tz - 0.08)
+            client.camera.look_at = (tx, ty, tz - 0.03)
             time.sleep(1.5)
-            viewer.screenshot(path=str(out / "targets-blocks-and-paths.png"))
+            viewer.screenshot(path=str(out / "paused-target-blocks-and-path.png"))
+            operator.get_by_role("button", name="Continue").click()
             operator.get_by_role("button", name="EMERGENCY STOP").click()
             while link.snapshot().run_state is not RunState.ESTOPPED:
                 time.sleep(0.02)

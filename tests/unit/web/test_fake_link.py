@@ -41,6 +41,12 @@ def test_idle_until_start_then_running_and_picking():
     assert snap.run_state is RunState.IDLE and snap.counters.picked == 0
     r.send(CommandKind.START)
     snap = r.run_until(lambda s: s.run_state is RunState.RUNNING)
+    snap = r.run_until(lambda s: any(a.target_key for a in s.arms))
+    active = {t.key: t for t in snap.targets if t.state.value == "active"}
+    for a in snap.arms:
+        if a.target_key:
+            t = active[a.target_key]
+            assert len(t.blocks_top) == 6 and len(t.blocks_bottom) == 6 and len(t.path_mm) >= 2
     snap = r.run_until(lambda s: s.counters.picked >= 3)
     assert all(0.0 <= a.position_mm[2] <= 500.0 for a in snap.arms)
     assert snap.counters.seconds_per_berry
