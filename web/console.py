@@ -198,7 +198,7 @@ class Console:
         controls = ClientControls(
             client, self._link, self.gate, self.guard,
             devices=lambda: sorted(self._link.snapshot().devices),
-            nodes=lambda: [n for n, *_ in self._link.scene().map.nodes],
+            nodes=lambda: _neighbours(self._link, self._link.snapshot().base_node),
             on_sent=self._count_sent,
         )  # fmt: skip
         with self._clients_lock:
