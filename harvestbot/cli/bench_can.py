@@ -16,6 +16,7 @@ import asyncio
 import contextlib
 import os
 import statistics
+import sys
 import threading
 import time
 from typing import Any
@@ -37,6 +38,8 @@ TARGET_PAUSE_MS = 50.0
 TARGET_QUICK_STOP_MS = 30.0
 #: A status with a speed below this counts as halted.
 HALTED_MM_S = 1.0
+#: Frames in flight settle within this time before "lost" is read (s).
+SETTLE_S = 1.0
 #: How long a stop may take at most before the bench gives up on one repetition (s).
 STOP_WAIT_S = 1.0
 
@@ -47,11 +50,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seconds", type=float, default=10.0, help="streaming phase (10 s)")
     parser.add_argument("--stops", type=int, default=10, help="pauses and quick stops (10)")
     parser.add_argument("--no-load", action="store_true", help="without the perception load")
+    parser.add_argument(
+        "--switch-interval-ms",
+        type=float,
+        default=None,
+        help="set Python's GIL switch interval (default: leave it at 5 ms); a CPU-bound Python "
+        "thread can hold the GIL that long while a CAN frame waits",
+    )
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Measure; returns the figures."""
-    return asyncio.run(_run(args))
+    previous = sys.getswitchinterval()
+    if args.switch_interval_ms is not None:
+        sys.setswitchinterval(args.switch_interval_ms / 1000)
+    try:
+        result = asyncio.run(_run(args))
+    finally:
+        sys.setswitchinterval(previous)
+    result["conditions"]["gil_switch_interval_ms"] = (
+        args.switch_interval_ms if args.switch_interval_ms is not None else previous * 1000
+    )
+    return result
 
 
 class _PerceptionLoad:
@@ -65,6 +85,7 @@ class _PerceptionLoad:
     def _loop(self) -> None:
         import cv2
 
+        cv2.setNumThreads(1)  # one worker thread's worth of perception, not OpenCV's pool
         rng = np.random.default_rng(0)
         image = rng.integers(0, 255, (720, 1280, 3), dtype=np.uint8)
         while not self._stop.is_set():
@@ -136,6 +157,17 @@ async def _run(args: argparse.Namespace) -> dict[str, Any]:
     return result
 
 
+async def _settled_lost(network: Any) -> int:
+    """TPDOs lost so far. Frames still queued count as owed for a moment, so take the least
+    value seen over a short settling time (the virtual bus itself never drops a frame)."""
+    least = network.lost_pdos()
+    deadline = time.monotonic() + SETTLE_S
+    while least > 0 and time.monotonic() < deadline:
+        await asyncio.sleep(0.02)
+        least = min(least, network.lost_pdos())
+    return int(least)
+
+
 async def _park(arms: list[CanArm], which: ArmId, where: Vec3) -> None:
     for arm in arms:
         if arm.arm_id == which:
@@ -146,14 +178,16 @@ async def _stream(
     network: Any, arms: list[CanArm], clock: SystemClock, seconds: float
 ) -> dict[str, Any]:
     latencies: list[float] = []
+    in_process: list[float] = []
     counts = {a.device: 0 for a in arms}
 
     async def listen(arm: CanArm) -> None:
         async for status in arm.subscribe():
             now = time.time()
-            wall = arm.frame_wall_time(status)
-            if wall is not None:
-                latencies.append((now - wall) * 1000)
+            times = arm.frame_times(status)
+            if times is not None:
+                latencies.append((now - times[0]) * 1000)
+                in_process.append((now - times[1]) * 1000)
             counts[arm.device] += 1
 
     async def shuttle(arm: CanArm, a: Vec3, b: Vec3) -> None:
@@ -161,7 +195,7 @@ async def _stream(
             await arm.move_to(a, 500.0)
             await arm.move_to(b, 500.0)
 
-    lost0, late0 = network.lost_pdos(), network.late_pdos()
+    lost0, late0 = await _settled_lost(network), network.late_pdos()
     incomplete0 = sum(a.published_incomplete for a in arms)
     points = {
         "arm1": (Vec3(100, 100, 100), Vec3(450, 400, 300)),
@@ -187,7 +221,11 @@ async def _stream(
         "latency_median_ms": round(statistics.median(latencies), 3) if latencies else None,
         "latency_p99_ms": round(_percentile(latencies, 99), 3),
         "latency_max_ms": round(max(latencies), 3) if latencies else None,
-        "frames_lost": network.lost_pdos() - lost0,
+        "reader_to_subscriber_median_ms": round(statistics.median(in_process), 3)
+        if in_process
+        else None,
+        "reader_to_subscriber_p99_ms": round(_percentile(in_process, 99), 3),
+        "frames_lost": await _settled_lost(network) - lost0,
         "frames_late": network.late_pdos() - late0,
         "statuses_incomplete": sum(a.published_incomplete for a in arms) - incomplete0,
     }
@@ -271,12 +309,14 @@ def report(result: dict[str, Any]) -> str:
         [
             f"CAN bench on {c['bus']}; {c['cpu_count']} CPUs, "
             f"load average {c['loadavg_1min_after']}",
-            f"  {load_text}",
+            f"  {load_text}; GIL switch interval {c['gil_switch_interval_ms']} ms",
             f"  status stream {s['seconds']} s: {s['statuses']} "
             f"(expected {s['expected_per_arm']} per arm)",
             f"  latency frame -> subscriber: median {s['latency_median_ms']} ms, p99 "
             f"{s['latency_p99_ms']} ms, max {s['latency_max_ms']} ms "
             f"(target p99 <= {t['p99_latency_ms']} ms: {yes[t['p99_met']]})",
+            f"  of which our reader task -> subscriber: median "
+            f"{s['reader_to_subscriber_median_ms']} ms, p99 {s['reader_to_subscriber_p99_ms']} ms",
             f"  status frames lost {s['frames_lost']} (late {s['frames_late']}, statuses published "
             f"incomplete {s['statuses_incomplete']}; target 0 lost: {yes[t['zero_lost_met']]})",
             f"  pause at {p['speed_at_command_mm_s']} mm/s: axes halted after median "

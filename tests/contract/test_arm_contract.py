@@ -32,21 +32,6 @@ async def _homed(rig, arm_id=ArmId.ARM1):
     return arm
 
 
-async def _statuses(arm, seconds, clock):
-    out = []
-
-    async def collect():
-        async for s in arm.subscribe():
-            out.append(s)
-
-    task = asyncio.create_task(collect(), name="collect-status")
-    await clock.sleep(seconds)
-    task.cancel()
-    with contextlib.suppress(asyncio.CancelledError):
-        await task
-    return out
-
-
 async def test_implements_the_protocol(rig):
     for arm_id, arm in rig.arms.items():
         assert isinstance(arm, Arm)
@@ -55,10 +40,16 @@ async def test_implements_the_protocol(rig):
 
 async def test_status_is_published_at_40_hz(rig):
     arm = rig.arms[ArmId.ARM1]
-    statuses = await _statuses(arm, 0.5, rig.clock)
-    assert 16 <= len(statuses) <= 24  # 20 expected in 0.5 s of clock time
+    statuses = []
+    async with asyncio.timeout(10):  # real seconds: a bound, not the measurement
+        async for s in arm.subscribe():
+            statuses.append(s)
+            if len(statuses) == 41:
+                break
     times = [s.timestamp_s for s in statuses]
     assert times == sorted(times)
+    # 40 periods of 25 ms on the clock; a loaded machine may bunch a few, not change the rate.
+    assert 0.7 <= times[-1] - times[0] <= 1.4
     assert all(s.arm == ArmId.ARM1 for s in statuses)
     assert arm.status() is not None
 

@@ -90,7 +90,7 @@ class CanArm:
             "no status yet",
             0.0,
         )
-        self._frame_times: deque[tuple[ArmStatus, float]] = deque(maxlen=32)
+        self._frame_times: deque[tuple[ArmStatus, float, float]] = deque(maxlen=32)
         self.published = 0
         self.published_incomplete = 0
         for ax in self.axes.values():
@@ -122,9 +122,15 @@ class CanArm:
 
     def frame_wall_time(self, status: ArmStatus) -> float | None:
         """Bus timestamp (``time.time``) of the newest frame behind ``status`` (bench probe)."""
-        for s, wall in reversed(self._frame_times):
+        times = self.frame_times(status)
+        return None if times is None else times[0]
+
+    def frame_times(self, status: ArmStatus) -> tuple[float, float] | None:
+        """(bus timestamp of the newest frame, time our reader task took it) behind ``status``,
+        both ``time.time`` (bench probe)."""
+        for s, wall, dispatched in reversed(self._frame_times):
             if s is status:
-                return wall
+                return wall, dispatched
         return None
 
     def _on_axis_update(self, _axis: Cia402Axis) -> None:
@@ -158,7 +164,8 @@ class CanArm:
             timestamp_s=self.clock.now(),
         )
         self._status = status
-        self._frame_times.append((status, max(a.status_wall_s for a in axes)))
+        wall = max(a.status_wall_s for a in axes)
+        self._frame_times.append((status, wall, self.network.dispatch_wall_s))
         self.published += 1
         for queue in self._subscribers:
             if queue.full():

@@ -85,6 +85,7 @@ class CanNetwork:
         self.nodes: dict[int, NodeLink] = {}
         self.cycle = 0
         self.bus_fault: str | None = None
+        self.dispatch_wall_s = 0.0
         self._handlers: dict[int, list[FrameHandler]] = {}
         self._sync_callbacks: list[Callable[[int], None]] = []
         self._tick_callbacks: list[Callable[[], None]] = []
@@ -245,6 +246,7 @@ class CanNetwork:
         if msg.is_extended_id or msg.is_remote_frame:
             return
         self.stats.frames_rx += 1
+        self.dispatch_wall_s = time.time()  # when our reader task got the frame (bench probe)
         try:
             frame = codec.Frame(msg.arbitration_id, bytes(msg.data))
             self._handle(frame, msg.timestamp)

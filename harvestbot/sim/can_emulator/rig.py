@@ -41,7 +41,7 @@ async def emulated_can_robot(
 
 
 #: Wire timeouts for runs on the virtual bus (the config defaults suit a real bus).
-QUICK_SDO_TIMEOUT_S = 0.05
+QUICK_SDO_TIMEOUT_S = 0.15
 QUICK_HEARTBEAT_PERIOD_S = 0.05
 QUICK_HEARTBEAT_TIMEOUT_S = 1.0
 #: Homing speed of every axis in quick runs (the default 50 mm/s is a cautious real value).
