@@ -27,6 +27,8 @@ HELP = "perception speed per stage vs a bare cvtColor+inRange pass (and --accura
 #: Clusters per test frame: nine side by side give about 12 ripe berries in view.
 BENCH_CLUSTERS = 9
 SUNLIGHT_LEVELS = (0.0, 100.0, 200.0, 300.0, 400.0)
+#: Accuracy scenes start at this seed: none of them was looked at while developing the detector.
+ACCURACY_SEED0 = 2000
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -128,7 +130,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "load_average_1min": round(os.getloadavg()[0], 2),
     }
     if args.accuracy:
-        seeds = range(args.accuracy_frames)
+        seeds = range(ACCURACY_SEED0, ACCURACY_SEED0 + args.accuracy_frames)
         out["accuracy"] = {
             "improved": evaluate(config, seeds, SUNLIGHT_LEVELS, segmentation="improved"),
             "paper": evaluate(config, seeds, SUNLIGHT_LEVELS, segmentation="paper"),

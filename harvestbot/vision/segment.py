@@ -489,19 +489,21 @@ def _ripeness(
     x0, y0 = origin
     height, width = hsv.shape[:2]
     reach = int(PALE_REACH * diameter_px) + 1
-    rx0, rx1 = max(0, x0 - reach), min(width, x0 + w + reach)
-    ry0, ry1 = max(0, y0 - reach), min(height, y0 + h + reach)
+    # Only the band above the widest section, within the berry's width, can hold its shoulders.
+    rx0, rx1 = max(0, x0 - 1), min(width, x0 + w + 1)
+    ry0, ry1 = max(0, y0 - reach), min(height, y0 + round(center_v))
+    if ry0 >= ry1:
+        return 1.0
     pale = cv2.inRange(hsv[ry0:ry1, rx0:rx1], pale_bounds[0], pale_bounds[1])
     if not cv2.countNonZero(pale):
         return 1.0
     red = np.zeros(pale.shape, np.uint8)
-    red[y0 - ry0 : y0 - ry0 + h, x0 - rx0 : x0 - rx0 + w] = m8
+    oy, ox = y0 - ry0, x0 - rx0  # the blob's origin in the band (oy >= 0 as ry0 <= y0)
+    rows = min(h, ry1 - ry0 - oy)
+    red[oy : oy + rows, ox : ox + w] = m8[:rows]
     near = cv2.dilate(red, _disc(2 * reach + 1))
     pale = cv2.bitwise_and(pale, near)
     pale[red > 0] = 0
-    pale[max(0, y0 - ry0 + round(center_v)) :, :] = 0
-    pale[:, : max(0, x0 - rx0 - 1)] = 0
-    pale[:, x0 - rx0 + w + 1 :] = 0
     if not cv2.countNonZero(pale):
         return 1.0
     # Only pale pixels connected to the red part belong to this fruit.
