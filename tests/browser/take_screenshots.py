@@ -21,7 +21,7 @@ from web.console import Console
 from web.fake_link import FakeRobotLink
 
 sys.path.insert(0, str(Path(__file__).parent))
-from conftest import CHROMIUM, CHROMIUM_ARGS, TOKEN, unlock
+from browser_helpers import CHROMIUM, CHROMIUM_ARGS, TOKEN, unlock
 
 VIEWPORT = {"width": 1600, "height": 1000}
 

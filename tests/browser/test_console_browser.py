@@ -5,7 +5,7 @@ from __future__ import annotations
 import re
 
 import pytest
-from conftest import TOKEN, unlock, wait_for
+from browser_helpers import TOKEN, unlock, wait_for
 from playwright.sync_api import expect
 
 from harvestbot.state import RunState

@@ -6,7 +6,7 @@ import logging
 import socket
 
 import pytest
-from conftest import TOKEN, wait_until
+from console_helpers import TOKEN, wait_until
 from viser import _messages as vm
 
 from harvestbot.config.models import ConsoleConfig
