@@ -41,30 +41,48 @@ class HarvestSettings:
 
 
 @dataclass(frozen=True, slots=True)
+class Verdict:
+    """The judge's account of one attempt: which berry, how it really ended and why."""
+
+    berry_id: str | None
+    outcome: PickOutcome
+    cause: FailureCause | None
+
+
+@dataclass(frozen=True, slots=True)
 class AttemptReport:
     """A finished attempt with what the judge concluded, for records and counters."""
 
     result: PickResult
     target: Target
     berry_id: str | None
+    outcome: PickOutcome
     cause: FailureCause | None
 
 
 class AttemptJudge(Protocol):
     """Names the berry an attempt was at and why it failed. The controller alone only knows
-    what it observed; in simulation a referee with ground truth refines it."""
+    what it observed; in simulation a referee with ground truth refines it (an unripe berry
+    swallowed with the target makes a "picked" attempt a failure, as in Table 3)."""
 
-    def judge(self, target: Target, result: PickResult) -> tuple[str | None, FailureCause | None]:
-        """(scene berry id or None, failure cause or None when picked)."""
+    def perceived(self, targets: list[Target]) -> None:
+        """The targets of a fresh frame (called after every perception)."""
+        ...
+
+    def judge(self, target: Target, result: PickResult) -> Verdict:
+        """The verdict on a finished attempt."""
         ...
 
 
 class ObservedJudge:
-    """The real robot's judge: the cause the controller observed, no berry id."""
+    """The real robot's judge: what the controller observed, no berry id."""
 
-    def judge(self, target: Target, result: PickResult) -> tuple[str | None, FailureCause | None]:
+    def perceived(self, targets: list[Target]) -> None:
+        """Nothing to remember."""
+
+    def judge(self, target: Target, result: PickResult) -> Verdict:
         """What the controller saw."""
-        return None, result.cause
+        return Verdict(None, result.outcome, result.cause)
 
 
 @dataclass
@@ -79,7 +97,7 @@ class AreaResult:
 
     def outcome(self, key: str) -> PickOutcome | None:
         """Final outcome of a target (picked wins over earlier failures)."""
-        outcomes = [r.result.outcome for r in self.reports if r.target.target_id == key]
+        outcomes = [r.outcome for r in self.reports if r.target.target_id == key]
         if PickOutcome.PICKED in outcomes:
             return PickOutcome.PICKED
         return outcomes[-1] if outcomes else None
@@ -135,6 +153,11 @@ def match(target: Target, candidates: list[Target]) -> Target | None:
     return replace(best, target_id=target.target_id)
 
 
+def key_of(target: Target) -> str:
+    """The area part of a target key (``a3-t1`` -> ``a3``)."""
+    return target.target_id.split("-t")[0]
+
+
 ReportSink = Callable[[AttemptReport], Awaitable[None]]
 
 
@@ -172,10 +195,11 @@ class AreaHarvester:
         """Pick every ripe berry of the area in view (at most two attempts each)."""
         area = AreaResult()
         area.sunlight = await self.perceiver.sunlight()
-        seen = await self.perceiver.perceive(area.sunlight)
+        targets = await self._perceive(area, key)
+        seen = self.perceiver.last
+        assert seen is not None
         area.perception = seen
         area.detections = len(seen.detections)
-        targets = targets_from(seen.detections, key)
         area.targets = {t.target_id: t for t in targets}
         if self.on_targets is not None:
             self.on_targets(dict(area.targets))
@@ -189,7 +213,7 @@ class AreaHarvester:
         await self._pass(area, targets, attempt=1)
         retry = [area.targets[k] for k in area.targets if area.outcome(k) is PickOutcome.FAILED]
         if retry:
-            again = targets_from((await self.perceiver.perceive(area.sunlight)).detections, key)
+            again = await self._perceive(area, f"{key}-again")
             second: list[Target] = []
             for t in retry:
                 found = match(t, again)
@@ -259,9 +283,7 @@ class AreaHarvester:
         worker = self.workers[arm_id]
         for target in order:
             if self.settings.reperceive_each_pick and attempt == 1:
-                fresh = targets_from(
-                    (await self.perceiver.perceive(area.sunlight)).detections, "fresh"
-                )
+                fresh = await self._perceive(area, f"{key_of(target)}-fresh")
                 found = match(target, fresh)
                 if found is not None:
                     target = found
@@ -270,10 +292,17 @@ class AreaHarvester:
                 self.on_active(target.target_id, arm_id)
             result = await worker.pick(target, attempt)
             await self._report(area, target, result)
-        await worker.guard.release(arm_id, worker.arm.status().position.x)
+        # Out of the other arm's way: an idle arm in the middle of the rail would block it.
+        await worker.park()
+
+    async def _perceive(self, area: AreaResult, prefix: str) -> list[Target]:
+        seen = await self.perceiver.perceive(area.sunlight)
+        targets = targets_from(seen.detections, prefix)
+        self.judge.perceived(targets)
+        return targets
 
     async def _report(self, area: AreaResult, target: Target, result: PickResult) -> None:
-        berry_id, cause = self.judge.judge(target, result)
-        report = AttemptReport(result, target, berry_id, cause)
+        v = self.judge.judge(target, result)
+        report = AttemptReport(result, target, v.berry_id, v.outcome, v.cause)
         area.reports.append(report)
         await self.sink(report)

@@ -70,6 +70,7 @@ class RunOptions:
     autostart: bool = True
     resume: ResumePoint | None = None
     robot: str = "harvestbot"
+    max_areas: int | None = None  # stop after this many image areas (tests, demos)
     hooks: list[Callable[[ImageStop], Awaitable[None]]] = field(default_factory=list)
 
 
@@ -129,6 +130,7 @@ class Coordinator:
         self.run_id: int | None = None
         self.area_id: int | None = None
         self.done_seqs: set[int] = set(options.resume.done_seqs) if options.resume else set()
+        self.areas_done = 0
         self._run_task: asyncio.Task[None] | None = None
         self._stop_reason: str | None = None
         self.finished = asyncio.Event()
@@ -370,6 +372,8 @@ class Coordinator:
             self.tracker.base_node = stop.node
             if seq in self.done_seqs:
                 continue
+            if self.options.max_areas is not None and self.areas_done >= self.options.max_areas:
+                break
             for hook in self.options.hooks:
                 await hook(stop)
             await self._harvest_area(seq, stop)
@@ -407,6 +411,7 @@ class Coordinator:
             )
             self.area_id = None
         self.done_seqs.add(seq)
+        self.areas_done += 1
 
     async def _on_report(self, report: AttemptReport) -> None:
         r = report.result
@@ -421,7 +426,7 @@ class Coordinator:
                     arm=r.arm,
                     target_key=r.target_id,
                     attempt=r.attempt,
-                    outcome=r.outcome,
+                    outcome=report.outcome,
                     started_s=r.started_s,
                     ended_s=r.ended_s,
                     failure_cause=report.cause,
@@ -433,7 +438,7 @@ class Coordinator:
             )
         if r.punnet_fill is not None:
             self.punnet_fill[r.arm] = r.punnet_fill
-        if r.outcome.value == "picked":
+        if r.cut_verified:
             self.punnet_berries[r.arm] = self.punnet_berries.get(r.arm, 0) + 1
             pid = self.punnet_ids.get(r.arm)
             if self.store is not None and pid is not None:

@@ -266,9 +266,7 @@ class ArmWorker:
         here = self.arm.status().position
         v = self.config.motion.max_velocity_mm_s
         self.activity = "park"
-        await self.guard.request(
-            self.arm_id, here.x, cfg.park_x_mm, picking=False, retreat=self._retreat
-        )
+        await self.guard.move_away(self.arm_id, here.x, cfg.park_x_mm)
         await self._move(Vec3(here.x, self.workspace.y[0], here.z), v, "park")
         await self._move(Vec3(cfg.park_x_mm, self.workspace.y[0], self.workspace.z[0]), v, "park")
         await self.guard.arrived(self.arm_id, cfg.park_x_mm)

@@ -68,15 +68,18 @@ class RailGuard:
         """
         while True:
             async with self._changed:
-                me = ArmRailState(arm, x_mm, target_x_mm, picking, self.reserve_mm)
+                # Asking to start a move is not yet "picking" (section 6.3: only an arm already
+                # in picking status is never interrupted); the reservation then records it.
+                asking = ArmRailState(arm, x_mm, target_x_mm, False, self.reserve_mm)
+                granted = ArmRailState(arm, x_mm, target_x_mm, picking, self.reserve_mm)
                 other = self._other(arm)
                 if other is None:
-                    self._state[arm] = me
+                    self._state[arm] = granted
                     self._changed.notify_all()
                     return
-                decision = decide(me, other, self.safety_distance_mm, self._limits[arm])
+                decision = decide(asking, other, self.safety_distance_mm, self._limits[arm])
                 if decision.action is RailAction.PROCEED:
-                    self._state[arm] = me
+                    self._state[arm] = granted
                     self._changed.notify_all()
                     return
                 if decision.action is RailAction.WAIT:
@@ -95,6 +98,16 @@ class RailGuard:
             await retreat(safe_x)
             x_mm = safe_x
             await self.arrived(arm, x_mm)
+
+    async def move_away(self, arm: ArmId, x_mm: float, target_x_mm: float) -> None:
+        """Reserve a move towards this arm's own end of the rail (parking, retreating): it only
+        widens the gap, so it needs no permission."""
+        toward_own_end = target_x_mm <= x_mm if arm == ArmId.ARM1 else target_x_mm >= x_mm
+        if not toward_own_end:
+            raise SafetyError(f"{arm.label}: a move to x = {target_x_mm:.0f} mm is not away")
+        async with self._changed:
+            self._state[arm] = ArmRailState(arm, x_mm, target_x_mm, False, self.reserve_mm)
+            self._changed.notify_all()
 
     async def arrived(self, arm: ArmId, x_mm: float, *, picking: bool = False) -> None:
         """The arm finished its move and stands at ``x_mm``."""

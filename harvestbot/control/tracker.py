@@ -81,14 +81,14 @@ class Tracker:
         rec = self._targets.setdefault(r.target_id, _TargetRecord(report.target))
         rec.arm, rec.attempts = r.arm, max(rec.attempts, r.attempt)
         rec.target = report.target
-        if r.outcome is PickOutcome.PICKED:
+        if report.outcome is PickOutcome.PICKED:
             self.picked += 1
             self._picked_by_arm[arm] = self._picked_by_arm.get(arm, 0) + 1
             if r.attempt == 1:
                 self.first_attempt_picked += 1
             rec.state = TargetState.PICKED
             self._cycles.append((self.clock.now(), arm, r.duration_s))
-        elif r.outcome is PickOutcome.SKIPPED:
+        elif report.outcome is PickOutcome.SKIPPED:
             rec.state = TargetState.SKIPPED
         else:
             rec.state = TargetState.RETRY if r.attempt < 2 else TargetState.FAILED

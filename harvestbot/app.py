@@ -1,0 +1,251 @@
+"""The composition root: config -> devices (real or simulated) -> controller, in one asyncio loop.
+
+``simulated_robot`` builds the simulated polytunnel around the same controller that runs the real
+robot: one World (plants, physics, grippers, punnets, base offset) feeds every emulator and the
+renderer. Two device paths, held equal by the contract tests:
+
+- ``wire=True`` (the default for ``harvestbot run --sim``): the real CiA 402 driver talks to drive
+  emulators on python-can's virtual bus and the real serial driver talks to the gripper firmware
+  emulator on a pty; time is real time sped up by ``speed`` (ScaledClock);
+- ``wire=False`` (bulk evaluation): direct simulated arms and grippers on a VirtualClock that jumps
+  from event to event (``--speed max``) or a ScaledClock.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import dataclasses
+from collections.abc import AsyncIterator
+from dataclasses import dataclass, field
+
+from harvestbot.config.models import RobotConfig
+from harvestbot.control.area import HarvestSettings
+from harvestbot.control.coordinator import Coordinator, HarvestDevices, RunOptions
+from harvestbot.control.events import EventLog
+from harvestbot.control.navigator import Navigator
+from harvestbot.core.clock import Clock, ScaledClock, VirtualClock, run_free
+from harvestbot.core.types import ArmId, BasePose, DeviceHealth
+from harvestbot.devices import PunnetStation
+from harvestbot.navigation.tour import ImageStop, harvest_tour
+from harvestbot.records.store import AsyncHarvestStore, HarvestStore
+from harvestbot.sim.base import SimBase
+from harvestbot.sim.direct_arm import DirectRobot
+from harvestbot.sim.direct_gripper import DirectGripper
+from harvestbot.sim.farm import SimFarm
+from harvestbot.sim.referee import SimReferee
+from harvestbot.sim.sim_camera import RenderInputs, SimCamera
+from harvestbot.sim.world import World
+from harvestbot.vision.pipeline import Perception
+
+#: The base starts at the charging station of the map.
+START_NODE = "station"
+
+
+@dataclass
+class SimOptions:
+    """How to run the simulated robot."""
+
+    seed: int = 1
+    speed: float | None = 20.0  # None: as fast as possible (direct devices only)
+    wire: bool = True
+    db_path: str | None = None
+    resume: bool = False
+    autostart: bool = True
+    settings: HarvestSettings = field(default_factory=HarvestSettings)
+    segmentation: str | None = None  # vision segmentation mode override ("paper"/"improved")
+    threshold_mode: str | None = None
+    max_areas: int | None = None  # stop after this many image areas (tests, demos)
+
+
+@dataclass
+class SimRig:
+    """Everything a simulated run is made of (for the CLI, the console and tests)."""
+
+    config: RobotConfig
+    farm: SimFarm
+    clock: Clock
+    world: World
+    events: EventLog
+    coordinator: Coordinator
+    camera: SimCamera
+    platform: SimBase
+    store: AsyncHarvestStore | None
+    extras: dict[str, object] = field(default_factory=dict)
+
+
+def make_clock(options: SimOptions) -> Clock:
+    """VirtualClock for --speed max (direct devices), otherwise real time sped up."""
+    if options.speed is None:
+        if options.wire:
+            raise ValueError(
+                "--speed max needs direct devices (the wire emulators run in real time)"
+            )
+        return VirtualClock()
+    return ScaledClock(options.speed)
+
+
+@contextlib.asynccontextmanager
+async def simulated_robot(
+    config: RobotConfig, farm: SimFarm, options: SimOptions
+) -> AsyncIterator[SimRig]:
+    """Build and start the simulated robot; everything is stopped and closed on exit."""
+    clock = make_clock(options)
+    events = EventLog(clock)
+    world = World([list(r) for r in farm.rows], config=config, seed=options.seed, clock=clock)
+    camera = SimCamera(lambda: _render_inputs(world), config.camera, clock, seed=options.seed)
+    tour = harvest_tour(farm.map, config.platform.robot_type, start=START_NODE)
+    start = farm.map.node(START_NODE)
+    platform = SimBase(config.platform, clock, BasePose(start.x_m, start.y_m, start.yaw_rad))
+    navigator = Navigator(platform, farm.map, clock, config, node=START_NODE)
+    perception = Perception(
+        config.vision,
+        config.camera,
+        config.planning,
+        segmentation=options.segmentation,  # type: ignore[arg-type]
+        threshold_mode=options.threshold_mode,  # type: ignore[arg-type]
+    )
+    store: AsyncHarvestStore | None = None
+    resume = None
+    if options.db_path is not None:
+        sync_store = HarvestStore(options.db_path)
+        resume = sync_store.resume_point() if options.resume else None
+        store = AsyncHarvestStore(sync_store)
+    async with contextlib.AsyncExitStack() as stack:
+        if isinstance(clock, VirtualClock):
+            free = asyncio.create_task(run_free(clock), name="virtual-clock")
+            stack.callback(free.cancel)
+        if store is not None:
+            stack.push_async_callback(store.close)
+        arms, grippers, station, extras = await _devices(stack, config, world, clock, options)
+
+        async def arrive(stop: ImageStop) -> None:
+            world.set_base(stop.offset_mm, row=farm.row_index(stop.row))
+
+        coordinator = Coordinator(
+            config,
+            HarvestDevices(camera, arms, grippers, StationInWorld(station, world), platform),
+            perception,
+            tour,
+            navigator,
+            store,
+            clock,
+            events,
+            options.settings,
+            SimReferee(world),
+            RunOptions(
+                source=farm.name,
+                seed=options.seed,
+                autostart=options.autostart,
+                resume=resume,
+                robot=config.name,
+                hooks=[arrive],
+                max_areas=options.max_areas,
+            ),
+        )
+        yield SimRig(
+            config, farm, clock, world, events, coordinator, camera, platform, store, extras
+        )
+
+
+class StationInWorld:
+    """A PunnetStation that tells the world where it is, so punnets can change hands."""
+
+    def __init__(self, station: PunnetStation, world: World) -> None:
+        self.station = station
+        self.world = world
+
+    @property
+    def health(self) -> DeviceHealth:
+        """The wrapped station's health."""
+        return self.station.health
+
+    async def home(self) -> None:
+        """Home the station (it ends low)."""
+        await self.station.home()
+        self.world.set_station_up(False)
+
+    async def up(self) -> None:
+        """Lift to the grippers."""
+        await self.station.up()
+        self.world.set_station_up(True)
+
+    async def down(self) -> None:
+        """Lower away from the grippers."""
+        self.world.set_station_up(False)
+        await self.station.down()
+
+
+def _render_inputs(world: World) -> RenderInputs:
+    live = world.render_inputs()
+    return RenderInputs(
+        live.scene, live.base_x_mm, live.berry_positions, live.hidden, live.occluders
+    )
+
+
+async def _devices(
+    stack: contextlib.AsyncExitStack,
+    config: RobotConfig,
+    world: World,
+    clock: Clock,
+    options: SimOptions,
+) -> tuple[dict[ArmId, object], dict[ArmId, object], object, dict[str, object]]:
+    """The arms, grippers and station: over the wire to emulators, or direct."""
+    if not options.wire:
+        robot = await stack.enter_async_context(DirectRobot.start(config, clock))
+        grippers: dict[ArmId, object] = {}
+        for arm_id, arm in robot.arms.items():
+            world.set_gripper_source(arm_id, lambda _t, a=arm: a.mover.position())
+            grippers[arm_id] = DirectGripper(
+                world.gripper_world(arm_id),
+                device=f"gripper{int(arm_id)}",
+                config=config.gripper,
+                clock=clock,
+            )
+        return dict(robot.arms), grippers, robot.station, {"robot": robot}
+    return await _wire_devices(stack, config, world, clock, options)
+
+
+async def _wire_devices(
+    stack: contextlib.AsyncExitStack,
+    config: RobotConfig,
+    world: World,
+    clock: Clock,
+    options: SimOptions,
+) -> tuple[dict[ArmId, object], dict[ArmId, object], object, dict[str, object]]:
+    from harvestbot.drivers.can.robot import CanRobot
+    from harvestbot.drivers.gripper.driver import SerialGripper
+    from harvestbot.sim.can_emulator.hardware import EmulatedCanHardware, WorldHooks
+    from harvestbot.sim.gripper_fw import FirmwareTiming, GripperFirmware, PtyLink
+
+    hw = await stack.enter_async_context(
+        EmulatedCanHardware.start(config, clock, WorldHooks(), seed=options.seed)
+    )
+    for arm_id in (a.id for a in config.arms):
+        world.set_gripper_source(arm_id, lambda _t, a=arm_id: hw.gripper_position(a))
+    robot = await stack.enter_async_context(CanRobot.open(config, clock))
+    speed = options.speed or 1.0
+    timing = FirmwareTiming.from_config(config.gripper, config.motion)
+    # The firmware waits in real time: scale its servo times so they last the configured
+    # simulated time under the sped-up clock.
+    timing = dataclasses.replace(
+        timing,
+        fingers_s=timing.fingers_s / speed,
+        cut_s=timing.cut_s / speed,
+        clamps_s=timing.clamps_s / speed,
+    )
+    grippers: dict[ArmId, object] = {}
+    links = {}
+    for arm_cfg in config.arms:
+        firmware = GripperFirmware(
+            world.gripper_world(arm_cfg.id), timing=timing, seed=options.seed + int(arm_cfg.id)
+        )
+        link = await PtyLink(firmware).start()
+        stack.push_async_callback(link.close)
+        links[arm_cfg.id] = link
+        gripper = await SerialGripper.connect(
+            link.url, device=f"gripper{int(arm_cfg.id)}", config=config.gripper
+        )
+        stack.push_async_callback(gripper.close)
+        grippers[arm_cfg.id] = gripper
+    return dict(robot.arms), grippers, robot.station, {"can": hw, "links": links}
