@@ -47,7 +47,7 @@ SPLIT_MIN_AREA_PX = 60
 #: this share of the smaller peak (a neck).
 NECK_RATIO = 0.4
 #: Lobe centres examined per blob (each costs a ridge check).
-MAX_PEAK_CANDIDATES = 8
+MAX_PEAK_CANDIDATES = 4
 #: A part smaller than this share of the blob after splitting is merged back (not a berry).
 MIN_PART_SHARE = 0.12
 #: Improved mode with depth: a gap this wide in the sorted depths of a blob separates surfaces
@@ -192,7 +192,7 @@ def segment(
             component = filled.astype(bool)  # holes (highlights) filled
             layers = (
                 _split_by_depth(component, depth_mm[y : y + h, x : x + w], (x, y))
-                if depth_mm is not None
+                if depth_mm is not None and w * h >= SPLIT_MIN_AREA_PX * scale * scale
                 else [(component, (x, y), False)]
             )
             parts = []  # (mask, origin, was split, outline if still the whole blob)
