@@ -142,7 +142,10 @@ async def test_stream_counts_lost_samples(rig):
     async with contextlib.aclosing(rig.gripper.stream_ir(500)) as stream:
         await take(stream, 3)
         rig.fw._event_seq += 4  # four events "lost on the wire"
-        await take(stream, 3)
+        for _ in range(500):  # readings queued before the gap come first
+            await take(stream, 1)
+            if rig.gripper.stats.stream_lost:
+                break
     assert rig.gripper.stats.stream_lost == 4
 
 
