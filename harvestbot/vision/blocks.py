@@ -80,8 +80,12 @@ def obstacle_blocks(
     table_screen_mm: float,
     depth_min_mm: float,
     depth_max_mm: float,
+    rays: RayMaps | None = None,
 ) -> ObstacleBlocks:
-    """Count the point cloud in the twelve blocks around ``target``."""
+    """Count the point cloud in the twelve blocks around ``target``.
+
+    ``rays`` (from :func:`ray_maps` for this image size) saves recomputing the viewing rays.
+    """
     c = target.center_arm_mm.to_array()
     w = max(target.diameter_mm, 1.0)
     h = max(target.height_mm, 1.0)
@@ -118,19 +122,52 @@ def obstacle_blocks(
     z[bad] = np.nan  # NaN fails every comparison below
     # Back-project and move to the arm frame relative to the target centre in one go:
     # p_arm - c = z * (R @ [rx, ry, 1]) + (t - c), with rx along columns and ry along rows.
-    rx = ((np.arange(u0, u1, stride, dtype=np.float32) - intrinsics.cx) / intrinsics.fx)[None, :]
-    ry = ((np.arange(v0, v1, stride, dtype=np.float32) - intrinsics.cy) / intrinsics.fy)[:, None]
     # Python floats keep the arithmetic in float32 (numpy float64 scalars would promote it).
-    rot = arm_from_camera.rotation.tolist()
     off = (arm_from_camera.translation - c).tolist()
-    dx = z * (rot[0][0] * rx + rot[0][1] * ry + rot[0][2]) + off[0]
-    dy = z * (rot[1][0] * rx + rot[1][1] * ry + rot[1][2]) + off[1]
-    dz = z * (rot[2][0] * rx + rot[2][1] * ry + rot[2][2]) + off[2]
+    if rays is not None and rays[0].shape == depth_mm.shape:
+        ax, ay, az = (r[v0:v1:stride, u0:u1:stride] for r in rays)
+    else:
+        ax, ay, az = _rays(intrinsics, arm_from_camera, (u0, u1, v0, v1), stride)
+    dx = z * ax + off[0]
+    dy = z * ay + off[1]
+    dz = z * az + off[2]
     counts = np.bincount(_block_codes(dx, dy, dz, w, h), minlength=12) * weight
     n = [round(float(v)) for v in counts]
     top = BlockCounts(**{b.value: n[i] for i, b in enumerate(_TOP)})
     bottom = BlockCounts(**{b.value: n[6 + i] for i, b in enumerate(_TOP)})
     return ObstacleBlocks(top=top, bottom=bottom, threshold=threshold)
+
+
+RayMaps = tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], npt.NDArray[np.float32]]
+
+
+def _rays(
+    intrinsics: CameraIntrinsics,
+    arm_from_camera: RigidTransform,
+    box: tuple[int, int, int, int],
+    stride: int = 1,
+) -> RayMaps:
+    """Arm-frame direction (per unit camera depth) of every pixel's ray in ``box``."""
+    u0, u1, v0, v1 = box
+    rx = ((np.arange(u0, u1, stride, dtype=np.float32) - intrinsics.cx) / intrinsics.fx)[None, :]
+    ry = ((np.arange(v0, v1, stride, dtype=np.float32) - intrinsics.cy) / intrinsics.fy)[:, None]
+    rot = arm_from_camera.rotation.tolist()
+    out = tuple(
+        np.ascontiguousarray(
+            np.broadcast_to(rot[k][0] * rx + rot[k][1] * ry + rot[k][2], (ry.size, rx.size)),
+            dtype=np.float32,
+        )
+        for k in range(3)
+    )
+    return out[0], out[1], out[2]
+
+
+def ray_maps(intrinsics: CameraIntrinsics, arm_from_camera: RigidTransform) -> RayMaps:
+    """Full-image ray directions in the arm frame (read-only; compute once per camera)."""
+    maps = _rays(intrinsics, arm_from_camera, (0, intrinsics.width, 0, intrinsics.height))
+    for m in maps:
+        m.setflags(write=False)
+    return maps
 
 
 #: Which corners of the ROI box take the upper bound on each axis (all eight combinations).

@@ -16,7 +16,7 @@ import numpy.typing as npt
 from harvestbot.config.models import CameraConfig, PlanningConfig, VisionConfig
 from harvestbot.core.errors import ConfigurationError
 from harvestbot.core.types import Detection, RgbdFrame
-from harvestbot.vision.blocks import obstacle_blocks
+from harvestbot.vision.blocks import obstacle_blocks, ray_maps
 from harvestbot.vision.light import HsvWindow, ThresholdMode, estimate_light, threshold_window
 from harvestbot.vision.localise import (
     berry_depth,
@@ -72,6 +72,9 @@ class Perception:
         self.threshold_mode: ThresholdMode = threshold_mode or vision.threshold_mode
         self.arm_from_camera = camera.extrinsic.arm_from_camera()
         self.camera_from_arm = self.arm_from_camera.inverse()
+        # Read-only viewing rays for the configured image size (shared safely by threads).
+        self.rays_intrinsics = camera.intrinsics()
+        self.rays = ray_maps(self.rays_intrinsics, self.arm_from_camera)
 
     def window(self, sunlight: float) -> HsvWindow:
         """The threshold window this pipeline uses at a sunlight reading."""
@@ -120,6 +123,7 @@ class Perception:
             depth_mm=frame.depth_mm if has_depth else None,
         )
         cam = self.camera
+        rays = self.rays if intr == self.rays_intrinsics else None
         detections: list[Detection] = []
         rejected = list(seg.rejected)
         localise_ticks = 0
@@ -175,6 +179,7 @@ class Perception:
                 table_screen_mm=v.table_screen_mm,
                 depth_min_mm=cam.depth_min_mm,
                 depth_max_mm=cam.depth_max_mm,
+                rays=rays,
             )
             block_ticks += cv2.getTickCount() - tb
             detections.append(
