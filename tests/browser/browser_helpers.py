@@ -6,8 +6,6 @@ headless Chromium with a fresh profile. Screenshots go to out/browser-artifacts/
 
 from __future__ import annotations
 
-import shutil
-import tempfile
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -35,7 +33,7 @@ ARTIFACTS = Path(__file__).resolve().parents[2] / "out" / "browser-artifacts"
 LOAD_TIMEOUT_MS = 30_000
 #: Waits for something the server changes (panels refresh at 4 Hz) (ms).
 UPDATE_TIMEOUT_MS = 15_000
-VIEWPORT = {"width": 1100, "height": 760}
+VIEWPORT = {"width": 1024, "height": 640}
 #: Scene updates per second in these tests: software WebGL on a shared CI box must keep up.
 RENDER_HZ = 8.0
 
@@ -51,19 +49,24 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 
 
 @pytest.fixture(scope="session")
-def browser_context() -> Iterator[object]:
+def browser() -> Iterator[object]:
+    """One headless Chromium for the session (Playwright gives it a fresh temporary profile)."""
     from playwright.sync_api import sync_playwright
 
-    profile = tempfile.mkdtemp(prefix="hb-chromium-")
     with sync_playwright() as p:
-        context = p.chromium.launch_persistent_context(
-            profile, executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True,
-            viewport=VIEWPORT,
-        )  # fmt: skip
-        context.set_default_timeout(UPDATE_TIMEOUT_MS)
-        yield context
-        context.close()
-    shutil.rmtree(profile, ignore_errors=True)
+        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True)
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def browser_context(browser) -> Iterator[object]:
+    """A fresh context per test: closing it also closes its idle HTTP connections, which the
+    viser server would otherwise wait for (seconds) when it stops."""
+    context = browser.new_context(viewport=VIEWPORT)
+    context.set_default_timeout(UPDATE_TIMEOUT_MS)
+    yield context
+    context.close()
 
 
 @pytest.fixture
@@ -99,6 +102,7 @@ def open_page(browser_context, console: Console) -> Iterator[Callable[[], object
     yield open_
     for page in pages:
         page.close()
+    browser_context.close()
 
 
 @pytest.fixture

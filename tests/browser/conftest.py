@@ -2,6 +2,7 @@
 
 from browser_helpers import (
     artifact,
+    browser,
     browser_context,
     console,
     fake_link,
@@ -11,6 +12,7 @@ from browser_helpers import (
 
 __all__ = [
     "artifact",
+    "browser",
     "browser_context",
     "console",
     "fake_link",
