@@ -17,6 +17,7 @@ from harvestbot.core.errors import HarvestbotError
 
 #: Command-group modules under harvestbot.cli, in the order ``--help`` lists them.
 COMMAND_MODULES = (
+    "run_cmd",
     "config_cmd",
     "scene_cmd",
     "detect_cmd",

@@ -175,6 +175,15 @@ class Coordinator:
                 await commands
             await self._cancel_run("the controller is shutting down")
 
+    def request_shutdown(self, reason: str) -> None:
+        """End the session (SIGINT, SIGTERM, the console's quit): the run stops safely first."""
+
+        async def shutdown() -> None:
+            await self._cancel_run(reason)
+            self.finished.set()
+
+        self._shutdown = asyncio.get_running_loop().create_task(shutdown(), name="shutdown")
+
     def _start(self) -> None:
         if self._run_task is not None and not self._run_task.done():
             return

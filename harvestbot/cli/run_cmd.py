@@ -1,0 +1,206 @@
+"""``harvestbot run``: the robot. ``--sim`` runs the simulated polytunnel (the embedded default:
+the paper's tunnel with generated rows); without it the real drivers are built from the config.
+
+Headless (``--headless``) prints progress and a final summary; otherwise the operator console is
+served and its address printed. SIGINT/SIGTERM stop the run safely and the summary is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import signal
+import sys
+import time
+from typing import Any
+
+from harvestbot.cli._common import add_config_option, add_json_option, config_from_args, print_json
+from harvestbot.config.models import RobotConfig
+from harvestbot.control.area import HarvestSettings
+from harvestbot.core.errors import ConfigurationError
+from harvestbot.records import HarvestStore, format_summary, summarise
+from harvestbot.state import Event
+
+
+def register(sub: Any) -> None:
+    """Add the ``run`` command."""
+    p = sub.add_parser("run", help="run the robot (--sim: the simulated polytunnel)")
+    p.add_argument(
+        "--sim",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="SCENE_OR_ROW_OR_FARM",
+        help="simulate; optionally a scene, row or farm file (default: paper tunnel)",
+    )
+    add_config_option(p)
+    p.add_argument("--arms", type=int, choices=(1, 2), default=None)
+    p.add_argument("--order", choices=("paper", "optimal"), default=None)
+    p.add_argument("--headless", action="store_true", help="no console: autonomous mode")
+    p.add_argument(
+        "--speed",
+        default="20",
+        metavar="K|max",
+        help="simulation speed-up (default 20); max: as fast as possible (--direct)",
+    )
+    p.add_argument(
+        "--direct",
+        action="store_true",
+        help="simulated devices without the wire emulators (fast evaluation path)",
+    )
+    p.add_argument("--db", default=None, metavar="PATH", help="harvest records (SQLite)")
+    p.add_argument("--resume", action="store_true", help="continue the last unfinished run")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--max-areas", type=int, default=None, help="stop after N image areas")
+    p.add_argument("--host", default=None, help="console address (default from config)")
+    p.add_argument("--port", type=int, default=None, help="console port (default from config)")
+    p.add_argument("--token-file", default=None, help="operator token file for the console")
+    add_json_option(p)
+    p.set_defaults(handler=_run)
+
+
+def _speed(text: str) -> float | None:
+    if text == "max":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise ConfigurationError("expected a number > 0 or 'max'", key="--speed") from None
+    if not 0 < value <= 10_000:
+        raise ConfigurationError("expected a number in (0, 10000] or 'max'", key="--speed")
+    return value
+
+
+def _run(args: argparse.Namespace) -> int:
+    config = config_from_args(args)
+    if args.sim is None:
+        from harvestbot.hardware import run_real
+
+        return asyncio.run(run_real(config, args))
+    return asyncio.run(_run_sim(config, args))
+
+
+async def _run_sim(config: RobotConfig, args: argparse.Namespace) -> int:
+    from harvestbot.app import SimOptions, simulated_robot
+    from harvestbot.sim.farm import load_farm, paper_farm
+
+    speed = _speed(args.speed)
+    if speed is None and not args.direct:
+        raise ConfigurationError(
+            "'max' needs --direct (the wire emulators run in scaled real time)", key="--speed"
+        )
+    farm = load_farm(args.sim, config) if args.sim else paper_farm(config, args.seed)
+    db = args.db or config.records.db_path
+    settings = HarvestSettings(
+        arms=args.arms or config.planning.arms,
+        order=args.order or config.planning.order,
+        separation_rule=config.planning.separation_rule,
+    )
+    options = SimOptions(
+        seed=args.seed,
+        speed=speed,
+        wire=not args.direct,
+        db_path=db,
+        resume=args.resume,
+        autostart=args.headless,
+        settings=settings,
+        max_areas=args.max_areas,
+    )
+    say = _printer(args.json)
+    say(
+        f"simulating {farm.name}: {len(farm.row_ids)} row(s), {farm.ripe_berries()} ripe "
+        f"berries, {settings.arms} arm(s), {'direct devices' if args.direct else 'wire emulators'}"
+        f", speed {args.speed}, records {db}"
+    )
+    t0 = time.monotonic()
+    async with simulated_robot(config, farm, options) as rig:
+        coordinator = rig.coordinator
+        if not args.json:
+            rig.events.add_listener(_progress)
+        _stop_on_signals(coordinator)
+        console = None
+        link_ctx: Any = contextlib.nullcontext()
+        if not args.headless:
+            console, link_ctx = _console(config, args, rig)
+        async with link_ctx:
+            if console is not None:
+                console.start()
+                say(
+                    f"console: http://{_host(config, args)}:{console.port} "
+                    "(press start; Ctrl-C stops)"
+                )
+            try:
+                await coordinator.run()
+            finally:
+                if console is not None:
+                    console.stop()
+        sim_s = rig.clock.now()
+        run_id = coordinator.run_id
+    real_s = time.monotonic() - t0
+    store = HarvestStore(db)
+    try:
+        summary = summarise(store, run_id)
+    finally:
+        store.close()
+    summary.update(
+        simulated_s=round(sim_s, 1),
+        real_s=round(real_s, 1),
+        speedup=round(sim_s / real_s, 1) if real_s > 0 else None,
+        state=coordinator.tracker.run_state.value,
+        message=coordinator.tracker.message,
+    )
+    if args.json:
+        print_json(summary)
+    else:
+        print(format_summary(summary))
+        print(
+            f"run {summary['state']}{': ' + summary['message'] if summary['message'] else ''}; "
+            f"{sim_s:.0f} s simulated in {real_s:.1f} s ({summary['speedup']}x real time)"
+        )
+    return 0 if summary["state"] in ("completed", "stopped") else 1
+
+
+def _host(config: RobotConfig, args: argparse.Namespace) -> str:
+    return args.host or config.console.host
+
+
+def _console(config: RobotConfig, args: argparse.Namespace, rig: Any) -> tuple[Any, Any]:
+    from harvestbot.link import ControllerLink, running
+    from harvestbot.sim.scene_view import world_view
+    from web.auth import load_token
+    from web.console import Console
+
+    console_cfg = config.console.model_copy(
+        update={k: v for k, v in (("host", args.host), ("port", args.port)) if v is not None}
+    )
+    token = load_token(console_cfg, token_file=args.token_file)
+    link = ControllerLink(rig.coordinator, rig.clock, rig.farm.map, lambda: world_view(rig.world))
+    console = Console(link, console_cfg, token=token)
+    return console, running(link)
+
+
+def _stop_on_signals(coordinator: Any) -> None:
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(NotImplementedError, RuntimeError):
+            loop.add_signal_handler(sig, coordinator.request_shutdown, f"stopped by {sig.name}")
+
+
+def _printer(quiet: bool) -> Any:
+    def say(text: str) -> None:
+        if not quiet:
+            print(text, flush=True)
+        else:
+            print(text, file=sys.stderr, flush=True)
+
+    return say
+
+
+def _progress(event: Event) -> None:
+    if event.source in ("commands",) and event.level.value == "info":
+        return
+    print(
+        f"[{event.time_s:8.1f} s] {event.level.value:7s} {event.source}: {event.message}",
+        flush=True,
+    )

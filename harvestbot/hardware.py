@@ -1,0 +1,110 @@
+"""The real robot: the same controller on the real drivers built from the config (CAN arms and
+station, serial grippers, RealSense or replay camera, the Thorvald base over rosbridge)."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import signal
+
+from harvestbot.config.models import CameraDriver, RobotConfig
+from harvestbot.control.area import HarvestSettings, ObservedJudge
+from harvestbot.control.coordinator import Coordinator, HarvestDevices, RunOptions
+from harvestbot.control.events import EventLog
+from harvestbot.control.navigator import Navigator
+from harvestbot.core.clock import SystemClock
+from harvestbot.core.errors import ConfigurationError
+from harvestbot.navigation.mapfile import load_map
+from harvestbot.navigation.tour import harvest_tour
+from harvestbot.records import AsyncHarvestStore, HarvestStore, format_summary, summarise
+from harvestbot.vision.pipeline import Perception
+
+
+async def _camera(config: RobotConfig, stack: contextlib.AsyncExitStack, clock: SystemClock):  # type: ignore[no-untyped-def]
+    cam = config.camera
+    if cam.driver is CameraDriver.REPLAY:
+        from harvestbot.drivers.camera.replay import ReplayCamera
+
+        if cam.replay_dir is None:
+            raise ConfigurationError("a replay camera needs camera.replay_dir", key="camera")
+        return ReplayCamera(cam.replay_dir, clock=clock, rate_hz=30.0)
+    if cam.driver is CameraDriver.REALSENSE:
+        from harvestbot.drivers.camera.realsense import RealSenseSource
+        from harvestbot.drivers.camera.streaming import StreamingCamera
+
+        source = RealSenseSource(
+            width=cam.width, height=cam.height, serial_number=cam.serial_number
+        )
+        camera = await StreamingCamera(
+            source, clock=clock, frame_timeout_s=cam.frame_timeout_s
+        ).start()
+        stack.push_async_callback(camera.close)
+        return camera
+    raise ConfigurationError(
+        "the real robot needs camera.driver = realsense or replay", key="camera.driver"
+    )
+
+
+async def run_real(config: RobotConfig, args: argparse.Namespace) -> int:
+    """Run the harvest on the real hardware named by the config (headless)."""
+    from harvestbot.drivers.can.robot import CanRobot
+    from harvestbot.drivers.gripper.driver import SerialGripper
+    from harvestbot.drivers.platform.rosbridge import RosbridgePlatform
+
+    clock = SystemClock()
+    events = EventLog(clock)
+    tmap = load_map(config.navigation.map_file, robot_type=config.platform.robot_type)
+    tour = harvest_tour(tmap, config.platform.robot_type, start=tmap.station().name)
+    db = args.db or config.records.db_path
+    sync_store = HarvestStore(db)
+    resume = sync_store.resume_point() if args.resume else None
+    store = AsyncHarvestStore(sync_store)
+    async with contextlib.AsyncExitStack() as stack:
+        stack.push_async_callback(store.close)
+        robot = await stack.enter_async_context(CanRobot.open(config, clock))
+        grippers = {}
+        for arm in config.arms:
+            g = await SerialGripper.connect(
+                arm.gripper_port, device=f"gripper{int(arm.id)}", config=config.gripper
+            )
+            stack.push_async_callback(g.close)
+            grippers[arm.id] = g
+        camera = await _camera(config, stack, clock)
+        platform = RosbridgePlatform(config.platform, clock)
+        await stack.enter_async_context(platform)
+        coordinator = Coordinator(
+            config,
+            HarvestDevices(camera, dict(robot.arms), grippers, robot.station, platform),
+            Perception(config.vision, config.camera, config.planning),
+            tour,
+            Navigator(platform, tmap, clock, config, node=tmap.station().name),
+            store,
+            clock,
+            events,
+            HarvestSettings(
+                args.arms or config.planning.arms,
+                args.order or config.planning.order,
+                config.planning.separation_rule,
+            ),
+            ObservedJudge(),
+            RunOptions(
+                source=tmap.name,
+                autostart=True,
+                resume=resume,
+                robot=config.name,
+                max_areas=args.max_areas,
+            ),
+        )
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, coordinator.request_shutdown, f"signal {sig.name}")
+        events.add_listener(lambda e: print(f"[{e.time_s:8.1f}] {e.source}: {e.message}"))
+        await coordinator.run()
+        run_id = coordinator.run_id
+    store2 = HarvestStore(db)
+    try:
+        print(format_summary(summarise(store2, run_id)))
+    finally:
+        store2.close()
+    return 0 if coordinator.tracker.run_state.value in ("completed", "stopped") else 1
