@@ -16,14 +16,11 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
-# The main job. Until the simulated harvest lands: generate a type-D cluster and a tunnel row and
-# draw them (front and top views) to $(OUT)/.
+# The main job: the simulated harvest of the paper's tunnel (wire emulators: CiA 402 drives on a
+# virtual CAN bus, gripper firmware on a pty) with the operator console; open the printed address
+# and press start. ARGS adds options, e.g. make run ARGS="--arms 1 --speed 40".
 run: $(STAMP)
-	mkdir -p $(OUT)
-	$(BIN)/harvestbot scene new --type D --seed 1 --out $(OUT)/type_D.yaml
-	$(BIN)/harvestbot scene draw $(OUT)/type_D.yaml --png $(OUT)/type_D.png
-	$(BIN)/harvestbot scene new --row 6000 --seed 1 --out $(OUT)/row.yaml
-	$(BIN)/harvestbot scene draw $(OUT)/row.yaml --png $(OUT)/row.png --scale 0.25
+	$(BIN)/harvestbot run --sim $(ARGS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
