@@ -112,7 +112,8 @@ class Perception:
         window = self.window(light)
         intr = frame.intrinsics
         depth = frame.depth_mm
-        has_depth = depth.shape == color.shape[:2] and bool(depth.any())
+        # A sparse look is enough to tell a depth image from an all-zero placeholder.
+        has_depth = depth.shape == color.shape[:2] and bool(depth[::8, ::8].any() or depth.any())
         t2 = cv2.getTickCount()
         seg = segment(
             hsv,
