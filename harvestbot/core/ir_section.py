@@ -7,8 +7,9 @@ and look radially inwards. Sensor i at ``p_i = R (cos a_i, sin a_i)`` looking al
 ``s_i = (R - d_i)(cos a_i, sin a_i)``.
 A horizontal section of a berry is modelled as a circle:
 
-- three hits: the circle through the three surface points (exact for a circular section; when
-  two points coincide or all three are collinear, the two-hit rule on the farthest pair);
+- three hits: the circle through the three surface points (exact for a circular section; in the
+  degenerate case of two coinciding points, where the section touches a crossing of two rays, the
+  two-hit rule on the farthest pair, an approximation);
 - two hits: the smallest circle through both points that both rays enter from outside (a lower
   bound of the diameter; the centre lies on the chord's perpendicular bisector);
 - fewer: no estimate.

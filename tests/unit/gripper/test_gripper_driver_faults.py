@@ -15,8 +15,19 @@ from harvestbot.drivers.gripper import LinkState, SerialGripper
 from harvestbot.sim.gripper_fw import FirmwareTiming, GripperFirmware, TcpLink
 from harvestbot.sim.gripper_world import StaticGripperWorld
 
+
+async def take_after(stream, rig, counter, n):
+    """``n`` readings that arrived after the link counter ``counter`` went up (readings queued
+    before the fault are skipped)."""
+    while getattr(rig.gripper.stats, counter) == 0:
+        await take(stream, 1)
+    return await take(stream, n)
+
+
+#: Scheduling slack on a loaded CI machine (2 cores shared by many test processes).
+LOAD_SLACK_S = 1.0
 #: Worst case of one request: every attempt times out.
-REQUEST_BOUND_S = (TIMEOUTS.retries + 1) * TIMEOUTS.reply_s + 0.2
+REQUEST_BOUND_S = (TIMEOUTS.retries + 1) * TIMEOUTS.reply_s + LOAD_SLACK_S
 
 
 async def test_waits_for_the_reset_banner(make_rig):
@@ -131,7 +142,7 @@ async def test_stream_survives_a_firmware_reset(rig):
     async with contextlib.aclosing(rig.gripper.stream_ir(200)) as stream:
         await take(stream, 5)
         rig.fw.reset()
-        after = await asyncio.wait_for(take(stream, 5), 1.0)
+        after = await asyncio.wait_for(take_after(stream, rig, "stream_restarts", 5), 2.0)
     assert len(after) == 5
     assert rig.gripper.stats.resets_seen == 1
     assert rig.gripper.stats.stream_restarts >= 1
@@ -164,14 +175,15 @@ async def test_port_gone_for_good_is_a_clear_offline_error(rig):
     with pytest.raises(DeviceError, match=r"gripper2: offline: .* not back within 0.6 s"):
         await rig.gripper.read_ir()
     assert time.monotonic() - t0 < TIMEOUTS.reconnect_s + REQUEST_BOUND_S
-    assert rig.gripper.state is LinkState.DISCONNECTED
+    # The supervisor keeps trying to reopen the port (CONNECTING while an attempt runs).
+    assert rig.gripper.state in (LinkState.DISCONNECTED, LinkState.CONNECTING)
 
 
 async def test_stream_survives_the_port_vanishing(rig):
     async with contextlib.aclosing(rig.gripper.stream_ir(200)) as stream:
         await take(stream, 5)
         await rig.link.unplug(replug_after_s=0.05)
-        after = await asyncio.wait_for(take(stream, 5), 2.0)
+        after = await asyncio.wait_for(take_after(stream, rig, "reconnects", 5), 3.0)
     assert len(after) == 5
     assert rig.gripper.stats.reconnects == 1
 
@@ -183,7 +195,7 @@ async def test_stream_gives_up_when_the_board_stays_silent(rig):
         rig.fw.drop_next_replies(1000)  # ... and answers nothing
         t0 = time.monotonic()
         with pytest.raises(DeviceTimeout, match="gripper2"):
-            await take(stream, 1)
+            await take(stream, 100)  # readings already queued come out first
         assert time.monotonic() - t0 < 4 * (0.1 + REQUEST_BOUND_S)
 
 

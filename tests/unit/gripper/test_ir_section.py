@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
-from hypothesis import assume, example, given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from harvestbot.core.ir_section import (
@@ -20,11 +21,14 @@ G = MouthGeometry(45.0, (90.0, 210.0, 330.0), 45.0)
 
 
 @given(st.floats(-10, 10), st.floats(-10, 10), st.floats(8, 44))
-@example(0.0, 4.0, 8.0)  # touches the crossing of two rays: two hits coincide
 def test_three_hits_recover_the_circle(x, y, diameter):
     assume(math.hypot(x, y) + diameter / 2 < G.radius_mm - 0.5)  # inside the mouth
     d = circle_distances_mm((x, y), diameter, G)
     assume(all(v is not None for v in d))
+    # Sections through the very point where two rays cross give two coinciding hits (measure
+    # zero for real, noisy sensors): tested separately below.
+    pts = [p for _, p in surface_points_mm(d, G)]
+    assume(min(math.dist(a, b) for a, b in itertools.combinations(pts, 2)) > 0.5)
     est = estimate_section(d, G)
     assert est is not None
     assert est.centroid_mm == pytest.approx((x, y), abs=1e-6)
@@ -49,6 +53,16 @@ def test_two_hits_give_a_consistent_lower_bound(phi, rho, size):
         assert math.hypot(px - est.centroid_mm[0], py - est.centroid_mm[1]) == pytest.approx(
             r, abs=1e-6
         )
+
+
+def test_coinciding_hits_fall_back_to_the_farthest_pair():
+    # Centred on the 90 deg sensor's line, touching the mouth centre where the other two rays
+    # cross: those two hits coincide at the origin; the symmetric case is still recovered.
+    est = estimate_section(circle_distances_mm((0.0, 4.0), 8.0, G), G)
+    assert est is not None
+    assert est.sensors_used == 2
+    assert est.centroid_mm == pytest.approx((0.0, 4.0), abs=1e-6)
+    assert est.diameter_mm == pytest.approx(8.0, abs=1e-6)
 
 
 def test_known_section():
