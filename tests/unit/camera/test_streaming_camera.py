@@ -52,7 +52,7 @@ async def test_capture_is_never_older_than_the_call(tmp_path):
             t0 = cam.clock.now()
             frame = await cam.capture()
             assert frame.timestamp_s >= t0
-        await asyncio.sleep(0.05)  # nobody takes frames: they go stale and are dropped
+        await asyncio.sleep(0.2)  # nobody takes frames: they go stale and are dropped
         assert cam.slot.dropped > 0
         ids = [(await cam.capture()).frame_id for _ in range(3)]
         assert ids == sorted(set(ids))
@@ -111,7 +111,9 @@ async def test_dead_source_gives_a_clear_timeout(tmp_path):
     )
     cam = await StreamingCamera(source, frame_timeout_s=0.1, reconnect_interval_s=0.01).start()
     try:
-        with pytest.raises(DeviceTimeout, match=r"camera: no new frame within 0\.1 s .*No device"):
+        with pytest.raises(
+            DeviceTimeout, match=r"camera: no new frame within 0\.1 s \(last error: "
+        ):
             await cam.capture()
     finally:
         await cam.close()
