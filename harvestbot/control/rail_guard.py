@@ -84,8 +84,11 @@ class RailGuard:
                     return
                 if decision.action is RailAction.WAIT:
                     self.waits += 1
-                    # Hold where we stand; wake when the other arm's reservation changes.
-                    self._state[arm] = ArmRailState(arm, x_mm, None, False, self.reserve_mm)
+                    # A waiting primary keeps its claim visible, so the secondary's next request
+                    # is told to make way (priority); a waiting secondary only holds where it
+                    # stands, so it never blocks the primary. Wake when the other arm changes.
+                    claim = target_x_mm if arm == ArmId.ARM1 else None
+                    self._state[arm] = ArmRailState(arm, x_mm, claim, False, self.reserve_mm)
                     self._changed.notify_all()
                     await self._changed.wait()
                     continue

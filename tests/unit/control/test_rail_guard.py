@@ -1,0 +1,69 @@
+"""The collision lock: the primary/secondary rule of section 6.3 in the two workers' hands."""
+
+import asyncio
+
+import pytest
+
+from harvestbot.control.rail_guard import RailGuard
+from harvestbot.core.errors import SafetyError
+from harvestbot.core.types import ArmId
+
+LIMITS = {ArmId.ARM1: (0.0, 900.0), ArmId.ARM2: (300.0, 1200.0)}
+
+
+def guard() -> RailGuard:
+    g = RailGuard(300.0, LIMITS, reserve_mm=50.0)
+    g.place(ArmId.ARM1, 0.0)
+    g.place(ArmId.ARM2, 1200.0)
+    return g
+
+
+async def no_retreat(_x: float) -> None:
+    raise AssertionError("should not retreat")
+
+
+async def test_far_apart_moves_proceed_at_once():
+    g = guard()
+    await asyncio.wait_for(g.request(ArmId.ARM1, 0, 200, picking=True, retreat=no_retreat), 1)
+    await asyncio.wait_for(g.request(ArmId.ARM2, 1200, 800, picking=True, retreat=no_retreat), 1)
+    assert g.waits == 0
+
+
+async def test_primary_waits_for_a_picking_secondary_then_proceeds():
+    g = guard()
+    await g.request(ArmId.ARM2, 1200, 600, picking=True, retreat=no_retreat)
+    primary = asyncio.create_task(g.request(ArmId.ARM1, 0, 450, picking=True, retreat=no_retreat))
+    await asyncio.sleep(0.01)
+    assert not primary.done()  # the secondary's pick is not interrupted
+    await g.arrived(ArmId.ARM2, 1100.0)  # secondary finished and moved away
+    await asyncio.wait_for(primary, 1)
+    assert g.waits >= 1
+
+
+async def test_idle_secondary_retreats_for_the_primary():
+    g = guard()
+    await g.arrived(ArmId.ARM2, 700.0)
+    retreats: list[float] = []
+
+    async def retreat(x: float) -> None:
+        retreats.append(x)
+
+    # The primary wants x = 500, too close to the idle secondary at 700: it waits...
+    primary = asyncio.create_task(g.request(ArmId.ARM1, 0, 500, picking=True, retreat=no_retreat))
+    await asyncio.sleep(0.01)
+    assert not primary.done()
+    # ...until the secondary, asking for its next target, is told to retreat first.
+    secondary = asyncio.create_task(g.request(ArmId.ARM2, 700, 600, picking=True, retreat=retreat))
+    await asyncio.wait_for(primary, 1)
+    assert retreats and retreats[0] >= 500 + 300
+    assert not secondary.done()  # it holds at the safe x while the primary picks
+    await g.arrived(ArmId.ARM1, 100.0)
+    await asyncio.wait_for(secondary, 1)
+
+
+async def test_move_away_needs_no_permission_but_must_be_away():
+    g = guard()
+    await g.request(ArmId.ARM1, 0, 500, picking=True, retreat=no_retreat)
+    await asyncio.wait_for(g.move_away(ArmId.ARM2, 1000, 1200), 1)
+    with pytest.raises(SafetyError, match="not away"):
+        await g.move_away(ArmId.ARM2, 1000, 900)
