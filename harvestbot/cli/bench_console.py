@@ -11,7 +11,7 @@
     does; ``--browsers`` uses three headless Chromium pages instead). Also the link's own tick
     interval p99, to show the status source is not slowed by the browsers.
 
-Only the fake link exists today; ``measure_estop`` and ``measure_status`` take any RobotLink, so
+Only the fake link exists today; ``measure_estop`` and ``sample_status`` take any RobotLink, so
 the real controller's link plugs in unchanged.
 """
 
@@ -47,9 +47,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of the console benchmark."""
     parser.add_argument("--trials", type=int, default=20, help="e-stop trials (default 20)")
     parser.add_argument(
-        "--seconds", type=float, default=10.0, help="status sampling per phase (default 10)"
+        "--seconds",
+        type=float,
+        default=20.0,
+        help="status sampling per condition, split over the rounds (default 20)",
     )
     parser.add_argument("--clients", type=int, default=3, help="browsers in phase 2 (default 3)")
+    parser.add_argument(
+        "--rounds", type=int, default=3,
+        help="alternate 0 and N clients this many times, pooling samples (default 3): a busy "
+        "machine's drifting load then hits both conditions alike",
+    )  # fmt: skip
     parser.add_argument(
         "--browsers", action="store_true", help="connect headless Chromium pages, not raw clients"
     )
@@ -98,8 +106,11 @@ def measure_estop(link: RobotLink, press: Callable[[], None], trials: int) -> li
     return out
 
 
-def measure_status(console: Console, link: RobotLink, seconds: float) -> dict[str, float]:
-    """Status latency (sample -> pushed to viser) and the link's tick interval over ``seconds``."""
+def sample_status(
+    console: Console, link: RobotLink, seconds: float
+) -> tuple[list[float], list[float]]:
+    """Status latencies (sample -> pushed to viser) and the link's tick intervals (s) seen
+    over ``seconds``."""
     before = len(console.status_latencies_s())
     ticks: list[float] = []
     last: float | None = None
@@ -111,13 +122,17 @@ def measure_status(console: Console, link: RobotLink, seconds: float) -> dict[st
                 ticks.append(t - last)
             last = t
         time.sleep(0.001)
-    lat = console.status_latencies_s()[before:]
+    return console.status_latencies_s()[before:], ticks
+
+
+def status_summary(lat: list[float], ticks: list[float]) -> dict[str, float]:
+    """p50/p99/max of the latencies and p99 of the tick interval, in ms."""
     return {
         "samples": len(lat),
-        "p50_ms": 1000 * _pct(lat, 0.50),
-        "p99_ms": 1000 * _pct(lat, 0.99),
-        "max_ms": 1000 * max(lat) if lat else float("nan"),
-        "tick_p99_ms": 1000 * _pct(ticks, 0.99),
+        "p50_ms": round(1000 * _pct(lat, 0.50), 2),
+        "p99_ms": round(1000 * _pct(lat, 0.99), 2),
+        "max_ms": round(1000 * max(lat), 2) if lat else float("nan"),
+        "tick_p99_ms": round(1000 * _pct(ticks, 0.99), 2),
     }
 
 
@@ -210,14 +225,23 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         wait_state(link, lambda s: s.run_state is RunState.IDLE, STATE_TIMEOUT_S)
         link.send(Command(CommandKind.START, source="bench"))
         wait_state(link, lambda s: s.run_state is RunState.RUNNING, STATE_TIMEOUT_S)
-        none = measure_status(console, link, args.seconds)
-        if args.browsers:
-            with browser_pages(console.url, args.clients):
-                some = measure_status(console, link, args.seconds)
-        else:
-            with raw_clients(console.port, args.clients):
+        pooled: dict[str, tuple[list[float], list[float]]] = {"none": ([], []), "some": ([], [])}
+        per_round = args.seconds / max(1, args.rounds)
+        for _ in range(max(1, args.rounds)):
+            lat, ticks = sample_status(console, link, per_round)
+            pooled["none"][0].extend(lat)
+            pooled["none"][1].extend(ticks)
+            clients = (
+                browser_pages(console.url, args.clients)
+                if args.browsers
+                else raw_clients(console.port, args.clients)
+            )
+            with clients:
                 time.sleep(0.5)  # let the clients receive the initial scene
-                some = measure_status(console, link, args.seconds)
+                lat, ticks = sample_status(console, link, per_round)
+            pooled["some"][0].extend(lat)
+            pooled["some"][1].extend(ticks)
+        none, some = status_summary(*pooled["none"]), status_summary(*pooled["some"])
         stats = console.stats()
     finally:
         console.stop()
@@ -231,6 +255,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "estop_ok": max(callback) <= ESTOP_TARGET_S,
         "status_0_clients": none,
         f"status_{args.clients}_{'browsers' if args.browsers else 'ws_clients'}": some,
+        "status_rounds": args.rounds,
         "status_p99_growth": round(growth, 3),
         "status_ok": growth <= STATUS_GROWTH_LIMIT,
         "console_renders": stats.renders,
