@@ -269,7 +269,7 @@ class ArmWorker:
         await self.guard.move_away(self.arm_id, here.x, cfg.park_x_mm)
         await self._move(Vec3(here.x, self.workspace.y[0], here.z), v, "park")
         await self._move(Vec3(cfg.park_x_mm, self.workspace.y[0], self.workspace.z[0]), v, "park")
-        await self.guard.arrived(self.arm_id, cfg.park_x_mm)
+        await self.guard.parked(self.arm_id, cfg.park_x_mm)
         self.activity = "idle"
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 from collections.abc import Awaitable, Callable
+from dataclasses import dataclass
 
 from harvestbot.core.errors import SafetyError
 from harvestbot.core.types import ArmId
@@ -28,6 +29,19 @@ DEFAULT_RESERVE_MM = 75.0
 LIVE_TOLERANCE_MM = 25.0
 
 Retreat = Callable[[float], Awaitable[None]]
+
+
+@dataclass(frozen=True, slots=True)
+class _Bounded(ArmRailState):
+    """A reservation that ends at the arm's own x limits: the carriage can never be outside
+    them (every waypoint is checked against the workspace), so pushes cannot reach beyond."""
+
+    x_limits_mm: tuple[float, float] = (float("-inf"), float("inf"))
+
+    def hull(self) -> tuple[float, float]:
+        """The x interval this arm occupies until its current move ends, within its limits."""
+        lo, hi = ArmRailState.hull(self)
+        return max(lo, self.x_limits_mm[0]), min(hi, self.x_limits_mm[1])
 
 
 class RailGuard:
@@ -48,9 +62,22 @@ class RailGuard:
         self.waits = 0
         self.retreats = 0
 
+    def _st(
+        self,
+        arm: ArmId,
+        x_mm: float,
+        target_x_mm: float | None,
+        picking: bool,
+        reserve_mm: float | None = None,
+    ) -> ArmRailState:
+        reserve = self.reserve_mm if reserve_mm is None else reserve_mm
+        return _Bounded(arm, x_mm, target_x_mm, picking, reserve, self._limits[arm])
+
     def place(self, arm: ArmId, x_mm: float) -> None:
-        """Tell the guard where an arm stands (at start-up, after homing)."""
-        self._state[arm] = ArmRailState(arm, x_mm, None, False, self.reserve_mm)
+        """Tell the guard where an arm stands (at start-up, after homing): standing still at
+        home it pushes nothing, so it reserves no margin (else a secondary could never come
+        closer than the safety distance plus two margins to an idle primary: a deadlock)."""
+        self._state[arm] = self._st(arm, x_mm, None, False, 0.0)
 
     def _other(self, arm: ArmId) -> ArmRailState | None:
         for other, state in self._state.items():
@@ -70,8 +97,8 @@ class RailGuard:
             async with self._changed:
                 # Asking to start a move is not yet "picking" (section 6.3: only an arm already
                 # in picking status is never interrupted); the reservation then records it.
-                asking = ArmRailState(arm, x_mm, target_x_mm, False, self.reserve_mm)
-                granted = ArmRailState(arm, x_mm, target_x_mm, picking, self.reserve_mm)
+                asking = self._st(arm, x_mm, target_x_mm, False)
+                granted = self._st(arm, x_mm, target_x_mm, picking)
                 other = self._other(arm)
                 if other is None:
                     self._state[arm] = granted
@@ -88,7 +115,7 @@ class RailGuard:
                     # is told to make way (priority); a waiting secondary only holds where it
                     # stands, so it never blocks the primary. Wake when the other arm changes.
                     claim = target_x_mm if arm == ArmId.ARM1 else None
-                    self._state[arm] = ArmRailState(arm, x_mm, claim, False, self.reserve_mm)
+                    self._state[arm] = self._st(arm, x_mm, claim, False)
                     self._changed.notify_all()
                     await self._changed.wait()
                     continue
@@ -96,7 +123,7 @@ class RailGuard:
                 assert decision.safe_x_mm is not None
                 self.retreats += 1
                 safe_x = decision.safe_x_mm
-                self._state[arm] = ArmRailState(arm, x_mm, safe_x, False, self.reserve_mm)
+                self._state[arm] = self._st(arm, x_mm, safe_x, False)
                 self._changed.notify_all()
             await retreat(safe_x)
             x_mm = safe_x
@@ -109,13 +136,19 @@ class RailGuard:
         if not toward_own_end:
             raise SafetyError(f"{arm.label}: a move to x = {target_x_mm:.0f} mm is not away")
         async with self._changed:
-            self._state[arm] = ArmRailState(arm, x_mm, target_x_mm, False, self.reserve_mm)
+            self._state[arm] = self._st(arm, x_mm, target_x_mm, False)
             self._changed.notify_all()
 
     async def arrived(self, arm: ArmId, x_mm: float, *, picking: bool = False) -> None:
         """The arm finished its move and stands at ``x_mm``."""
         async with self._changed:
-            self._state[arm] = ArmRailState(arm, x_mm, None, picking, self.reserve_mm)
+            self._state[arm] = self._st(arm, x_mm, None, picking)
+            self._changed.notify_all()
+
+    async def parked(self, arm: ArmId, x_mm: float) -> None:
+        """The arm stands parked at ``x_mm`` with nothing to do: no margin (see ``place``)."""
+        async with self._changed:
+            self._state[arm] = self._st(arm, x_mm, None, False, 0.0)
             self._changed.notify_all()
 
     async def release(self, arm: ArmId, x_mm: float) -> None:
