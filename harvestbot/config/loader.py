@@ -51,8 +51,9 @@ def validate_mapping(model: type[ModelT], data: Any, source: str) -> ModelT:
         raise describe_validation_error(e, source) from None
 
 
-def read_toml(path: str | Path) -> dict[str, Any]:
-    """Parse a TOML file, raising ConfigurationError for a missing, unreadable or bad file."""
+def read_text_file(path: str | Path, expected: str) -> str:
+    """The text of a data file; ConfigurationError naming the file when it is missing, not a
+    file, unreadable, not UTF-8 or empty (``expected`` says what it should hold)."""
     p = Path(path)
     source = str(p)
     if not p.exists():
@@ -64,7 +65,14 @@ def read_toml(path: str | Path) -> dict[str, Any]:
     except (OSError, UnicodeDecodeError) as e:
         raise ConfigurationError(f"cannot read: {e}", source=source) from None
     if not text.strip():
-        raise ConfigurationError("file is empty (expected TOML)", source=source)
+        raise ConfigurationError(f"file is empty (expected {expected})", source=source)
+    return text
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """Parse a TOML file, raising ConfigurationError for a missing, unreadable or bad file."""
+    source = str(path)
+    text = read_text_file(path, "TOML")
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

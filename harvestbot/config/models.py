@@ -255,7 +255,7 @@ class LightModelConfig(Section):
     s0: float = 157.03
     v1: float = -0.049
     v0: float = 137.07
-    # R^2 = 0.86 for sunlight spread uniformly over 0-400 gives these residual SDs (docs/perception.md).
+    # R^2 = 0.86 for sunlight uniform over 0-400 gives these residual SDs (docs/perception.md).
     s_residual_sd: Annotated[float, Field(ge=0, le=100)] = 7.6
     v_residual_sd: Annotated[float, Field(ge=0, le=100)] = 2.3
     sunlight_max: Annotated[float, Field(gt=0, le=5000)] = 400.0
@@ -275,9 +275,9 @@ class VisionConfig(Section):
     min_berry_diameter_mm: PositiveMm = 12.0
     max_berry_diameter_mm: PositiveMm = 70.0
     min_visible_fraction: Annotated[float, Field(ge=0, le=1)] = 0.3
-    # "paper": fixed erosion/dilation only; "improved": hole filling and splitting of touching berries.
+    # "paper": fixed erosion/dilation only; "improved": hole filling, splitting touching berries.
     segmentation: Literal["paper", "improved"] = "improved"
-    # Per-pixel spread of a ripe berry around its mean S/V (shading, highlights), added to the window.
+    # Per-pixel spread of a ripe berry around its mean S/V (shading, highlights), added on top.
     s_pixel_margin: Annotated[float, Field(ge=0, le=255)] = 30.0
     v_pixel_margin: Annotated[float, Field(ge=0, le=255)] = 70.0
     # A berry is ripe when at least this share of its visible fruit is red (USDA grade: 3/4 of the

@@ -14,7 +14,7 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from harvestbot.config.loader import validate_mapping
+from harvestbot.config.loader import read_text_file, validate_mapping
 from harvestbot.core.errors import ConfigurationError
 from harvestbot.core.geometry import Vec3
 from harvestbot.core.types import RIPE_THRESHOLD, GrowthType
@@ -182,18 +182,8 @@ def parse_scene(data: Any, source: str) -> Scene:
 
 def load_scene(path: str | Path) -> Scene:
     """Read and validate a scene file."""
-    p = Path(path)
-    source = str(p)
-    if not p.exists():
-        raise ConfigurationError("file not found", source=source)
-    if not p.is_file():
-        raise ConfigurationError("not a regular file", source=source)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as e:
-        raise ConfigurationError(f"cannot read: {e}", source=source) from None
-    if not text.strip():
-        raise ConfigurationError("file is empty (expected a YAML scene)", source=source)
+    source = str(path)
+    text = read_text_file(path, "a YAML scene")
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as e:
