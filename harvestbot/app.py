@@ -110,7 +110,7 @@ async def simulated_robot(
     if options.db_path is not None:
         sync_store = HarvestStore(options.db_path)
         resume = sync_store.resume_point() if options.resume else None
-        store = AsyncHarvestStore(sync_store)
+        store = AsyncHarvestStore(sync_store, clock)
     async with contextlib.AsyncExitStack() as stack:
         if isinstance(clock, VirtualClock):
             free = asyncio.create_task(run_free(clock), name="virtual-clock")

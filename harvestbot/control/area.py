@@ -106,10 +106,17 @@ class AreaResult:
 class Perceiver:
     """Capture, sunlight and perception in one place (perception runs in a worker thread)."""
 
-    def __init__(self, camera: Camera, perception: Perception, light_gripper: Gripper) -> None:
+    def __init__(
+        self,
+        camera: Camera,
+        perception: Perception,
+        light_gripper: Gripper,
+        clock: Clock,
+    ) -> None:
         self.camera = camera
         self.perception = perception
         self.light_gripper = light_gripper
+        self.clock = clock
         self._lock = asyncio.Lock()
         self.last: PerceptionResult | None = None
         self.last_sunlight: float | None = None
@@ -126,7 +133,10 @@ class Perceiver:
         async with self._lock:
             frame = await self.camera.capture()
             self.frames += 1
-            self.last = await asyncio.to_thread(self.perception.process, frame, sunlight)
+            # A VirtualClock running free (--speed max) must not jump ahead while the worker
+            # thread computes: that would make perception take arbitrary simulated time.
+            async with self.clock.busy():
+                self.last = await asyncio.to_thread(self.perception.process, frame, sunlight)
             self.last_frame = frame
             return self.last
 

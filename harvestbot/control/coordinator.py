@@ -118,7 +118,7 @@ class Coordinator:
         }
         self.punnets = PunnetHandler(devices.station, clock, events)
         first = min(devices.grippers)
-        self.perceiver = Perceiver(devices.camera, perception, devices.grippers[first])
+        self.perceiver = Perceiver(devices.camera, perception, devices.grippers[first], clock)
         self.area = AreaHarvester(
             config, self.perceiver, self.workers, clock, events, judge, self._on_report, settings
         )

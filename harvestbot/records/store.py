@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
+from harvestbot.core.clock import Clock, SystemClock
 from harvestbot.core.errors import ConfigurationError
 from harvestbot.core.types import ArmId, FailureCause, PickOutcome
 from harvestbot.records.schema import SCHEMA, SCHEMA_VERSION
@@ -273,14 +274,16 @@ class HarvestStore:
 class AsyncHarvestStore:
     """The store's calls on one dedicated thread, awaited from the event loop, in call order."""
 
-    def __init__(self, store: HarvestStore) -> None:
+    def __init__(self, store: HarvestStore, clock: Clock | None = None) -> None:
         self.store = store
+        self.clock: Clock = clock or SystemClock()
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="records")
 
     async def call(self, fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
         """Run ``fn(*args, **kwargs)`` (a HarvestStore method) on the records thread."""
         loop = asyncio.get_running_loop()
-        return await loop.run_in_executor(self._executor, lambda: fn(*args, **kwargs))
+        async with self.clock.busy():  # a virtual clock must not jump during the write
+            return await loop.run_in_executor(self._executor, lambda: fn(*args, **kwargs))
 
     async def close(self) -> None:
         """Finish queued writes, then close the database."""

@@ -112,19 +112,20 @@ class SimCamera:
             break
         inputs = self._source()
         self._frame_id += 1
-        rendered = await asyncio.to_thread(
-            render_frame,
-            inputs.scene,
-            self._camera,
-            base_x_mm=inputs.base_x_mm,
-            seed=self._seed,
-            frame_id=self._frame_id,
-            timestamp_s=exposure,
-            berry_positions=inputs.berry_positions,
-            hidden=inputs.hidden,
-            occluders=inputs.occluders,
-            light=self._light,
-        )
+        async with self._clock.busy():  # a virtual clock must not jump while we render
+            rendered = await asyncio.to_thread(
+                render_frame,
+                inputs.scene,
+                self._camera,
+                base_x_mm=inputs.base_x_mm,
+                seed=self._seed,
+                frame_id=self._frame_id,
+                timestamp_s=exposure,
+                berry_positions=inputs.berry_positions,
+                hidden=inputs.hidden,
+                occluders=inputs.occluders,
+                light=self._light,
+            )
         self.last_rendered = rendered
         return rendered.frame
 
