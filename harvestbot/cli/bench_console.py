@@ -27,7 +27,7 @@ from typing import Any
 
 from harvestbot.config.models import ConsoleConfig
 from harvestbot.state import Command, CommandKind, RobotLink, RunState, Snapshot
-from web.console import Console
+from web.console import RENDER_HZ, Console
 from web.fake_link import FakeRobotLink
 
 HELP = "console: e-stop click-to-halt time and 40 Hz status latency with 0 and 3 browsers"
@@ -57,6 +57,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--rounds", type=int, default=3,
         help="alternate 0 and N clients this many times, pooling samples (default 3): a busy "
         "machine's drifting load then hits both conditions alike",
+    )  # fmt: skip
+    parser.add_argument(
+        "--render-hz", type=float, default=RENDER_HZ,
+        help=f"console scene updates per second (default {RENDER_HZ:g})",
     )  # fmt: skip
     parser.add_argument(
         "--browsers", action="store_true", help="connect headless Chromium pages, not raw clients"
@@ -209,7 +213,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     """Measure both targets on the fake link."""
     link = FakeRobotLink()
     link.start()
-    console = Console(link, ConsoleConfig(host="127.0.0.1", port=0), token=None)
+    console = Console(
+        link, ConsoleConfig(host="127.0.0.1", port=0), token=None, render_hz=args.render_hz
+    )
     console.start()
     try:
         before = set(console.server.get_clients())
@@ -259,6 +265,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "status_p99_growth": round(growth, 3),
         "status_ok": growth <= STATUS_GROWTH_LIMIT,
         "console_renders": stats.renders,
+        "render_hz": args.render_hz,
     }
 
 
