@@ -33,8 +33,10 @@ from harvestbot.drivers.can import codec
 from harvestbot.drivers.can.network import CanNetwork
 from harvestbot.drivers.can.robot import CanRobot, open_bus
 
-#: can-scan waits this long (real time) for each node's answer to "read 0x1000".
-SCAN_SDO_TIMEOUT_S = 0.05
+#: can-scan waits this long (real time) for each node's answer to "read 0x1000": a drive answers
+#: in about a millisecond; the margin keeps a loaded machine from losing nodes. Nodes are probed
+#: in parallel, so the scan of a full bus still takes about this long.
+SCAN_SDO_TIMEOUT_S = 0.25
 #: can-scan listens this long for heartbeats.
 SCAN_LISTEN_S = 0.3
 #: Default speed-up of the simulated clock for --sim.
@@ -250,7 +252,7 @@ async def _scan_bus(
     config: RobotConfig, bus: can.BusABC, names: dict[int, tuple[str, Any]], clock: Clock
 ) -> dict[str, Any]:
     scan_config = config.can.model_copy(
-        update={"sdo_timeout_s": SCAN_SDO_TIMEOUT_S, "sdo_retries": 0}
+        update={"sdo_timeout_s": SCAN_SDO_TIMEOUT_S, "sdo_retries": 1}
     )
     network = CanNetwork(bus, clock, scan_config)
     await network.start()
