@@ -47,7 +47,7 @@ class SimOptions:
     """How to run the simulated robot."""
 
     seed: int = 1
-    speed: float | None = 20.0  # None: as fast as possible (direct devices only)
+    speed: float | None = 10.0  # None: as fast as possible (direct devices only)
     wire: bool = True
     db_path: str | None = None
     resume: bool = False
