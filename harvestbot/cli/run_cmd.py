@@ -40,9 +40,9 @@ def register(sub: Any) -> None:
     p.add_argument("--headless", action="store_true", help="no console: autonomous mode")
     p.add_argument(
         "--speed",
-        default="20",
+        default="10",
         metavar="K|max",
-        help="simulation speed-up (default 20); max: as fast as possible (--direct)",
+        help="simulation speed-up (default 10); max: as fast as possible (--direct)",
     )
     p.add_argument(
         "--direct",
