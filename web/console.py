@@ -212,7 +212,8 @@ class Console:
         self.guard.take_back(client.client_id)
 
     def _count_sent(self, command: Command) -> None:
-        self._sent += 1
+        with self._clients_lock:  # callbacks run on several pool threads at once
+            self._sent += 1
         log.info("sent %s from %s", command.kind.value, command.source)
 
     # ------------------------------------------------------------------ panels

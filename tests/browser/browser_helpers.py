@@ -48,9 +48,12 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
                 item.add_marker(skip)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def browser() -> Iterator[object]:
-    """One headless Chromium for the session (Playwright gives it a fresh temporary profile)."""
+    """One headless Chromium per test module (Playwright gives it a fresh temporary profile).
+
+    Module scope, not session: Playwright's sync API runs an asyncio loop while it is open, and
+    async tests that run later in the same worker would find "a running event loop"."""
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:
