@@ -1,0 +1,202 @@
+"""Shared helpers of the scenario tests: small farms, a rig with a status sampler and a report
+recorder, and the checks every scenario makes on the records (a uniquely named module, not a
+conftest, so it can be imported beside other test folders' helpers)."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import sqlite3
+from collections.abc import AsyncIterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from harvestbot.app import SimOptions, SimRig, simulated_robot
+from harvestbot.config import RobotConfig, load_config
+from harvestbot.control.area import AttemptReport, HarvestSettings
+from harvestbot.core.types import ArmId
+from harvestbot.sim.farm import SimFarm, scene_farm
+from harvestbot.sim.scenegen import generate_row, generate_type_scene
+
+ROOT = Path(__file__).resolve().parents[2]
+
+#: Simulated period of the arm-status sampler (the arms publish at 40 Hz; sample finer).
+SAMPLE_PERIOD_S = 0.01
+#: Real seconds a whole scenario may take before the test gives up (a hang is a failure).
+RUN_TIMEOUT_S = 40.0
+#: Speed-up of the wire scenarios: fast, yet the emulators keep up on a loaded 2-core machine.
+WIRE_SPEED = 20.0
+#: Heartbeat consumer timeout (real s) for the wire scenarios: the default 0.5 s trips on a loop
+#: stall of a shared, overloaded test machine; these tests are about other faults.
+WIRE_HEARTBEAT_TIMEOUT_S = 3.0
+
+
+def sim_config() -> RobotConfig:
+    """The default (simulation) robot config."""
+    return load_config(None)
+
+
+def wire_config() -> RobotConfig:
+    """The config for wire scenarios: a heartbeat timeout tolerant of a loaded test machine."""
+    cfg = sim_config()
+    can = cfg.can.model_copy(update={"heartbeat_timeout_s": WIRE_HEARTBEAT_TIMEOUT_S})
+    return cfg.model_copy(update={"can": can})
+
+
+def row_farm(config: RobotConfig, length_mm: float, seed: int) -> SimFarm:
+    """A one-row tunnel holding a generated row segment (1200 mm per image area)."""
+    return scene_farm(generate_row(length_mm, seed), config)
+
+
+def type_farm(config: RobotConfig, growth: str, seed: int) -> SimFarm:
+    """A one-row tunnel holding one image area with one cluster of a growth type."""
+    return scene_farm(generate_type_scene(growth, seed), config)
+
+
+@dataclass
+class Watch:
+    """What the scenario saw while the run went on."""
+
+    reports: list[AttemptReport] = field(default_factory=list)
+    gaps_mm: list[float] = field(default_factory=list)
+    positions: list[dict[ArmId, tuple[float, float, float]]] = field(default_factory=list)
+    times_s: list[float] = field(default_factory=list)
+
+    def positions_since(self, t_s: float) -> list[dict[ArmId, tuple[float, float, float]]]:
+        """The sampled positions from clock time ``t_s`` on."""
+        return [p for t, p in zip(self.times_s, self.positions, strict=True) if t >= t_s]
+
+    @property
+    def min_gap_mm(self) -> float:
+        """Smallest sampled x distance between the carriages."""
+        return min(self.gaps_mm)
+
+
+@contextlib.asynccontextmanager
+async def rig_with_watch(
+    config: RobotConfig,
+    farm: SimFarm,
+    *,
+    wire: bool,
+    db: Path,
+    arms: int = 2,
+    speed: float | None = None,
+    max_areas: int | None = None,
+    autostart: bool = True,
+) -> AsyncIterator[tuple[SimRig, Watch]]:
+    """A simulated robot whose attempt reports are recorded and arm statuses sampled.
+
+    Direct devices run on a VirtualClock unless ``speed`` is given; the wire path runs at
+    ``speed`` (default ``WIRE_SPEED``) on a ScaledClock."""
+    if wire and speed is None:
+        speed = WIRE_SPEED
+    options = SimOptions(
+        seed=1,
+        speed=speed,
+        wire=wire,
+        db_path=str(db),
+        autostart=autostart,
+        settings=HarvestSettings(arms=arms),
+        max_areas=max_areas,
+    )
+    async with simulated_robot(config, farm, options) as rig:
+        watch = Watch()
+        sink = rig.coordinator.area.sink
+
+        async def recording_sink(report: AttemptReport) -> None:
+            watch.reports.append(report)
+            await sink(report)
+
+        rig.coordinator.area.sink = recording_sink
+        sampler = asyncio.create_task(_sample(rig, watch), name="scenario-sampler")
+        try:
+            yield rig, watch
+        finally:
+            sampler.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await sampler
+
+
+async def _sample(rig: SimRig, watch: Watch) -> None:
+    arms = rig.coordinator.devices.arms
+    while True:
+        pos = {a: arm.status().position.as_tuple() for a, arm in arms.items()}
+        watch.positions.append(pos)
+        watch.times_s.append(rig.clock.now())
+        if ArmId.ARM1 in pos and ArmId.ARM2 in pos:
+            watch.gaps_mm.append(pos[ArmId.ARM2][0] - pos[ArmId.ARM1][0])
+        await rig.clock.sleep(SAMPLE_PERIOD_S)
+
+
+async def run_to_end(rig: SimRig, timeout_s: float = RUN_TIMEOUT_S) -> None:
+    """Run the coordinator until the harvest ends (a hang fails the test)."""
+    await asyncio.wait_for(rig.coordinator.run(), timeout_s)
+
+
+def db_rows(db: Path, sql: str, params: tuple[object, ...] = ()) -> list[sqlite3.Row]:
+    """Rows of a query on a records database, from a connection of its own."""
+    con = sqlite3.connect(db)
+    con.row_factory = sqlite3.Row
+    try:
+        return list(con.execute(sql, params).fetchall())
+    finally:
+        con.close()
+
+
+def attempt_keys(db: Path, run_id: int) -> list[tuple[object, ...]]:
+    """Every recorded attempt of a run as comparable tuples, in order."""
+    return [
+        (r["arm"], r["target_key"], r["attempt"], r["outcome"], r["failure_cause"], r["berry_id"])
+        for r in db_rows(
+            db,
+            "SELECT arm, target_key, attempt, outcome, failure_cause, berry_id "
+            "FROM pick_attempts WHERE run_id = ? ORDER BY attempt_id",
+            (run_id,),
+        )
+    ]
+
+
+def report_keys(reports: list[AttemptReport]) -> list[tuple[object, ...]]:
+    """The coordinator's attempt reports in the records' shape."""
+    return [
+        (
+            int(r.result.arm),
+            r.result.target_id,
+            r.result.attempt,
+            r.outcome.value,
+            r.cause.value if r.cause else None,
+            r.berry_id,
+        )
+        for r in reports
+    ]
+
+
+def assert_every_attempt_recorded(db: Path, run_id: int, watch: Watch) -> None:
+    """The records hold exactly the attempts the coordinator reported, in the same order."""
+    assert attempt_keys(db, run_id) == report_keys(watch.reports)
+
+
+def assert_no_rail_violation(rig: SimRig, watch: Watch) -> None:
+    """The arms were never closer than the safety distance and the live guard never tripped."""
+    safety = rig.config.rail.safety_distance_mm
+    if watch.gaps_mm:
+        assert watch.min_gap_mm >= safety, f"arms {watch.min_gap_mm:.0f} mm apart"
+    assert not [e for e in rig.events.recent(500) if e.source == "rail"]
+    assert not any("rail:" in e.message for e in rig.events.recent(500))
+
+
+def arm_positions(rig: SimRig) -> dict[ArmId, tuple[float, float, float]]:
+    """Every arm's position from its latest status."""
+    return {a: arm.status().position.as_tuple() for a, arm in rig.coordinator.devices.arms.items()}
+
+
+async def arm_activity(rig: SimRig, arm: ArmId, activities: set[str], timeout_s: float) -> None:
+    """Wait (at most ``timeout_s`` real seconds) until ``arm``'s worker is moving in one of
+    ``activities``; polled on the rig's clock so a VirtualClock cannot jump past it."""
+    worker = rig.coordinator.workers[arm]
+
+    async def wait() -> None:
+        while not (worker.activity in activities and worker.arm.status().speed_mm_s > 1.0):
+            await rig.clock.sleep(SAMPLE_PERIOD_S)
+
+    await asyncio.wait_for(wait(), timeout_s)

@@ -1,0 +1,125 @@
+"""Faults on the wire path: the real CiA 402 driver against the drive emulators on the virtual CAN
+bus and the real serial driver against the gripper firmware on a pty, on a sped-up clock.
+
+- a drive faults during a pick: the run ends FAULTED naming the device, axis and reason, every
+  completed attempt stays recorded, both arms stand still;
+- a gripper's serial port is lost mid-run: the driver reopens the port when it comes back within
+  its reconnect timeout and the run goes on; when it never comes back the run stops FAULTED with
+  the gripper's error, every completed attempt recorded, both arms still.
+"""
+
+from __future__ import annotations
+
+import asyncio
+
+from scenario_kit import (
+    arm_activity,
+    assert_every_attempt_recorded,
+    assert_no_rail_violation,
+    db_rows,
+    rig_with_watch,
+    run_to_end,
+    type_farm,
+    wire_config,
+)
+
+from harvestbot.core.types import ArmId, Axis
+from harvestbot.sim.can_emulator.drive import EMCY_MOTOR_BLOCKED
+from harvestbot.state import RunState
+
+#: Real seconds to wait for an arm to be mid-pick (homing and punnets take ~60 s simulated).
+MID_PICK_TIMEOUT_S = 20.0
+#: Real seconds the run may take to end once faulted.
+END_TIMEOUT_S = 15.0
+#: Simulated seconds after the end of the run over which no arm axis may move.
+STILL_S = 2.0
+#: The port comes back after this many real seconds (within the driver's reconnect timeout).
+REPLUG_AFTER_S = 0.3
+
+ARM_AXES = [(arm, axis) for arm in (ArmId.ARM1, ArmId.ARM2) for axis in (Axis.X, Axis.Y, Axis.Z)]
+
+
+def _physical(hw) -> dict[tuple[ArmId, Axis], float]:
+    return {(a, x): hw.axis_position_mm(a, x) for a, x in ARM_AXES}
+
+
+async def _assert_arms_still(rig) -> None:
+    hw = rig.extras["can"]
+    before = _physical(hw)
+    await rig.clock.sleep(STILL_S)
+    after = _physical(hw)
+    assert after == before, "an arm axis moved after the run ended"
+    for a, x in ARM_AXES:
+        assert hw.drive(a, x).velocity == 0.0
+
+
+async def test_drive_fault_during_a_pick_stops_the_run_and_names_the_axis(tmp_path):
+    config = wire_config()
+    farm = type_farm(config, "A", 1)
+    db = tmp_path / "fault.sqlite"
+    async with rig_with_watch(config, farm, wire=True, db=db) as (rig, watch):
+        coordinator = rig.coordinator
+        run = asyncio.create_task(coordinator.run(), name="scenario-run")
+        await arm_activity(rig, ArmId.ARM1, {"approach", "push", "offset"}, MID_PICK_TIMEOUT_S)
+        hw = rig.extras["can"]
+        drive = hw.drive(ArmId.ARM1, Axis.Y)
+        drive.fault(EMCY_MOTOR_BLOCKED, hw.clock.now())
+        await asyncio.wait_for(run, END_TIMEOUT_S)
+
+        tracker = coordinator.tracker
+        assert tracker.run_state is RunState.FAULTED, tracker.message
+        assert "arm1.y" in tracker.message and "motor blocked" in tracker.message
+        await _assert_arms_still(rig)
+        assert_no_rail_violation(rig, watch)
+        run_id = coordinator.run_id
+        assert run_id is not None
+    assert_every_attempt_recorded(db, run_id, watch)
+    (row,) = db_rows(db, "SELECT status, stop_reason FROM runs")
+    assert row["status"] == "faulted"
+    assert "arm1.y" in row["stop_reason"] and "motor blocked" in row["stop_reason"]
+    assert "started" not in {a["status"] for a in db_rows(db, "SELECT status FROM image_areas")}
+
+
+async def test_gripper_port_lost_and_back_the_run_goes_on(tmp_path):
+    config = wire_config()
+    farm = type_farm(config, "A", 1)
+    db = tmp_path / "replug.sqlite"
+    async with rig_with_watch(config, farm, wire=True, db=db) as (rig, watch):
+        coordinator = rig.coordinator
+        run = asyncio.create_task(run_to_end(rig), name="scenario-run")
+        await arm_activity(rig, ArmId.ARM1, {"approach", "push", "offset"}, MID_PICK_TIMEOUT_S)
+        link = rig.extras["links"][ArmId.ARM1]
+        await link.unplug(replug_after_s=REPLUG_AFTER_S)
+        await run
+        tracker = coordinator.tracker
+        assert tracker.run_state is RunState.COMPLETED, tracker.message
+        gripper = coordinator.devices.grippers[ArmId.ARM1]
+        assert link.unplugs == 1 and gripper.stats.reconnects >= 1
+        assert_no_rail_violation(rig, watch)
+        run_id = coordinator.run_id
+        assert run_id is not None
+    assert_every_attempt_recorded(db, run_id, watch)
+    assert watch.reports
+    (row,) = db_rows(db, "SELECT status FROM runs")
+    assert row["status"] == "completed"
+
+
+async def test_gripper_port_lost_for_good_stops_the_run_with_a_gripper_error(tmp_path):
+    config = wire_config()
+    farm = type_farm(config, "A", 1)
+    db = tmp_path / "unplug.sqlite"
+    async with rig_with_watch(config, farm, wire=True, db=db) as (rig, watch):
+        coordinator = rig.coordinator
+        run = asyncio.create_task(coordinator.run(), name="scenario-run")
+        await arm_activity(rig, ArmId.ARM1, {"approach", "push", "offset"}, MID_PICK_TIMEOUT_S)
+        await rig.extras["links"][ArmId.ARM1].unplug()
+        await asyncio.wait_for(run, END_TIMEOUT_S + config.gripper.reconnect_timeout_s)
+        tracker = coordinator.tracker
+        assert tracker.run_state is RunState.FAULTED, tracker.message
+        assert "gripper1" in tracker.message
+        await _assert_arms_still(rig)
+        run_id = coordinator.run_id
+        assert run_id is not None
+    assert_every_attempt_recorded(db, run_id, watch)
+    (row,) = db_rows(db, "SELECT status, stop_reason FROM runs")
+    assert row["status"] == "faulted" and "gripper1" in row["stop_reason"]
