@@ -95,6 +95,7 @@ class Scene3D:
         self._scene_version: int | None = None
         self._frame_id: int | None = None
         self._target_keys: dict[int, tuple[str, str, int] | None] = {}
+        self._target_nodes: dict[int, list[Any]] = {}
         self._violation: bool | None = None
         self._tour: tuple[str | None, tuple[str, ...]] | None = None
         self._nodes: dict[str, tuple[float, float]] = {}
@@ -328,14 +329,17 @@ class Scene3D:
                 continue
             self._target_keys[arm] = ident
             base = f"/targets/arm{arm}"
-            self._s.add_frame(base, show_axes=False)  # replaces (clears) the previous target
+            # Replacing a parent node keeps its children: remove the previous target's nodes.
+            for handle in self._target_nodes.pop(arm, []):
+                handle.remove()
             if t is None or t.state is not TargetState.ACTIVE:
                 continue
+            nodes = self._target_nodes.setdefault(arm, [])
             bounds = block_bounds(t.position_mm, t.diameter_mm, t.diameter_mm)
             for layer, occ in (("top", t.blocks_top), ("bottom", t.blocks_bottom)):
                 for name, busy in zip(BLOCK_ORDER, occ, strict=False):
                     (x0, x1), (y0, y1), (z0, z1) = bounds[(layer, name)]
-                    self._s.add_box(
+                    box = self._s.add_box(
                         f"{base}/{layer}_{name.value}",
                         color=(230, 50, 50) if busy else (80, 200, 120),
                         dimensions=((x1 - x0) * MM, (y1 - y0) * MM, (z1 - z0) * MM),
@@ -343,15 +347,17 @@ class Scene3D:
                         opacity=0.35 if busy else None,
                         wireframe=not busy,
                     )
+                    nodes.append(box)
             if len(t.path_mm) >= 2:
                 pts = np.array([_m(p) for p in t.path_mm], dtype=np.float32)
-                self._s.add_spline_catmull_rom(
+                path = self._s.add_spline_catmull_rom(
                     f"{base}/path",
                     pts,
                     color=ARM_RGB.get(arm, (255, 255, 0)),
                     thickness=3.0,
                     thickness_units="screen",
                 )
+                nodes.append(path)
 
     def _draw_base(self, snap: Snapshot) -> None:
         x, y, yaw = snap.base_pose

@@ -80,3 +80,21 @@ def test_render_of_a_snapshot_moves_arms_and_colours_the_rail_zone(make_console,
     assert tuple(scene3d._zone.color) == ZONE_OK_RGB
     # The slow parts are redrawn only when the scene version changes.
     assert not scene3d.draw_scene(link.scene())
+
+
+def test_a_finished_target_leaves_no_blocks_behind(make_console, link):
+    from harvestbot.state import TargetState, TargetView
+
+    console = make_console(token=None)
+    scene3d = console._scene3d
+    snap = link.snapshot()
+    target = TargetView(
+        key="b1", arm=snap.arms[0].arm, position_mm=(300.0, 350.0, 300.0), diameter_mm=30.0,
+        state=TargetState.ACTIVE, blocks_top=(True,) * 6, blocks_bottom=(False,) * 6,
+        path_mm=((300.0, 200.0, 200.0), (300.0, 350.0, 295.0)),
+    )  # fmt: skip
+    arm = dataclasses.replace(snap.arms[0], target_key="b1")
+    scene3d.draw_snapshot(dataclasses.replace(snap, arms=(arm, snap.arms[1]), targets=(target,)))
+    assert len(scene3d._target_nodes[1]) == 13  # twelve blocks and the path
+    scene3d.draw_snapshot(snap)  # the arm has no target any more
+    assert scene3d._target_nodes.get(1, []) == []
