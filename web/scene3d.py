@@ -96,6 +96,7 @@ class Scene3D:
         self._frame_id: int | None = None
         self._target_keys: dict[int, tuple[str, str, int] | None] = {}
         self._target_nodes: dict[int, list[Any]] = {}
+        self._map: Any = None
         self._violation: bool | None = None
         self._tour: tuple[str | None, tuple[str, ...]] | None = None
         self._nodes: dict[str, tuple[float, float]] = {}
@@ -248,6 +249,9 @@ class Scene3D:
         return True
 
     def _draw_map(self, view: SceneView) -> None:
+        if view.map == self._map:
+            return  # berries change with every pick; the map hardly ever
+        self._map = view.map
         s = self._s
         self._nodes = {n: (x, y) for n, x, y, _ in view.map.nodes}
         if not self._nodes:
