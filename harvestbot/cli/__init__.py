@@ -29,6 +29,7 @@ COMMAND_MODULES = (
     "separation_cmd",
     "plan_cmd",
     "console_cmd",
+    "eval_cmd",
 )
 
 EXIT_OK = 0

@@ -1,0 +1,116 @@
+"""``harvestbot eval``: the paper's field evaluation (Tables 2-4) in the simulator.
+
+Prints the three tables beside the paper's figures and the checks of issue 9; ``--json OUT``
+writes the same numbers, ``--report OUT.html`` a self-contained page with the plots. Progress goes
+to stderr. docs/evaluation.md explains the protocol and the two configurations.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from harvestbot.cli._common import output_path
+from harvestbot.config import load_config
+from harvestbot.core.errors import ConfigurationError
+from harvestbot.eval.configs import configs_named
+from harvestbot.eval.evaluate import EvalOptions, evaluate
+from harvestbot.eval.protocol import paper_targets
+from harvestbot.eval.report import render_report
+from harvestbot.eval.text import summary_text
+from harvestbot.eval.trial import TrialResult
+
+#: Progress lines at most this often on long runs (s), and always at the end.
+PROGRESS_EVERY_S = 5.0
+
+
+def register(sub: Any) -> None:
+    """Add the ``eval`` command."""
+    p = sub.add_parser(
+        "eval",
+        help="the paper's field evaluation (Tables 2-4) in the simulator",
+        description=(
+            "Run the paper's field protocol (34/44/37/40/20 targets of growth types A-E, two "
+            "attempts at most, and the Table 4 cycle-time test areas) in the simulator for one "
+            "or both configurations and print Tables 2-4 beside the paper's figures."
+        ),
+    )
+    p.add_argument(
+        "--config",
+        choices=["paper", "harvestbot", "both"],
+        default="both",
+        help="which configuration(s) to run (default both)",
+    )
+    p.add_argument("--seed", type=int, default=1, help="evaluation seed (default 1)")
+    p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--json", metavar="OUT", help="write the result document (JSON) here")
+    p.add_argument("--report", metavar="OUT.html", help="write the HTML report here")
+    p.add_argument(
+        "--robot",
+        metavar="FILE",
+        default=None,
+        help="robot configuration TOML (default: the simulated robot)",
+    )
+    p.add_argument(
+        "--scale",
+        type=float,
+        default=1.0,
+        help="fraction of the paper's targets per type (default 1: 34, 44, 37, 40, 20)",
+    )
+    p.add_argument(
+        "--cycle-repeats",
+        type=int,
+        default=1,
+        help="how many times to run the Table 4 test list (default 1; 0: skip)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(handler=_eval)
+
+
+def _eval(args: argparse.Namespace) -> int:
+    if not 0.0 < args.scale <= 10.0:
+        raise ConfigurationError("must be in (0, 10]", key="--scale")
+    if args.cycle_repeats < 0:
+        raise ConfigurationError("must be 0 or more", key="--cycle-repeats")
+    robot = load_config(args.robot)
+    configs = [c.name for c in configs_named(args.config)]
+    json_out = output_path(args.json, "JSON result") if args.json else None
+    report_out = output_path(args.report, "HTML report") if args.report else None
+    options = EvalOptions(
+        configs=configs,
+        seed=args.seed,
+        workers=args.workers,
+        targets=paper_targets(args.scale),
+        cycle_repeats=args.cycle_repeats,
+    )
+    progress = None if args.quiet else _Progress()
+    doc = evaluate(robot, options, progress)
+    print(summary_text(doc))
+    if json_out is not None:
+        json_out.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
+        print(f"wrote {json_out}", file=sys.stderr)
+    if report_out is not None:
+        report_out.write_text(render_report(doc), encoding="utf-8")
+        print(f"wrote {report_out}", file=sys.stderr)
+    return 0
+
+
+class _Progress:
+    """One line on stderr every PROGRESS_EVERY_S and at the end."""
+
+    def __init__(self) -> None:
+        self.last_s = -PROGRESS_EVERY_S
+
+    def __call__(self, done: int, total: int, result: TrialResult, elapsed_s: float) -> None:
+        if done < total and elapsed_s - self.last_s < PROGRESS_EVERY_S:
+            return
+        self.last_s = elapsed_s
+        eta = elapsed_s / done * (total - done)
+        print(
+            f"eval: {done}/{total} trials, {elapsed_s:.0f} s, about {eta:.0f} s left "
+            f"(last: {result.spec.label}, {result.run_state})",
+            file=sys.stderr,
+            flush=True,
+        )

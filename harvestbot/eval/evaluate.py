@@ -1,0 +1,97 @@
+"""The whole evaluation: build the trials, run them, tally the tables, in one document."""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+from dataclasses import dataclass, field
+
+from harvestbot.config.models import RobotConfig
+from harvestbot.core.types import GrowthType
+from harvestbot.eval.configs import CONFIGS
+from harvestbot.eval.protocol import paper_targets, type_trials
+from harvestbot.eval.runner import Progress, run_trials
+from harvestbot.eval.tally import FORMAT, checks, paper_tables, tables_for
+from harvestbot.eval.testareas import cycle_trials
+
+
+@dataclass
+class EvalOptions:
+    """What to evaluate. ``targets`` overrides the paper's counts per type (tests, quick runs);
+    ``cycle_repeats`` runs the Table 4 test list that many times (0: no cycle-time tests)."""
+
+    configs: list[str] = field(default_factory=lambda: ["paper", "harvestbot"])
+    seed: int = 1
+    workers: int = 1
+    targets: dict[GrowthType, int] | None = None
+    cycle_repeats: int = 1
+    cycle_list: list[tuple[int, int]] | None = None  # (arms, ripe) tests instead of the paper's
+
+
+def evaluate(
+    robot: RobotConfig, options: EvalOptions, progress: Progress | None = None
+) -> dict[str, object]:
+    """Run the protocol for every configuration; the result document (format harvestbot-eval/1)."""
+    targets = options.targets or paper_targets()
+    specs = type_trials(options.configs, options.seed, targets)
+    if options.cycle_repeats > 0 or options.cycle_list:
+        specs += cycle_trials(
+            options.configs, options.seed, robot, options.cycle_repeats, options.cycle_list
+        )
+    wall0, cpu0 = time.monotonic(), time.process_time()
+    results = run_trials(specs, robot, options.workers, progress)
+    wall = time.monotonic() - wall0
+    tables = {name: tables_for(name, results) for name in options.configs}
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (0.0, 0.0, 0.0)
+    return {
+        "format": FORMAT,
+        "seed": options.seed,
+        "workers": options.workers,
+        "configs": [CONFIGS[c].as_dict() for c in options.configs],
+        "targets_per_type": {t.value: n for t, n in targets.items()},
+        "cycle_repeats": options.cycle_repeats,
+        "trials": len(results),
+        "timing": {
+            "wall_s": round(wall, 1),
+            "trial_cpu_s": round(sum(r.cpu_s for r in results), 1),
+            "parent_cpu_s": round(time.process_time() - cpu0, 1),
+            "cpus": os.cpu_count(),
+            "load_avg_1min_at_end": round(load[0], 2),
+            "python": platform.python_version(),
+        },
+        "results": {name: t.as_dict() for name, t in tables.items()},
+        "paper": paper_tables(),
+        "checks": [{"name": c.name, "ok": c.ok, "detail": c.detail} for c in checks(tables)],
+        "trial_list": [
+            {
+                "label": r.spec.label,
+                "config": r.spec.config,
+                "kind": r.spec.kind,
+                "growth": r.spec.growth,
+                "scene_seed": r.spec.scene_seed,
+                "arms": r.spec.arms,
+                "run_state": r.run_state,
+                "first_ok": [x.first_ok for x in r.targets],
+                "picked": r.picked,
+                "sim_time_s": r.sim_time_s,
+                "cpu_s": round(r.cpu_s, 2),
+            }
+            for r in results
+        ],
+    }
+
+
+def deterministic_part(document: dict[str, object]) -> dict[str, object]:
+    """The document without what depends on the machine (timings, worker count): equal for
+    equal seeds whatever ``--workers``."""
+    out = {k: v for k, v in document.items() if k not in ("timing", "workers")}
+    results = out.get("results")
+    if isinstance(results, dict):
+        out["results"] = {
+            name: {k: v for k, v in t.items() if k != "cpu_s"} for name, t in results.items()
+        }
+    trials = out.get("trial_list")
+    if isinstance(trials, list):
+        out["trial_list"] = [{k: v for k, v in t.items() if k != "cpu_s"} for t in trials]
+    return out

@@ -1,0 +1,200 @@
+"""Small inline-SVG charts for the evaluation report (no plotting library: plain SVG text)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from html import escape
+
+#: Plot margins (px): left for the y labels, bottom for the x labels.
+LEFT, RIGHT, TOP, BOTTOM = 52, 12, 26, 44
+
+
+@dataclass
+class Canvas:
+    """An SVG drawing with a plot area and linear axes."""
+
+    width: int
+    height: int
+    x_range: tuple[float, float]
+    y_range: tuple[float, float]
+    title: str = ""
+    parts: list[str] = field(default_factory=list)
+
+    def px(self, x: float) -> float:
+        """Plot x in pixels."""
+        lo, hi = self.x_range
+        return LEFT + (x - lo) / (hi - lo or 1.0) * (self.width - LEFT - RIGHT)
+
+    def py(self, y: float) -> float:
+        """Plot y in pixels (up is up)."""
+        lo, hi = self.y_range
+        return self.height - BOTTOM - (y - lo) / (hi - lo or 1.0) * (self.height - TOP - BOTTOM)
+
+    def add(self, element: str) -> None:
+        """Append raw SVG."""
+        self.parts.append(element)
+
+    def text(self, x: float, y: float, s: str, *, anchor: str = "middle", size: int = 11) -> None:
+        """Text at pixel coordinates."""
+        self.add(
+            f'<text x="{x:.1f}" y="{y:.1f}" font-size="{size}" text-anchor="{anchor}">'
+            f"{escape(s)}</text>"
+        )
+
+    def axes(self, x_label: str, y_label: str, y_ticks: Sequence[float], fmt: str = "{:g}") -> None:
+        """Frame, horizontal grid lines at ``y_ticks`` and the axis labels."""
+        x0, x1 = LEFT, self.width - RIGHT
+        for t in y_ticks:
+            y = self.py(t)
+            self.add(f'<line x1="{x0}" y1="{y:.1f}" x2="{x1}" y2="{y:.1f}" stroke="#ddd"/>')
+            self.text(x0 - 4, y + 4, fmt.format(t), anchor="end", size=10)
+        self.add(
+            f'<rect x="{x0}" y="{TOP}" width="{x1 - x0}" height="{self.height - TOP - BOTTOM}" '
+            'fill="none" stroke="#888"/>'
+        )
+        self.text((x0 + x1) / 2, self.height - 6, x_label)
+        self.add(
+            f'<text x="12" y="{(TOP + self.height - BOTTOM) / 2:.1f}" font-size="11" '
+            f'text-anchor="middle" transform="rotate(-90 12 '
+            f'{(TOP + self.height - BOTTOM) / 2:.1f})">{escape(y_label)}</text>'
+        )
+        if self.title:
+            self.text(self.width / 2, 16, self.title, size=12)
+
+    def legend(self, items: Sequence[tuple[str, str]], x: float, y: float) -> None:
+        """Colour swatches with labels, one per line from pixel (x, y)."""
+        for i, (label, color) in enumerate(items):
+            yy = y + 14 * i
+            self.add(f'<rect x="{x:.1f}" y="{yy - 9:.1f}" width="10" height="10" fill="{color}"/>')
+            self.text(x + 14, yy, label, anchor="start", size=10)
+
+    def svg(self) -> str:
+        """The finished SVG element."""
+        return (
+            f'<svg xmlns="http://www.w3.org/2000/svg" width="{self.width}" '
+            f'height="{self.height}" viewBox="0 0 {self.width} {self.height}" '
+            'font-family="sans-serif">' + "".join(self.parts) + "</svg>"
+        )
+
+
+def grouped_bars(
+    groups: Sequence[str],
+    series: Sequence[tuple[str, str, Sequence[float]]],
+    *,
+    title: str,
+    y_label: str,
+    y_max: float = 100.0,
+    width: int = 560,
+    height: int = 260,
+) -> str:
+    """Bars per group, one per series ``(label, colour, values)``; values above the bars."""
+    c = Canvas(width, height, (0.0, float(len(groups))), (0.0, y_max), title)
+    c.axes("", y_label, [y_max * k / 5 for k in range(6)], "{:.0f}")
+    n = len(series)
+    slot = 0.8 / max(1, n)
+    for g, name in enumerate(groups):
+        c.text(c.px(g + 0.5), height - BOTTOM + 14, name)
+        for s, (_label, color, values) in enumerate(series):
+            v = values[g]
+            x0, x1 = c.px(g + 0.1 + s * slot), c.px(g + 0.1 + (s + 1) * slot)
+            y = c.py(max(0.0, min(v, y_max)))
+            c.add(
+                f'<rect x="{x0:.1f}" y="{y:.1f}" width="{x1 - x0 - 1:.1f}" '
+                f'height="{c.py(0) - y:.1f}" fill="{color}"/>'
+            )
+            c.text((x0 + x1) / 2, y - 3, f"{v:.0f}", size=9)
+    c.legend([(label, color) for label, color, _ in series], LEFT + 8, TOP + 14)
+    return c.svg()
+
+
+def histograms(
+    series: Sequence[tuple[str, str, Sequence[float]]],
+    *,
+    title: str,
+    x_label: str,
+    bin_s: float = 1.0,
+    width: int = 560,
+    height: int = 240,
+) -> str:
+    """Step histograms (share of values per bin, %) of several series on one axis."""
+    values = [v for _, _, vs in series for v in vs]
+    if not values:
+        c = Canvas(width, height, (0.0, 1.0), (0.0, 1.0), title)
+        c.axes(x_label, "share (%)", [0.0, 1.0])
+        c.text(width / 2, height / 2, "no data")
+        return c.svg()
+    lo = math.floor(min(values) / bin_s) * bin_s
+    hi = math.ceil(max(values) / bin_s) * bin_s + bin_s
+    bins = max(1, round((hi - lo) / bin_s))
+    shares = []
+    for _, _, vs in series:
+        counts = [0] * bins
+        for v in vs:
+            counts[min(bins - 1, int((v - lo) / bin_s))] += 1
+        shares.append([100.0 * k / max(1, len(vs)) for k in counts])
+    top = max(max(s) for s in shares) * 1.15 or 1.0
+    step = 10.0 if top > 40 else 5.0
+    c = Canvas(width, height, (lo, hi), (0.0, top), title)
+    c.axes(x_label, "share (%)", [step * k for k in range(int(top // step) + 1)], "{:.0f}")
+    for b in range(0, bins + 1, max(1, bins // 10)):
+        c.text(c.px(lo + b * bin_s), height - BOTTOM + 14, f"{lo + b * bin_s:g}", size=10)
+    for (_label, color, vs), share in zip(series, shares, strict=True):
+        points = [f"{c.px(lo):.1f},{c.py(0):.1f}"]
+        for b, s in enumerate(share):
+            points.append(f"{c.px(lo + b * bin_s):.1f},{c.py(s):.1f}")
+            points.append(f"{c.px(lo + (b + 1) * bin_s):.1f},{c.py(s):.1f}")
+        points.append(f"{c.px(hi):.1f},{c.py(0):.1f}")
+        c.add(
+            f'<polyline points="{" ".join(points)}" fill="{color}" fill-opacity="0.18" '
+            f'stroke="{color}" stroke-width="1.5"/>'
+        )
+        if vs:
+            med = sorted(vs)[len(vs) // 2]
+            c.add(
+                f'<line x1="{c.px(med):.1f}" y1="{TOP}" x2="{c.px(med):.1f}" '
+                f'y2="{c.py(0):.1f}" stroke="{color}" stroke-dasharray="4 3"/>'
+            )
+    c.legend(
+        [(f"{label} (n={len(vs)}, median dashed)", color) for label, color, vs in series],
+        width - RIGHT - 220,
+        TOP + 14,
+    )
+    return c.svg()
+
+
+def scatter(
+    points: Sequence[tuple[float, float, str, str]],
+    *,
+    title: str,
+    x_label: str,
+    y_label: str,
+    x_range: tuple[float, float],
+    y_range: tuple[float, float],
+    legend: Sequence[tuple[str, str]] = (),
+    width: int = 420,
+    height: int = 320,
+) -> str:
+    """Points ``(x, y, colour, shape)``; shape ``o`` (circle) or ``x`` (cross)."""
+    c = Canvas(width, height, x_range, y_range, title)
+    lo, hi = y_range
+    step = (hi - lo) / 5
+    c.axes(x_label, y_label, [lo + step * k for k in range(6)], "{:.0f}")
+    for k in range(6):
+        x = x_range[0] + (x_range[1] - x_range[0]) * k / 5
+        c.text(c.px(x), height - BOTTOM + 14, f"{x:.0f}", size=10)
+    for x, y, color, shape in points:
+        px, py = c.px(x), c.py(y)
+        if shape == "x":
+            c.add(
+                f'<path d="M{px - 4:.1f},{py - 4:.1f}L{px + 4:.1f},{py + 4:.1f}'
+                f'M{px - 4:.1f},{py + 4:.1f}L{px + 4:.1f},{py - 4:.1f}" stroke="{color}" '
+                'stroke-width="2"/>'
+            )
+        else:
+            c.add(
+                f'<circle cx="{px:.1f}" cy="{py:.1f}" r="3.5" fill="{color}" fill-opacity="0.6"/>'
+            )
+    c.legend(legend, width - RIGHT - 150, TOP + 12)
+    return c.svg()

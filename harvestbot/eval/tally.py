@@ -1,0 +1,220 @@
+"""The three tables (and the checks of issue 9) from the trials of one evaluation."""
+
+from __future__ import annotations
+
+import statistics
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+from harvestbot.eval.protocol import (
+    CAUSES,
+    PAPER_TABLE2,
+    PAPER_TABLE3,
+    PAPER_TABLE4,
+    PAPER_TABLE4_MEAN_S,
+    TYPES,
+)
+from harvestbot.eval.trial import TrialResult
+
+#: With ``paper`` each type's first-attempt rate should land this close to Table 2 (points).
+CALIBRATION_POINTS = 12.0
+#: ``harvestbot`` should pick at least this share of type E targets on the first attempt (%).
+TYPE_E_TARGET_PCT = 20.0
+
+FORMAT = "harvestbot-eval/1"
+
+
+@dataclass(frozen=True, slots=True)
+class Check:
+    """One target of the issue, measured."""
+
+    name: str
+    ok: bool
+    detail: str
+
+
+@dataclass
+class ConfigTables:
+    """Tables 2-4 and the plot data of one configuration."""
+
+    name: str
+    table2: dict[str, dict[str, float | int]] = field(default_factory=dict)
+    table3: dict[str, dict[str, int]] = field(default_factory=dict)
+    table4: dict[str, object] = field(default_factory=dict)
+    pick_times_s: list[float] = field(default_factory=list)
+    fail_times_s: list[float] = field(default_factory=list)
+    locations: list[dict[str, object]] = field(default_factory=list)
+    aborted: list[str] = field(default_factory=list)
+    cpu_s: float = 0.0
+
+    def as_dict(self) -> dict[str, object]:
+        """JSON-ready form."""
+        return {
+            "table2": self.table2,
+            "table3": self.table3,
+            "table4": self.table4,
+            "pick_times_s": self.pick_times_s,
+            "fail_times_s": self.fail_times_s,
+            "locations": self.locations,
+            "aborted": self.aborted,
+            "cpu_s": round(self.cpu_s, 2),
+        }
+
+
+def _rate(n: int, d: int) -> float:
+    return round(100.0 * n / d, 1) if d else 0.0
+
+
+def tables_for(name: str, results: Sequence[TrialResult]) -> ConfigTables:
+    """Tables 2-4 of configuration ``name`` from its trials."""
+    mine = [r for r in results if r.spec.config == name]
+    out = ConfigTables(name)
+    out.cpu_s = sum(r.cpu_s for r in mine)
+    out.aborted = [f"{r.spec.label}: {r.message}" for r in mine if r.run_state == "aborted"]
+    for t in TYPES:
+        trials = [r for r in mine if r.spec.kind == "type" and r.spec.growth == t.value]
+        targets = [x for r in trials for x in r.targets]
+        first = sum(x.first_ok for x in targets)
+        two = sum(x.two_ok for x in targets)
+        out.table2[t.value] = {
+            "targets": len(targets),
+            "first": first,
+            "within_two": two,
+            "unpicked": len(targets) - two,
+            "first_rate": _rate(first, len(targets)),
+            "two_rate": _rate(two, len(targets)),
+        }
+        causes: Counter[str] = Counter()
+        for x in targets:
+            for a in x.attempts:
+                if a.outcome != "picked" and a.cause is not None:
+                    causes[a.cause] += 1
+        out.table3[t.value] = {c: causes[c] for c in CAUSES if causes[c]}
+        for r in trials:
+            out.pick_times_s.extend(r.pick_times_s)
+            out.fail_times_s.extend(r.fail_times_s)
+            for x in r.targets:
+                first_attempt = x.attempts[0] if x.attempts else None
+                out.locations.append(
+                    {
+                        "type": t.value,
+                        "dx_mm": x.dx_mm,
+                        "dz_mm": x.dz_mm,
+                        "first_ok": x.first_ok,
+                        "cause": None if first_attempt is None else first_attempt.cause,
+                    }
+                )
+    out.table4 = _table4([r for r in mine if r.spec.kind == "cycle"])
+    return out
+
+
+def _table4(trials: Sequence[TrialResult]) -> dict[str, object]:
+    per_arms: dict[str, object] = {}
+    means: dict[int, float | None] = {}
+    for arms in (1, 2):
+        tests = [r for r in trials if r.spec.arms == arms]
+        rows = [
+            {
+                "test": k + 1,
+                "ripe": r.spec.ripe,
+                "picked": r.picked,
+                "manipulation_s": r.manipulation_s,
+                "per_berry_s": None if r.per_berry_s is None else round(r.per_berry_s, 2),
+                "scene_seed": r.spec.scene_seed,
+                "run_state": r.run_state,
+            }
+            for k, r in enumerate(tests)
+        ]
+        values = [r.per_berry_s for r in tests if r.per_berry_s is not None]
+        means[arms] = round(statistics.fmean(values), 2) if values else None
+        per_arms[str(arms)] = {"tests": rows, "mean_per_berry_s": means[arms]}
+    m1, m2 = means[1], means[2]
+    per_arms["speedup"] = round(m1 / m2, 3) if m1 and m2 else None
+    return per_arms
+
+
+def paper_tables() -> dict[str, object]:
+    """The paper's Tables 2-4 in the same shape as ``ConfigTables``."""
+    t2 = {
+        t.value: {
+            "targets": row.targets,
+            "first": row.first,
+            "within_two": row.within_two,
+            "unpicked": row.unpicked,
+            "first_rate": round(row.first_rate, 1),
+            "two_rate": round(row.two_rate, 1),
+        }
+        for t, row in PAPER_TABLE2.items()
+    }
+    t3 = {t.value: dict(c) for t, c in PAPER_TABLE3.items()}
+    t4: dict[str, object] = {
+        str(arms): {
+            "tests": [
+                {"test": k + 1, "picked": n, "per_berry_s": s} for k, (n, s) in enumerate(rows)
+            ],
+            "mean_per_berry_s": PAPER_TABLE4_MEAN_S[arms],
+        }
+        for arms, rows in PAPER_TABLE4.items()
+    }
+    t4["speedup"] = round(PAPER_TABLE4_MEAN_S[1] / PAPER_TABLE4_MEAN_S[2], 3)
+    return {"table2": t2, "table3": t3, "table4": t4}
+
+
+def checks(tables: dict[str, ConfigTables]) -> list[Check]:
+    """The targets of issue 9 that these configurations allow to check."""
+    out: list[Check] = []
+    paper = tables.get("paper")
+    bot = tables.get("harvestbot")
+    if paper is not None:
+        for t in TYPES:
+            got = float(paper.table2[t.value]["first_rate"])
+            want = PAPER_TABLE2[t].first_rate
+            if paper.table2[t.value]["targets"]:
+                out.append(
+                    Check(
+                        f"paper {t.value}: first attempt within {CALIBRATION_POINTS:.0f} points "
+                        "of Table 2",
+                        abs(got - want) <= CALIBRATION_POINTS,
+                        f"{got:.1f} % vs {want:.1f} % ({got - want:+.1f})",
+                    )
+                )
+    if paper is not None and bot is not None:
+        for t in TYPES:
+            b = float(bot.table2[t.value]["first_rate"])
+            p = float(paper.table2[t.value]["first_rate"])
+            if bot.table2[t.value]["targets"]:
+                out.append(
+                    Check(
+                        f"harvestbot beats paper on type {t.value}'s first attempt",
+                        b > p,
+                        f"{b:.1f} % vs {p:.1f} %",
+                    )
+                )
+        sb, sp = bot.table4.get("speedup"), paper.table4.get("speedup")
+        if isinstance(sb, float) and isinstance(sp, float):
+            out.append(
+                Check(
+                    "harvestbot beats paper on the two-arm speedup",
+                    sb > sp,
+                    f"{sb:.2f}x vs {sp:.2f}x (the paper measured 6.1 s / 4.6 s = 1.33x)",
+                )
+            )
+    if bot is not None and bot.table2["E"]["targets"]:
+        e = float(bot.table2["E"]["first_rate"])
+        out.append(
+            Check(
+                f"harvestbot type E first attempt >= {TYPE_E_TARGET_PCT:.0f} %",
+                e >= TYPE_E_TARGET_PCT,
+                f"{e:.1f} %",
+            )
+        )
+    for tab in tables.values():
+        out.append(
+            Check(
+                f"{tab.name}: no trial stopped as hung",
+                not tab.aborted,
+                "; ".join(tab.aborted) if tab.aborted else "all trials ran to the end",
+            )
+        )
+    return out

@@ -1,0 +1,98 @@
+"""The evaluation's tables as plain text for the terminal."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from harvestbot.eval.protocol import CAUSE_LABELS, CAUSES, TYPES
+
+
+def _f(v: Any, fmt: str = "{:.1f}") -> str:
+    return "-" if v is None else fmt.format(v)
+
+
+def table2_text(doc: dict[str, Any]) -> str:
+    """Table 2: success per growth type, every configuration beside the paper."""
+    names = list(doc["results"])
+    lines = ["Table 2 - success per growth type (first attempt % / within two attempts %)"]
+    head = f"{'type':<6}{'paper (field)':>22}" + "".join(f"{n:>34}" for n in names)
+    lines.append(head)
+    for t in TYPES:
+        p = doc["paper"]["table2"][t.value]
+        cells = [
+            f"{t.value:<6}",
+            f"{p['first_rate']:>9.1f} {p['two_rate']:>6.1f} n={p['targets']:<3}",
+        ]
+        for n in names:
+            r = doc["results"][n]["table2"][t.value]
+            cells.append(
+                f"{r['first']:>4}/{r['targets']:<4}{r['first_rate']:>7.1f} {r['two_rate']:>6.1f} "
+                f"unpicked {r['unpicked']:<3}"
+            )
+        lines.append(cells[0] + f"{cells[1]:>22}" + "".join(f"{c:>34}" for c in cells[2:]))
+    return "\n".join(lines)
+
+
+def table3_text(doc: dict[str, Any]) -> str:
+    """Table 3: failure causes per type over both attempts (paper | each configuration)."""
+    names = list(doc["results"])
+    lines = [
+        "Table 3 - failures over both attempts by cause, per type: "
+        + " | ".join(["field (paper)", *names])
+    ]
+    head = f"{'cause':<44}" + "".join(f"{t.value:>14}" for t in TYPES)
+    lines.append(head)
+    for c in CAUSES:
+        row = []
+        for t in TYPES:
+            vals = [doc["paper"]["table3"][t.value].get(c, 0)]
+            vals += [doc["results"][n]["table3"][t.value].get(c, 0) for n in names]
+            row.append("|".join(str(v) for v in vals))
+        if any(any(ch not in "0|" for ch in cell) for cell in row):
+            lines.append(f"{CAUSE_LABELS[c]:<44}" + "".join(f"{cell:>14}" for cell in row))
+    return "\n".join(lines)
+
+
+def table4_text(doc: dict[str, Any]) -> str:
+    """Table 4: manipulation time per picked berry with one and two arms."""
+    names = list(doc["results"])
+    lines = ["Table 4 - manipulation time per picked berry (s), tests of one image area"]
+    for arms in ("1", "2"):
+        p = doc["paper"]["table4"][arms]
+        lines.append(
+            f"{arms} arm(s): paper "
+            + ", ".join(f"{t['per_berry_s']:.1f} ({t['picked']})" for t in p["tests"])
+            + f" -> {p['mean_per_berry_s']:.1f}"
+        )
+        for n in names:
+            r = doc["results"][n]["table4"].get(arms)
+            if not r or not r["tests"]:
+                continue
+            tests = ", ".join(
+                f"{_f(t['per_berry_s'])} ({t['picked']}/{t['ripe']})" for t in r["tests"]
+            )
+            lines.append(f"  {n:<11}{tests} -> {_f(r['mean_per_berry_s'], '{:.2f}')}")
+    speed = [f"paper (field) {doc['paper']['table4']['speedup']:.2f}x"]
+    for n in names:
+        s = doc["results"][n]["table4"].get("speedup")
+        speed.append(f"{n} {_f(s, '{:.2f}x')}")
+    lines.append("two-arm speedup: " + ", ".join(speed))
+    return "\n".join(lines)
+
+
+def summary_text(doc: dict[str, Any]) -> str:
+    """All three tables, the checks and the run's conditions."""
+    timing = doc["timing"]
+    parts = [
+        f"harvestbot eval: seed {doc['seed']}, {doc['trials']} trials, "
+        f"{doc['workers']} worker(s), {timing['wall_s']:.0f} s wall, "
+        f"{timing['trial_cpu_s']:.0f} s trial CPU, load {timing['load_avg_1min_at_end']} "
+        f"on {timing['cpus']} CPUs",
+        table2_text(doc),
+        table3_text(doc),
+        table4_text(doc),
+        "Checks:",
+    ]
+    for c in doc["checks"]:
+        parts.append(f"  [{'ok' if c['ok'] else 'NO'}] {c['name']}: {c['detail']}")
+    return "\n\n".join(parts[:5]) + "\n" + "\n".join(parts[5:])
