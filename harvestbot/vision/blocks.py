@@ -21,6 +21,8 @@ target's centre (the gutter, the next row) are screened out by distance.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import numpy.typing as npt
 
@@ -29,6 +31,7 @@ from harvestbot.core.types import BlockCounts, BlockName, CameraIntrinsics, Obst
 from harvestbot.vision.localise import Localised
 from harvestbot.vision.segment import REFERENCE_WIDTH_PX, Blob
 
+#: Block order of the counts; also the field order of BlockCounts.
 _TOP = (BlockName.LF, BlockName.LR, BlockName.F, BlockName.R, BlockName.RF, BlockName.RR)
 #: The cloud is sampled every this many pixels at 640 px width (more in wider images); each
 #: sampled point counts for stride^2 (640 / width)^2 points, so counts stay 640x480-equivalent
@@ -86,56 +89,119 @@ def obstacle_blocks(
 
     ``rays`` (from :func:`ray_maps` for this image size) saves recomputing the viewing rays.
     """
-    c = target.center_arm_mm.to_array()
-    w = max(target.diameter_mm, 1.0)
-    h = max(target.height_mm, 1.0)
+    return obstacle_blocks_many(
+        [(target, blob)],
+        depth_mm,
+        intrinsics,
+        arm_from_camera,
+        camera_from_arm,
+        threshold=threshold,
+        table_screen_mm=table_screen_mm,
+        depth_min_mm=depth_min_mm,
+        depth_max_mm=depth_max_mm,
+        rays=rays,
+    )[0]
+
+
+def obstacle_blocks_many(
+    targets: Sequence[tuple[Localised, Blob]],
+    depth_mm: npt.NDArray[np.uint16],
+    intrinsics: CameraIntrinsics,
+    arm_from_camera: RigidTransform,
+    camera_from_arm: RigidTransform,
+    *,
+    threshold: int,
+    table_screen_mm: float,
+    depth_min_mm: float,
+    depth_max_mm: float,
+    rays: RayMaps | None = None,
+) -> list[ObstacleBlocks]:
+    """:func:`obstacle_blocks` for every target of one frame in one vectorised pass.
+
+    Each target's region of the sampled cloud is cut out and the regions are concatenated, so
+    the back-projection and the block assignment run once per frame instead of once per berry
+    (per-call overhead, not arithmetic, dominated the per-target version).
+    """
+    if not targets:
+        return []
     height, width = depth_mm.shape
     stride = max(1, round(BLOCK_STRIDE_AT_640 * width / REFERENCE_WIDTH_PX))
     weight = stride * stride * (REFERENCE_WIDTH_PX / width) ** 2
-    # The image region that can hold block points: project the corners of the whole ROI.
-    lo = c + np.array([-1.5 * w, -1.5 * w, -h / 2 - 3 * h])
-    hi = c + np.array([1.5 * w, 1.5 * w, h / 2])
-    corners = np.where(_CORNER_PICK, hi, lo)
+    n_t = len(targets)
+    centers = np.array([t.center_arm_mm.to_array() for t, _ in targets])
+    ws = np.maximum([t.diameter_mm for t, _ in targets], 1.0)
+    hs = np.maximum([t.height_mm for t, _ in targets], 1.0)
+    # The image region that can hold block points: project the corners of each whole ROI.
+    lo = centers + np.stack([-1.5 * ws, -1.5 * ws, -hs / 2 - 3 * hs], axis=1)
+    hi = centers + np.stack([1.5 * ws, 1.5 * ws, hs / 2], axis=1)
+    corners = np.where(_CORNER_PICK[None], hi[:, None, :], lo[:, None, :])  # (T, 8, 3)
     cam = corners @ camera_from_arm.rotation.T + camera_from_arm.translation
-    if np.any(cam[:, 2] <= 1.0):
-        return _empty(threshold)
-    us = intrinsics.fx * cam[:, 0] / cam[:, 2] + intrinsics.cx
-    vs = intrinsics.fy * cam[:, 1] / cam[:, 2] + intrinsics.cy
-    u0, u1 = max(0, int(us.min())), min(width, int(us.max()) + 2)
-    v0, v1 = max(0, int(vs.min())), min(height, int(vs.max()) + 2)
-    if u0 >= u1 or v0 >= v1:
-        return _empty(threshold)
-    roi = depth_mm[v0:v1:stride, u0:u1:stride]
-    far = min(depth_max_mm, target.center_camera_mm.z + table_screen_mm)
-    bad = (roi < depth_min_mm) | (roi > far)
-    # The target's own points are not obstacles.
-    bx0, by0, bx1, by1 = blob.bbox_px
-    ox0, oy0 = max(bx0, u0), max(by0, v0)
-    ox1, oy1 = min(bx1, u1), min(by1, v1)
-    if ox0 < ox1 and oy0 < oy1:
-        own = np.zeros((v1 - v0, u1 - u0), dtype=bool)
-        own[oy0 - v0 : oy1 - v0, ox0 - u0 : ox1 - u0] = blob.mask[
-            oy0 - by0 : oy1 - by0, ox0 - bx0 : ox1 - bx0
-        ]
-        bad |= own[::stride, ::stride]
-    z = roi.astype(np.float32)
-    z[bad] = np.nan  # NaN fails every comparison below
-    # Back-project and move to the arm frame relative to the target centre in one go:
-    # p_arm - c = z * (R @ [rx, ry, 1]) + (t - c), with rx along columns and ry along rows.
-    # Python floats keep the arithmetic in float32 (numpy float64 scalars would promote it).
-    off = (arm_from_camera.translation - c).tolist()
-    if rays is not None and rays[0].shape == depth_mm.shape:
-        ax, ay, az = (r[v0:v1:stride, u0:u1:stride] for r in rays)
-    else:
-        ax, ay, az = _rays(intrinsics, arm_from_camera, (u0, u1, v0, v1), stride)
-    dx = z * ax + off[0]
-    dy = z * ay + off[1]
-    dz = z * az + off[2]
-    counts = np.bincount(_block_codes(dx, dy, dz, w, h), minlength=12) * weight
-    n = [round(float(v)) for v in counts]
-    top = BlockCounts(**{b.value: n[i] for i, b in enumerate(_TOP)})
-    bottom = BlockCounts(**{b.value: n[6 + i] for i, b in enumerate(_TOP)})
-    return ObstacleBlocks(top=top, bottom=bottom, threshold=threshold)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        us = intrinsics.fx * cam[..., 0] / cam[..., 2] + intrinsics.cx
+        vs = intrinsics.fy * cam[..., 1] / cam[..., 2] + intrinsics.cy
+    behind = (cam[..., 2] <= 1.0).any(axis=1).tolist()
+    boxes = np.stack([us.min(axis=1), us.max(axis=1), vs.min(axis=1), vs.max(axis=1)], axis=1)
+    full_rays = rays is not None and rays[0].shape == depth_mm.shape
+    zs: list[npt.NDArray[np.uint16]] = []
+    owns: list[npt.NDArray[np.bool_]] = []
+    ray_parts: list[list[npt.NDArray[np.float32]]] = [[], [], []]
+    sizes = np.zeros(n_t, dtype=np.intp)
+    fars = np.zeros(n_t)
+    for i, ((target, blob), box) in enumerate(zip(targets, boxes.tolist(), strict=True)):
+        if behind[i]:
+            continue
+        u0, u1 = max(0, int(box[0])), min(width, int(box[1]) + 2)
+        v0, v1 = max(0, int(box[2])), min(height, int(box[3]) + 2)
+        if u0 >= u1 or v0 >= v1:
+            continue
+        roi = depth_mm[v0:v1:stride, u0:u1:stride]
+        fars[i] = min(depth_max_mm, target.center_camera_mm.z + table_screen_mm)
+        # The target's own points are not obstacles.
+        own = np.zeros(roi.shape, dtype=bool)
+        bx0, by0, bx1, by1 = blob.bbox_px
+        ox0, oy0 = max(bx0, u0), max(by0, v0)
+        ox1, oy1 = min(bx1, u1), min(by1, v1)
+        if ox0 < ox1 and oy0 < oy1:
+            # Sampled pixels u0 + k * stride inside the box: the first at or after ox0.
+            kx0, ky0 = -(-(ox0 - u0) // stride), -(-(oy0 - v0) // stride)
+            sx0, sy0 = u0 + kx0 * stride, v0 + ky0 * stride
+            if sx0 < ox1 and sy0 < oy1:
+                sub = blob.mask[sy0 - by0 : oy1 - by0 : stride, sx0 - bx0 : ox1 - bx0 : stride]
+                own[ky0 : ky0 + sub.shape[0], kx0 : kx0 + sub.shape[1]] = sub
+        if full_rays:
+            assert rays is not None
+            parts = [r[v0:v1:stride, u0:u1:stride] for r in rays]
+        else:
+            parts = list(_rays(intrinsics, arm_from_camera, (u0, u1, v0, v1), stride))
+        zs.append(roi.ravel())
+        owns.append(own.ravel())
+        for k in range(3):
+            ray_parts[k].append(parts[k].ravel())
+        sizes[i] = roi.size
+    counts = np.zeros((n_t, 13))
+    if zs:
+        # Masked writes and fancy indexing are slow on scattered masks: everything below is
+        # plain arithmetic and comparisons, and per-point parameters come from np.repeat.
+        raw = np.concatenate(zs)
+        z = raw.astype(np.float32)
+        off = (arm_from_camera.translation[None, :] - centers).astype(np.float32)
+        ok = (raw >= depth_min_mm) & (raw <= np.repeat(fars, sizes)) & ~np.concatenate(owns)
+        inv_w = np.repeat((1.0 / ws).astype(np.float32), sizes)
+        inv_h = np.repeat((1.0 / hs).astype(np.float32), sizes)
+        xn = (z * np.concatenate(ray_parts[0]) + np.repeat(off[:, 0], sizes)) * inv_w
+        yn = (z * np.concatenate(ray_parts[1]) + np.repeat(off[:, 1], sizes)) * inv_w
+        zn = (z * np.concatenate(ray_parts[2]) + np.repeat(off[:, 2], sizes)) * inv_h
+        code = _block_codes(xn, yn, zn, ok)
+        # Bin 13 * target + code; 12 is "in no block".
+        code += np.repeat(np.arange(0, 13 * n_t, 13, dtype=np.float32), sizes)
+        counts = np.bincount(code.astype(np.intp), minlength=13 * n_t).reshape(n_t, 13) * weight
+    out = []
+    for row in counts[:, :12].tolist():
+        n = [round(v) for v in row]
+        # BlockCounts' fields are in _TOP order.
+        top, bottom = BlockCounts(*n[:6]), BlockCounts(*n[6:])
+        out.append(ObstacleBlocks(top=top, bottom=bottom, threshold=threshold))
+    return out
 
 
 RayMaps = tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], npt.NDArray[np.float32]]
@@ -175,25 +241,22 @@ _CORNER_PICK = np.array([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)], dty
 
 
 def _block_codes(
-    dx: npt.NDArray[np.float32],
-    dy: npt.NDArray[np.float32],
-    dz: npt.NDArray[np.float32],
-    w: float,
-    h: float,
-) -> npt.NDArray[np.intp]:
-    """Block index of every point inside a block: ``2 * column + rear`` (column 0 left, 1 centre,
-    2 right; rear 0/1), plus 6 for the bottom layer; that is ``_TOP`` order in each layer."""
-    d = w = float(w)
-    h = float(h)
-    col = np.floor(dx * (1.0 / w) + 1.5)
-    inside = (col >= 0) & (col <= 2) & (np.abs(dy) < 1.5 * d) & (dz >= -3.5 * h) & (dz <= 0.5 * h)
-    bottom = dz < -0.5 * h
+    xn: npt.NDArray[np.float32],
+    yn: npt.NDArray[np.float32],
+    zn: npt.NDArray[np.float32],
+    ok: npt.NDArray[np.bool_],
+) -> npt.NDArray[np.float32]:
+    """Block index of every point: ``2 * column + rear`` (column 0 left, 1 centre, 2 right;
+    rear 0/1), plus 6 for the bottom layer (``_TOP`` order in each layer); 12 outside every block
+    or where ``ok`` is False. Coordinates are relative to the target centre, x and y in units of
+    its width ``w = d``, z in units of its height ``h``."""
+    col = np.floor(xn + np.float32(1.5))
+    ay = np.abs(yn)
+    inside = ok & (col >= 0) & (col <= 2) & (ay < 1.5) & (zn >= -3.5) & (zn <= 0.5)
+    bottom = zn < -0.5
     # The centre of the top layer is the target's own box, not a block.
-    inside &= ~(~bottom & (col == 1) & (np.abs(dy) < 0.5 * d))
-    code = 2 * col[inside] + (dy[inside] >= 0) + 6 * bottom[inside]
-    out: npt.NDArray[np.intp] = code.astype(np.intp)
+    inside &= bottom | (col != 1) | (ay >= 0.5)
+    code = 2 * col + (yn >= 0) + 6 * bottom
+    # 12 where not inside, by arithmetic (a masked write is several times slower).
+    out: npt.NDArray[np.float32] = (code - 12) * inside + np.float32(12)
     return out
-
-
-def _empty(threshold: int) -> ObstacleBlocks:
-    return ObstacleBlocks(top=BlockCounts(), bottom=BlockCounts(), threshold=threshold)

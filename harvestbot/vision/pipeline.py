@@ -16,15 +16,16 @@ import numpy.typing as npt
 from harvestbot.config.models import CameraConfig, PlanningConfig, VisionConfig
 from harvestbot.core.errors import ConfigurationError
 from harvestbot.core.types import Detection, RgbdFrame
-from harvestbot.vision.blocks import obstacle_blocks, ray_maps
+from harvestbot.vision.blocks import obstacle_blocks_many, ray_maps
 from harvestbot.vision.light import HsvWindow, ThresholdMode, estimate_light, threshold_window
 from harvestbot.vision.localise import (
+    Localised,
     berry_depth,
     localise,
     painted_on_surface,
     surroundings_depth,
 )
-from harvestbot.vision.segment import Rejected, SegmentationMode, segment
+from harvestbot.vision.segment import Blob, Rejected, SegmentationMode, segment
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -125,10 +126,10 @@ class Perception:
         )
         cam = self.camera
         rays = self.rays if intr == self.rays_intrinsics else None
-        detections: list[Detection] = []
+        detections: list[Detection | None] = []
+        located: list[tuple[int, Localised, Blob]] = []  # (slot in detections, 3D, blob)
         rejected = list(seg.rejected)
         localise_ticks = 0
-        block_ticks = 0
         for blob in seg.blobs:
             ta = cv2.getTickCount()
             surface = (
@@ -167,36 +168,37 @@ class Perception:
                 )
                 localise_ticks += cv2.getTickCount() - ta
                 continue
-            tb = cv2.getTickCount()
-            localise_ticks += tb - ta
-            blocks = obstacle_blocks(
-                loc,
-                blob,
-                depth,
-                intr,
-                self.arm_from_camera,
-                self.camera_from_arm,
-                threshold=self.planning.point_threshold,
-                table_screen_mm=v.table_screen_mm,
-                depth_min_mm=cam.depth_min_mm,
-                depth_max_mm=cam.depth_max_mm,
-                rays=rays,
+            localise_ticks += cv2.getTickCount() - ta
+            located.append((len(detections), loc, blob))
+            detections.append(None)
+        tb = cv2.getTickCount()
+        # One vectorised pass over the cloud around every target of the frame.
+        all_blocks = obstacle_blocks_many(
+            [(loc, blob) for _, loc, blob in located],
+            depth,
+            intr,
+            self.arm_from_camera,
+            self.camera_from_arm,
+            threshold=self.planning.point_threshold,
+            table_screen_mm=self.vision.table_screen_mm,
+            depth_min_mm=cam.depth_min_mm,
+            depth_max_mm=cam.depth_max_mm,
+            rays=rays,
+        )
+        for (slot, loc, blob), blocks in zip(located, all_blocks, strict=True):
+            detections[slot] = Detection(
+                bbox_px=blob.bbox_px,
+                centroid_px=blob.center_px,
+                diameter_px=blob.diameter_px,
+                score=blob.score,
+                ripeness=blob.ripeness,
+                mask=blob.mask,
+                xyz_mm=loc.center_arm_mm,
+                diameter_mm=loc.diameter_mm,
+                depth_ok=True,
+                blocks=blocks,
             )
-            block_ticks += cv2.getTickCount() - tb
-            detections.append(
-                Detection(
-                    bbox_px=blob.bbox_px,
-                    centroid_px=blob.center_px,
-                    diameter_px=blob.diameter_px,
-                    score=blob.score,
-                    ripeness=blob.ripeness,
-                    mask=blob.mask,
-                    xyz_mm=loc.center_arm_mm,
-                    diameter_mm=loc.diameter_mm,
-                    depth_ok=True,
-                    blocks=blocks,
-                )
-            )
+        block_ticks = cv2.getTickCount() - tb
         t4 = cv2.getTickCount()
         timings = {
             "hsv": (t1 - t0) * f,
@@ -209,7 +211,7 @@ class Perception:
         return PerceptionResult(
             frame_id=frame.frame_id,
             timestamp_s=frame.timestamp_s,
-            detections=detections,
+            detections=[d for d in detections if d is not None],
             rejected=rejected,
             window=window,
             light=light,
