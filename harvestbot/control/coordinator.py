@@ -116,7 +116,9 @@ class Coordinator:
             )
             for arm_id, arm in devices.arms.items()
         }
-        self.punnets = PunnetHandler(devices.station, clock, events)
+        self.punnets = PunnetHandler(
+            devices.station, clock, events, config.punnet_station.capacity_punnets
+        )
         first = min(devices.grippers)
         self.perceiver = Perceiver(devices.camera, perception, devices.grippers[first], clock)
         self.area = AreaHarvester(

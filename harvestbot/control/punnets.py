@@ -24,10 +24,20 @@ ATTACH_ATTEMPTS = 2
 class PunnetHandler:
     """Fetches and swaps punnets for the arms at the shared station."""
 
-    def __init__(self, station: PunnetStation, clock: Clock, events: EventLog) -> None:
+    def __init__(
+        self,
+        station: PunnetStation,
+        clock: Clock,
+        events: EventLog,
+        capacity: int | None = None,
+    ) -> None:
         self.station = station
         self.clock = clock
         self.events = events
+        # Empty punnets loaded on the station at start (None: not counted); the station has no
+        # stock sensor, so the handler counts what it takes.
+        self.capacity = capacity
+        self.taken = 0
         self._lock = asyncio.Lock()
         self.swaps = 0
         self.filled = 0
@@ -35,6 +45,12 @@ class PunnetHandler:
     async def fetch(self, worker: ArmWorker) -> None:
         """Park the arm over the station, lift the station, close the clamps, verify."""
         async with self._lock:
+            if self.capacity is not None and self.taken >= self.capacity:
+                raise DeviceError(
+                    "station",
+                    f"no empty punnet left (all {self.capacity} taken): restock the station, "
+                    "then resume",
+                )
             await worker.park()
             worker.activity = "punnet"
             for attempt in range(1, ATTACH_ATTEMPTS + 1):
@@ -43,6 +59,7 @@ class PunnetHandler:
                 await worker.gripper.set_clamps(False)
                 await self.station.down()
                 if (await worker.gripper.punnet()).attached:
+                    self.taken += 1
                     self.events.info(worker.label, "punnet attached")
                     worker.activity = "idle"
                     return
