@@ -39,7 +39,8 @@ _MIN_RED_PIXELS_FOR_ESTIMATE = 30
 
 def expected_sv(light: LightModelConfig, sunlight: float) -> tuple[float, float]:
     """Mean saturation and value of a ripe berry at a sunlight reading (equations 1 and 2)."""
-    x = float(np.clip(sunlight, 0.0, light.sunlight_max))
+    # Python min/max: np.clip on a scalar costs ~10 us, a noticeable share of a frame.
+    x = min(max(float(sunlight), 0.0), float(light.sunlight_max))
     s = light.s2 * x * x + light.s1 * x + light.s0
     v = light.v1 * x + light.v0
     return s, v
@@ -100,7 +101,7 @@ class HsvWindow:
 
 
 def _clip8(value: float) -> int:
-    return int(np.clip(round(value), 0, 255))
+    return min(255, max(0, round(value)))
 
 
 def threshold_window(
@@ -117,7 +118,7 @@ def threshold_window(
     """
     mode = mode or vision.threshold_mode
     x = float(sunlight) if mode == "adaptive" else vision.fixed_light
-    x = float(np.clip(x, 0.0, vision.light.sunlight_max))
+    x = min(max(x, 0.0), float(vision.light.sunlight_max))
     s, v = expected_sv(vision.light, x)
     ds = vision.margin_sd * vision.light.s_residual_sd + vision.s_pixel_margin
     dv = vision.margin_sd * vision.light.v_residual_sd + vision.v_pixel_margin

@@ -20,6 +20,7 @@ from __future__ import annotations
 import functools
 import itertools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -130,15 +131,18 @@ def threshold(hsv: U8, window: HsvWindow, *, mirrored: bool = True) -> U8:
     return mask
 
 
+def _morph_kernel_size(mode: SegmentationMode, morph_kernel_px: int, scale: float) -> int:
+    """Side of the structuring element :func:`clean_mask` uses."""
+    return _odd(morph_kernel_px * scale) if mode == "paper" else _odd(3 * scale)
+
+
 def clean_mask(mask: U8, mode: SegmentationMode, morph_kernel_px: int, scale: float) -> U8:
     """Morphology: erosion then dilation (paper) or closing then opening (improved)."""
+    k = _morph_kernel_size(mode, morph_kernel_px, scale)
+    kernel = _disc(k)
     if mode == "paper":
-        k = _odd(morph_kernel_px * scale)
-        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
         out: U8 = cv2.dilate(cv2.erode(mask, kernel), kernel)
         return out
-    k = _odd(3 * scale)
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
     closed = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, kernel)
     opened: U8 = cv2.morphologyEx(closed, cv2.MORPH_OPEN, kernel)
     return opened
@@ -163,9 +167,23 @@ def segment(
     scale = scale_of(width)
     raw = threshold(hsv, window)
     t1 = cv2.getTickCount()
-    mask = clean_mask(raw, mode, morph_kernel_px, scale)
+    # Morphology and contours only inside the box around the thresholded pixels (usually a
+    # band of the image), grown by more than the morphology can reach: the result is identical
+    # to the whole-image one, as everything outside stays 0.
+    mask = np.zeros_like(raw)
+    bx, by, bw, bh = cv2.boundingRect(raw)
+    contours: Sequence[U8] = ()
+    if bw > 0:
+        margin = _morph_kernel_size(mode, morph_kernel_px, scale) + 2
+        cx0, cy0 = max(0, bx - margin), max(0, by - margin)
+        cx1, cy1 = min(width, bx + bw + margin), min(height, by + bh + margin)
+        crop = clean_mask(raw[cy0:cy1, cx0:cx1], mode, morph_kernel_px, scale)
+        mask[cy0:cy1, cx0:cx1] = crop
     t2 = cv2.getTickCount()
-    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if bw > 0:
+        contours, _ = cv2.findContours(
+            crop, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE, offset=(cx0, cy0)
+        )
     t3 = cv2.getTickCount()
     min_area = MIN_BLOB_AREA_PX * scale * scale
     max_side = 0.6 * max(width, height)
@@ -189,9 +207,12 @@ def segment(
                 (component, (x, y), False, contour)
             ]
         else:
-            component = filled.astype(bool)  # holes (highlights) filled
+            component = filled.view(bool)  # holes (highlights) filled
+            # Its 4-connected interior (cv2.erode's border: outside the box counts as inside),
+            # shared by the depth layers and the shading test of the whole blob.
+            interior = cv2.erode(filled, _CROSS)
             layers = (
-                _split_by_depth(component, depth_mm[y : y + h, x : x + w], (x, y))
+                _split_by_depth(component, depth_mm[y : y + h, x : x + w], (x, y), interior)
                 if depth_mm is not None and w * h >= SPLIT_MIN_AREA_PX * scale * scale
                 else [(component, (x, y), False)]
             )
@@ -204,6 +225,7 @@ def segment(
             _describe(
                 part, origin, was_split, outline, hsv, mode, window, pale, scale, min_area,
                 min_red_fraction, blobs, rejected,
+                interior if mode == "improved" and outline is not None else None,
             )  # fmt: skip
     t4 = cv2.getTickCount()
     f = 1000.0 / cv2.getTickFrequency()
@@ -221,20 +243,30 @@ def segment(
 
 
 def _split_by_depth(
-    component: BoolArray, depth: npt.NDArray[np.uint16], origin: tuple[int, int]
+    component: BoolArray,
+    depth: npt.NDArray[np.uint16],
+    origin: tuple[int, int],
+    interior_u8: U8 | None = None,
 ) -> list[tuple[BoolArray, tuple[int, int], bool]]:
     """Cut a blob into depth layers: its valid depths sorted, split wherever consecutive values
-    jump by more than ``DEPTH_STEP_MM``; pixels without depth join the nearest layer."""
+    jump by more than ``DEPTH_STEP_MM``; pixels without depth join the nearest layer.
+
+    ``interior_u8``: the blob's mask eroded with ``_CROSS`` (0/1), if already computed."""
     # Depths on the outline mix the berry with what is behind it: judge the interior only.
-    interior = cv2.erode(component.view(np.uint8), _CROSS).view(bool)
+    if interior_u8 is None:
+        interior_u8 = cv2.erode(component.view(np.uint8), _CROSS)
+    interior = interior_u8.view(bool)
     values = depth[interior]
-    valid = values > 0
-    if valid.sum() < 8:
+    values = values[values > 0]
+    n_valid = values.size
+    if n_valid < 8:
         return [(component, origin, False)]
-    ordered = np.sort(values[valid].astype(np.float32))
+    ordered_mm = np.sort(values)
+    # Most blobs are one surface: the largest step of the sorted integer depths says so cheaply.
+    if int((ordered_mm[1:] - ordered_mm[:-1]).max()) <= DEPTH_STEP_MM:
+        return [(component, origin, False)]
+    ordered = ordered_mm.astype(np.float32)
     gaps = np.flatnonzero(np.diff(ordered) > DEPTH_STEP_MM)
-    if gaps.size == 0:
-        return [(component, origin, False)]
     edges = [float(ordered[0]) - 1.0] + [float(ordered[g] + ordered[g + 1]) / 2 for g in gaps]
     edges.append(float(ordered[-1]) + 1.0)
     area = int(component.sum())
@@ -242,7 +274,7 @@ def _split_by_depth(
     layer_masks = []
     for lo, hi in itertools.pairwise(edges):
         layer = interior & (d > lo) & (d <= hi)
-        if layer.sum() >= MIN_PART_SHARE * valid.sum():
+        if layer.sum() >= MIN_PART_SHARE * n_valid:
             layer_masks.append(layer)
     if len(layer_masks) < 2:
         return [(component, origin, False)]
@@ -301,7 +333,7 @@ def _split(
         return [(component, origin, False)]
     padded = cv2.copyMakeBorder(m8, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
     dist = cv2.distanceTransform(padded, cv2.DIST_L2, 3)[1:-1, 1:-1]
-    r_max = float(dist.max())
+    r_max = float(cv2.minMaxLoc(dist)[1])
     if r_max < 2.0 * scale or area < SPLIT_AREA_RATIO * math.pi * r_max * r_max:
         return [(component, origin, False)]
     peaks = _peaks(dist, r_max)
@@ -365,10 +397,12 @@ def _describe(
     min_red_fraction: float,
     blobs: list[Blob],
     rejected: list[Rejected],
+    interior: U8 | None = None,
 ) -> None:
     """Measure one part, reject it or append it as a Blob.
 
-    ``outline`` is the part's contour in image coordinates when it is a whole blob (else None).
+    ``outline`` is the part's contour in image coordinates when it is a whole blob (else None);
+    ``interior`` its mask eroded with ``_CROSS`` when already computed.
     """
     h, w = part.shape
     x0, y0 = origin
@@ -399,19 +433,29 @@ def _describe(
         if solidity < MIN_SOLIDITY:
             rejected.append(Rejected(bbox, "ragged outline (not a berry)"))
             return
-        if _shading_range(m8, origin, hsv) < MIN_SHADING_RANGE:
+        if _shading_range(m8, origin, hsv, interior) < MIN_SHADING_RANGE:
             rejected.append(Rejected(bbox, "flat colour (painted, not a curved fruit)"))
             return
     # The widest horizontal section is the berry's centre (scene convention).
-    widths = part.sum(axis=1, dtype=np.float32)
-    if len(widths) >= 3:
-        widths[1:-1] = 0.5 * widths[1:-1] + 0.25 * (widths[:-2] + widths[2:])
-    widest = np.flatnonzero(widths >= 0.92 * widths.max())
-    r0, r1 = int(widest[0]), int(widest[-1]) + 1
-    band = part[r0:r1]
-    cols = np.arange(w, dtype=np.float32)
-    center_u = float((band.sum(axis=0) * cols).sum() / max(1, band.sum()))
-    center_v = float(widest.mean())
+    # Row widths, smoothed [1/4, 1/2, 1/4]: in Python, as the rows are few (the sums are
+    # quarter-integers, exact in any float); the 0.92 threshold in float32 as numpy would have it.
+    widths = cv2.reduce(m8, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel().tolist()
+    if h >= 3:
+        widths = [
+            widths[0],
+            *(
+                0.5 * b + 0.25 * (a + c)
+                for a, b, c in zip(widths[:-2], widths[1:-1], widths[2:], strict=True)
+            ),
+            widths[-1],
+        ]
+    cut = float(np.float32(0.92) * np.float32(max(widths)))
+    widest = [i for i, v in enumerate(widths) if v >= cut]
+    r0, r1 = widest[0], widest[-1] + 1
+    # Column centre of the widest band: its first moment over its pixel count (exact sums).
+    band_moments = cv2.moments(m8[r0:r1], binaryImage=True)
+    center_u = band_moments["m10"] / max(1.0, band_moments["m00"])
+    center_v = sum(widest) / len(widest)
     ripeness = _ripeness(m8, origin, area, hsv, pale, short, center_v)
     if ripeness < min_red_fraction:
         rejected.append(Rejected(bbox, f"not ripe (red fraction {ripeness:.2f})"))
@@ -436,9 +480,12 @@ def _describe(
     )
 
 
-def _shading_range(m8: U8, origin: tuple[int, int], hsv: U8) -> float:
-    """Brightness range inside the outline (95th / 20th percentile of V), inf if too small."""
-    interior = cv2.erode(m8, _CROSS)
+def _shading_range(m8: U8, origin: tuple[int, int], hsv: U8, interior: U8 | None = None) -> float:
+    """Brightness range inside the outline (95th / 20th percentile of V), inf if too small.
+
+    ``interior``: ``m8`` eroded with ``_CROSS``, if already computed."""
+    if interior is None:
+        interior = cv2.erode(m8, _CROSS)
     h, w = m8.shape
     x0, y0 = origin
     v = hsv[y0 : y0 + h, x0 : x0 + w, 2][interior.view(bool)]
@@ -502,14 +549,14 @@ def _ripeness(
     rows = min(h, ry1 - ry0 - oy)
     red[oy : oy + rows, ox : ox + w] = m8[:rows]
     near = cv2.dilate(red, _disc(2 * reach + 1))
-    pale = cv2.bitwise_and(pale, near)
-    pale[red > 0] = 0
+    # Pale pixels near the red part and not in it; all three masks hold 0/1 from here on.
+    pale = cv2.subtract(cv2.bitwise_and(pale, near), red)
     if not cv2.countNonZero(pale):
         return 1.0
     # Only pale pixels connected to the red part belong to this fruit.
-    _, labels = cv2.connectedComponents(cv2.bitwise_or(pale, red), connectivity=8)
-    own = np.zeros(int(labels.max()) + 1, bool)
-    own[labels[red > 0]] = True
+    n_labels, labels = cv2.connectedComponents(cv2.bitwise_or(pale, red), connectivity=8)
+    own = np.zeros(n_labels, bool)
+    own[labels[red.view(bool)]] = True
     own[0] = False
-    pale_count = int(np.count_nonzero(own[labels[pale > 0]]))
+    pale_count = int(np.count_nonzero(own[labels[pale.view(bool)]]))
     return round(area / (area + pale_count), 3)
