@@ -25,6 +25,7 @@ from harvestbot.control.coordinator import Coordinator, HarvestDevices, RunOptio
 from harvestbot.control.events import EventLog
 from harvestbot.control.navigator import Navigator
 from harvestbot.core.clock import Clock, ScaledClock, VirtualClock, run_free
+from harvestbot.core.errors import ConfigurationError
 from harvestbot.core.types import ArmId, BasePose, DeviceHealth
 from harvestbot.devices import PunnetStation
 from harvestbot.navigation.tour import ImageStop, harvest_tour
@@ -110,6 +111,16 @@ async def simulated_robot(
     if options.db_path is not None:
         sync_store = HarvestStore(options.db_path)
         resume = sync_store.resume_point() if options.resume else None
+        if resume is not None and (resume.source, resume.seed) != (farm.name, options.seed):
+            sync_store.close()
+            # Tour positions of another farm or seed would skip the wrong image areas.
+            raise ConfigurationError(
+                f"the unfinished run {resume.run_id} harvested {resume.source!r} with seed "
+                f"{resume.seed}, not {farm.name!r} with seed {options.seed}: resume it with "
+                "the same farm and seed",
+                source=options.db_path,
+                key="--resume",
+            )
         store = AsyncHarvestStore(sync_store, clock)
     async with contextlib.AsyncExitStack() as stack:
         if isinstance(clock, VirtualClock):

@@ -94,7 +94,7 @@ async def test_a_station_out_of_empty_punnets_stops_the_run_naming_the_station(t
     config = config.model_copy(update={"punnet_station": station})
     farm = row_farm(config, ROW_MM, ROW_SEED)
     db = tmp_path / "stock.sqlite"
-    async with rig_with_watch(config, farm, wire=False, db=db, arms=2) as (rig, watch):
+    async with rig_with_watch(config, farm, wire=False, db=db, arms=2) as (rig, _watch):
         await run_to_end(rig)
         tracker = rig.coordinator.tracker
         # Arm 1 takes the only punnet; arm 2 finds none and the run says why, without blaming

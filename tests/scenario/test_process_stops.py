@@ -14,8 +14,11 @@ import threading
 from pathlib import Path
 
 import pytest
-from scenario_kit import ROOT, db_rows
+from scenario_kit import ROOT, db_rows, row_farm, sim_config
 
+from harvestbot.app import SimOptions, simulated_robot
+from harvestbot.core.errors import ConfigurationError
+from harvestbot.records import HarvestStore
 from harvestbot.sim.scene import save_scene
 from harvestbot.sim.scenegen import generate_row
 
@@ -199,3 +202,16 @@ def test_kill_9_then_resume_continues_from_the_next_unvisited_area(row_scene, tm
     assert {r["seq"] for r in done} == done_before | set(new_seqs)
     # The killed run's attempts are still there, untouched.
     assert _attempts(db, killed_run) == after_kill
+
+
+async def test_resume_refuses_a_database_whose_unfinished_run_harvested_another_farm(tmp_path):
+    config = sim_config()
+    db = tmp_path / "other.sqlite"
+    store = HarvestStore(db)
+    store.start_run(robot="harvestbot", source="another-farm", arms=2, seed=1)
+    store.close()
+    farm = row_farm(config, 1200.0, 1)
+    options = SimOptions(speed=None, wire=False, db_path=str(db), resume=True)
+    with pytest.raises(ConfigurationError, match="resume it with the same farm and seed"):
+        async with simulated_robot(config, farm, options):
+            pytest.fail("a resumed run must not start on another farm")
