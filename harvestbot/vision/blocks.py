@@ -21,6 +21,7 @@ target's centre (the gutter, the next row) are screened out by distance.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -114,13 +115,14 @@ def obstacle_blocks_many(
     table_screen_mm: float,
     depth_min_mm: float,
     depth_max_mm: float,
-    rays: RayMaps | None = None,
+    rays: RayMaps | RayStack | None = None,
 ) -> list[ObstacleBlocks]:
     """:func:`obstacle_blocks` for every target of one frame in one vectorised pass.
 
     Each target's region of the sampled cloud is cut out and the regions are concatenated, so
     the back-projection and the block assignment run once per frame instead of once per berry
-    (per-call overhead, not arithmetic, dominated the per-target version).
+    (per-call overhead, not arithmetic, dominated the per-target version). ``rays``: from
+    :func:`ray_stack` (fastest) or :func:`ray_maps` for this image size, else computed here.
     """
     if not targets:
         return []
@@ -139,23 +141,25 @@ def obstacle_blocks_many(
     with np.errstate(divide="ignore", invalid="ignore"):
         us = intrinsics.fx * cam[..., 0] / cam[..., 2] + intrinsics.cx
         vs = intrinsics.fy * cam[..., 1] / cam[..., 2] + intrinsics.cy
-    behind = (cam[..., 2] <= 1.0).any(axis=1).tolist()
-    boxes = np.stack([us.min(axis=1), us.max(axis=1), vs.min(axis=1), vs.max(axis=1)], axis=1)
-    full_rays = rays is not None and rays[0].shape == depth_mm.shape
+        # int() of each bound as before (truncation), clipped to the image.
+        u0s = np.clip(np.trunc(us.min(axis=1)), 0, width)
+        u1s = np.clip(np.trunc(us.max(axis=1)) + 2, 0, width)
+        v0s = np.clip(np.trunc(vs.min(axis=1)), 0, height)
+        v1s = np.clip(np.trunc(vs.max(axis=1)) + 2, 0, height)
+    usable = ~(cam[..., 2] <= 1.0).any(axis=1) & (u0s < u1s) & (v0s < v1s)
+    boxes = np.stack([u0s, u1s, v0s, v1s], axis=1)
+    boxes[~usable] = 0
+    if rays is not None and rays[0].shape != depth_mm.shape:
+        rays = None  # maps for another image size
     zs: list[npt.NDArray[np.uint16]] = []
     owns: list[npt.NDArray[np.bool_]] = []
-    ray_parts: list[list[npt.NDArray[np.float32]]] = [[], [], []]
     sizes = np.zeros(n_t, dtype=np.intp)
-    fars = np.zeros(n_t)
-    for i, ((target, blob), box) in enumerate(zip(targets, boxes.tolist(), strict=True)):
-        if behind[i]:
-            continue
-        u0, u1 = max(0, int(box[0])), min(width, int(box[1]) + 2)
-        v0, v1 = max(0, int(box[2])), min(height, int(box[3]) + 2)
-        if u0 >= u1 or v0 >= v1:
+    cols = np.zeros(n_t, dtype=np.intp)  # sampled columns of each target's region
+    box_list = boxes.astype(np.intp).tolist()
+    for i, ((_, blob), (u0, u1, v0, v1)) in enumerate(zip(targets, box_list, strict=True)):
+        if u0 >= u1:
             continue
         roi = depth_mm[v0:v1:stride, u0:u1:stride]
-        fars[i] = min(depth_max_mm, target.center_camera_mm.z + table_screen_mm)
         # The target's own points are not obstacles.
         own = np.zeros(roi.shape, dtype=bool)
         bx0, by0, bx1, by1 = blob.bbox_px
@@ -168,33 +172,35 @@ def obstacle_blocks_many(
             if sx0 < ox1 and sy0 < oy1:
                 sub = blob.mask[sy0 - by0 : oy1 - by0 : stride, sx0 - bx0 : ox1 - bx0 : stride]
                 own[ky0 : ky0 + sub.shape[0], kx0 : kx0 + sub.shape[1]] = sub
-        if full_rays:
-            assert rays is not None
-            parts = [r[v0:v1:stride, u0:u1:stride] for r in rays]
-        else:
-            parts = list(_rays(intrinsics, arm_from_camera, (u0, u1, v0, v1), stride))
         zs.append(roi.ravel())
         owns.append(own.ravel())
-        for k in range(3):
-            ray_parts[k].append(parts[k].ravel())
         sizes[i] = roi.size
+        cols[i] = roi.shape[1]
     counts = np.zeros((n_t, 13))
     if zs:
-        # Masked writes and fancy indexing are slow on scattered masks: everything below is
-        # plain arithmetic and comparisons, and per-point parameters come from np.repeat.
         raw = np.concatenate(zs)
-        z = raw.astype(np.float32)
-        off = (arm_from_camera.translation[None, :] - centers).astype(np.float32)
-        ok = (raw >= depth_min_mm) & (raw <= np.repeat(fars, sizes)) & ~np.concatenate(owns)
-        inv_w = np.repeat((1.0 / ws).astype(np.float32), sizes)
-        inv_h = np.repeat((1.0 / hs).astype(np.float32), sizes)
-        xn = (z * np.concatenate(ray_parts[0]) + np.repeat(off[:, 0], sizes)) * inv_w
-        yn = (z * np.concatenate(ray_parts[1]) + np.repeat(off[:, 1], sizes)) * inv_w
-        zn = (z * np.concatenate(ray_parts[2]) + np.repeat(off[:, 2], sizes)) * inv_h
-        code = _block_codes(xn, yn, zn, ok)
-        # Bin 13 * target + code; 12 is "in no block".
-        code += np.repeat(np.arange(0, 13 * n_t, 13, dtype=np.float32), sizes)
-        counts = np.bincount(code.astype(np.intp), minlength=13 * n_t).reshape(n_t, 13) * weight
+        # Integer depths: compare with integer bounds (the table screen is per target).
+        far = np.floor(
+            np.minimum(depth_max_mm, [t.center_camera_mm.z + table_screen_mm for t, _ in targets])
+        )
+        ok = (raw >= math.ceil(depth_min_mm)) & (raw <= np.repeat(far.astype(np.int32), sizes))
+        ok &= ~np.concatenate(owns)
+        # Only a few percent of the region's points survive (most lie far behind, beyond the
+        # table screen): back-project those alone.
+        sel = np.flatnonzero(ok)
+        tid = np.searchsorted(np.cumsum(sizes), sel, side="right")
+        local = sel - (np.cumsum(sizes) - sizes)[tid]
+        box_arr = boxes.astype(np.intp)
+        v = box_arr[tid, 2] + stride * (local // cols[tid])
+        u = box_arr[tid, 0] + stride * (local % cols[tid])
+        ray = _point_rays(intrinsics, arm_from_camera, u, v, rays)
+        # Arm-frame offsets from each target's centre, x and y in units of its width, z of its
+        # height: p = (z * ray + (t - c)) * scale, float32 like the cloud.
+        scale = np.stack([1.0 / ws, 1.0 / ws, 1.0 / hs]).astype(np.float32)  # (3, T)
+        off = (arm_from_camera.translation[None, :] - centers).T.astype(np.float32)  # (3, T)
+        p = (raw[sel].astype(np.float32) * ray + off[:, tid]) * scale[:, tid]
+        code = _block_codes(p[0], p[1], p[2]).astype(np.intp) + 13 * tid
+        counts = np.bincount(code, minlength=13 * n_t).reshape(n_t, 13) * weight
     out = []
     for row in counts[:, :12].tolist():
         n = [round(v) for v in row]
@@ -205,6 +211,8 @@ def obstacle_blocks_many(
 
 
 RayMaps = tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], npt.NDArray[np.float32]]
+#: The three ray maps stacked: shape (3, height, width).
+RayStack = npt.NDArray[np.float32]
 
 
 def _rays(
@@ -228,12 +236,37 @@ def _rays(
     return out[0], out[1], out[2]
 
 
+def _point_rays(
+    intrinsics: CameraIntrinsics,
+    arm_from_camera: RigidTransform,
+    u: npt.NDArray[np.intp],
+    v: npt.NDArray[np.intp],
+    rays: RayMaps | RayStack | None,
+) -> npt.NDArray[np.float32]:
+    """Arm-frame ray directions ``(3, N)`` of the pixels ``(u, v)``: read from precomputed maps
+    when given, else computed with the same float32 arithmetic as :func:`_rays`."""
+    if isinstance(rays, tuple):
+        return np.stack([r[v, u] for r in rays])
+    if rays is not None:
+        return np.asarray(rays[:, v, u])
+    rx = (u.astype(np.float32) - intrinsics.cx) / intrinsics.fx
+    ry = (v.astype(np.float32) - intrinsics.cy) / intrinsics.fy
+    rot = arm_from_camera.rotation.tolist()
+    return np.stack([rot[k][0] * rx + rot[k][1] * ry + rot[k][2] for k in range(3)])
+
+
 def ray_maps(intrinsics: CameraIntrinsics, arm_from_camera: RigidTransform) -> RayMaps:
     """Full-image ray directions in the arm frame (read-only; compute once per camera)."""
+    stack = ray_stack(intrinsics, arm_from_camera)
+    return stack[0], stack[1], stack[2]
+
+
+def ray_stack(intrinsics: CameraIntrinsics, arm_from_camera: RigidTransform) -> RayStack:
+    """:func:`ray_maps` as one read-only ``(3, height, width)`` array (x, y, z components)."""
     maps = _rays(intrinsics, arm_from_camera, (0, intrinsics.width, 0, intrinsics.height))
-    for m in maps:
-        m.setflags(write=False)
-    return maps
+    stack = np.stack(maps)
+    stack.setflags(write=False)
+    return stack
 
 
 #: Which corners of the ROI box take the upper bound on each axis (all eight combinations).
@@ -244,19 +277,17 @@ def _block_codes(
     xn: npt.NDArray[np.float32],
     yn: npt.NDArray[np.float32],
     zn: npt.NDArray[np.float32],
-    ok: npt.NDArray[np.bool_],
 ) -> npt.NDArray[np.float32]:
     """Block index of every point: ``2 * column + rear`` (column 0 left, 1 centre, 2 right;
-    rear 0/1), plus 6 for the bottom layer (``_TOP`` order in each layer); 12 outside every block
-    or where ``ok`` is False. Coordinates are relative to the target centre, x and y in units of
-    its width ``w = d``, z in units of its height ``h``."""
+    rear 0/1), plus 6 for the bottom layer (``_TOP`` order in each layer); 12 outside every
+    block. Coordinates are relative to the target centre, x and y in units of its width
+    ``w = d``, z in units of its height ``h``."""
     col = np.floor(xn + np.float32(1.5))
     ay = np.abs(yn)
-    inside = ok & (col >= 0) & (col <= 2) & (ay < 1.5) & (zn >= -3.5) & (zn <= 0.5)
+    inside = (col >= 0) & (col <= 2) & (ay < 1.5) & (zn >= -3.5) & (zn <= 0.5)
     bottom = zn < -0.5
     # The centre of the top layer is the target's own box, not a block.
     inside &= bottom | (col != 1) | (ay >= 0.5)
     code = 2 * col + (yn >= 0) + 6 * bottom
-    # 12 where not inside, by arithmetic (a masked write is several times slower).
-    out: npt.NDArray[np.float32] = (code - 12) * inside + np.float32(12)
+    out: npt.NDArray[np.float32] = np.where(inside, code, np.float32(12))
     return out

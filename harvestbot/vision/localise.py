@@ -34,6 +34,8 @@ FLAT_SPREAD_MM = 2.5
 #: the surface behind (a berry hangs in front of whatever is behind it).
 FLUSH_SHARE = 0.7
 FLUSH_MM = 12.0
+#: Structuring element of the one-pixel erosion of a berry mask.
+_SQUARE3 = np.ones((3, 3), np.uint8)
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,17 +58,23 @@ def berry_depth(
     """
     x0, y0, x1, y1 = blob.bbox_px
     roi = depth_mm[y0:y1, x0:x1]
-    mask = blob.mask
+    mask = np.ascontiguousarray(blob.mask)
+    mask_px = None
     if min(mask.shape) >= 5:
-        eroded = cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-        if eroded.sum() >= MIN_DEPTH_SAMPLES:
-            mask = eroded
+        # 3x3 square erosion; the masks are 0/1, so views suffice.
+        eroded = cv2.erode(mask.view(np.uint8), _SQUARE3)
+        eroded_px = cv2.countNonZero(eroded)
+        if eroded_px >= MIN_DEPTH_SAMPLES:
+            mask, mask_px = eroded.view(bool), eroded_px
+    if mask_px is None:
+        mask_px = int(np.count_nonzero(mask))
     values = roi[mask]
     values = values[(values >= depth_min_mm) & (values <= depth_max_mm)]
-    if values.size < max(MIN_DEPTH_SAMPLES, MIN_VALID_SHARE * mask.sum()):
+    if values.size < max(MIN_DEPTH_SAMPLES, MIN_VALID_SHARE * mask_px):
         return None
     med = _median(values)
-    near = values[np.abs(values.astype(np.float32) - med) <= OUTLIER_MM]
+    # Integer depths and a (half-)integer median: the comparisons are exact.
+    near = values[(values >= med - OUTLIER_MM) & (values <= med + OUTLIER_MM)]
     return _median(near) if near.size >= MIN_DEPTH_SAMPLES else med
 
 

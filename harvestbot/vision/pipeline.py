@@ -16,7 +16,7 @@ import numpy.typing as npt
 from harvestbot.config.models import CameraConfig, PlanningConfig, VisionConfig
 from harvestbot.core.errors import ConfigurationError
 from harvestbot.core.types import Detection, RgbdFrame
-from harvestbot.vision.blocks import obstacle_blocks_many, ray_maps
+from harvestbot.vision.blocks import obstacle_blocks_many, ray_stack
 from harvestbot.vision.light import HsvWindow, ThresholdMode, estimate_light, threshold_window
 from harvestbot.vision.localise import (
     Localised,
@@ -75,7 +75,8 @@ class Perception:
         self.camera_from_arm = self.arm_from_camera.inverse()
         # Read-only viewing rays for the configured image size (shared safely by threads).
         self.rays_intrinsics = camera.intrinsics()
-        self.rays = ray_maps(self.rays_intrinsics, self.arm_from_camera)
+        self.ray_stack = ray_stack(self.rays_intrinsics, self.arm_from_camera)
+        self.rays = (self.ray_stack[0], self.ray_stack[1], self.ray_stack[2])
 
     def window(self, sunlight: float) -> HsvWindow:
         """The threshold window this pipeline uses at a sunlight reading."""
@@ -125,7 +126,7 @@ class Perception:
             depth_mm=frame.depth_mm if has_depth else None,
         )
         cam = self.camera
-        rays = self.rays if intr == self.rays_intrinsics else None
+        rays = self.ray_stack if intr == self.rays_intrinsics else None
         detections: list[Detection | None] = []
         located: list[tuple[int, Localised, Blob]] = []  # (slot in detections, 3D, blob)
         rejected = list(seg.rejected)

@@ -350,13 +350,16 @@ def _split(
 def _peaks(dist: U8, r_max: float) -> list[tuple[float, float, float]]:
     """Centres (x, y, radius) of inscribed circles that are separate lobes of the blob."""
     k = _odd(max(3.0, r_max * 0.6))
-    local_max = (dist >= cv2.dilate(dist, np.ones((k, k), np.uint8))) & (dist >= 0.45 * r_max)
+    local_max = (dist >= cv2.dilate(dist, _square(k))) & (dist >= 0.45 * r_max)
     ys, xs = np.nonzero(local_max)
-    order = np.argsort(-dist[ys, xs])
+    values = dist[ys, xs]
+    order = np.argsort(-values).tolist()
+    # Python lists: the loop reads a handful of candidates, numpy scalars cost more than lists.
+    xl, yl, vl = xs.tolist(), ys.tolist(), values.tolist()
     accepted: list[tuple[float, float, float]] = []
     ridge_checks = 0
     for j in order:
-        x, y, r = float(xs[j]), float(ys[j]), float(dist[ys[j], xs[j]])
+        x, y, r = float(xl[j]), float(yl[j]), vl[j]
         # Plateaus give many maxima inside one lobe: skip those inside an accepted circle.
         if any(math.hypot(x - ax, y - ay) < max(r, ar) for ax, ay, ar in accepted):
             continue
@@ -377,10 +380,25 @@ def _ridge_min(
 ) -> float:
     """Smallest distance-transform value on the straight line between two peaks."""
     n = max(2, int(math.hypot(b[0] - a[0], b[1] - a[1])) + 1)
-    s = np.arange(n, dtype=np.float32) / (n - 1)
-    xs = np.rint(a[0] + (b[0] - a[0]) * s).astype(np.intp)
-    ys = np.rint(a[1] + (b[1] - a[1]) * s).astype(np.intp)
-    return float(dist[ys, xs].min())
+    # Both coordinates at once, in float32 as before: start + step * s, rounded.
+    start = np.array([[a[0]], [a[1]]], dtype=np.float32)
+    step = np.array([[b[0] - a[0]], [b[1] - a[1]]], dtype=np.float32)
+    pts = np.rint(start + step * _unit_steps(n)).astype(np.intp)
+    return float(dist[pts[1], pts[0]].min())
+
+
+@functools.lru_cache(maxsize=256)
+def _unit_steps(n: int) -> npt.NDArray[np.float32]:
+    """``n`` evenly spaced float32 values from 0 to 1 (cached; read-only)."""
+    s = (np.arange(n, dtype=np.float32) / (n - 1)).astype(np.float32, copy=False)
+    s.setflags(write=False)
+    return s
+
+
+@functools.lru_cache(maxsize=64)
+def _square(size: int) -> U8:
+    """A square structuring element (cached; never written to)."""
+    return np.ones((size, size), np.uint8)
 
 
 def _describe(
