@@ -19,6 +19,7 @@ from harvestbot.config.models import RobotConfig
 from harvestbot.control.events import EventLog
 from harvestbot.control.picker import ArmWorker, PickResult
 from harvestbot.core.clock import Clock
+from harvestbot.core.errors import DeviceError
 from harvestbot.core.types import ArmId, Detection, FailureCause, PickOutcome, RgbdFrame, Target
 from harvestbot.devices import Camera, Gripper
 from harvestbot.planning.order import plan_order
@@ -300,7 +301,14 @@ class AreaHarvester:
                     area.targets[target.target_id] = target
             if self.on_active is not None:
                 self.on_active(target.target_id, arm_id)
-            result = await worker.pick(target, attempt)
+            try:
+                result = await worker.pick(target, attempt)
+            except DeviceError as e:
+                # The attempt a fault interrupted is recorded too (cause device_fault).
+                interrupted = getattr(e, "pick_result", None)
+                if isinstance(interrupted, PickResult):
+                    await self._report(area, target, interrupted)
+                raise
             await self._report(area, target, result)
         # Out of the other arm's way: an idle arm in the middle of the rail would block it.
         await worker.park()

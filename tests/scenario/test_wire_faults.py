@@ -53,6 +53,20 @@ async def _assert_arms_still(rig) -> None:
         assert hw.drive(a, x).velocity == 0.0
 
 
+def _assert_interrupted_attempt_recorded(db, arm: ArmId, device: str) -> None:
+    """The attempt the fault interrupted is the last of its arm, failed with a device fault."""
+    rows = db_rows(
+        db,
+        "SELECT outcome, failure_cause, detail FROM pick_attempts WHERE arm = ? "
+        "ORDER BY attempt_id",
+        (int(arm),),
+    )
+    assert rows, "the interrupted attempt was not recorded"
+    last = rows[-1]
+    assert (last["outcome"], last["failure_cause"]) == ("failed", "device_fault")
+    assert device in last["detail"]
+
+
 async def test_drive_fault_during_a_pick_stops_the_run_and_names_the_axis(tmp_path):
     config = wire_config()
     farm = type_farm(config, "A", 1)
@@ -74,6 +88,7 @@ async def test_drive_fault_during_a_pick_stops_the_run_and_names_the_axis(tmp_pa
         run_id = coordinator.run_id
         assert run_id is not None
     assert_every_attempt_recorded(db, run_id, watch)
+    _assert_interrupted_attempt_recorded(db, ArmId.ARM1, "arm1.y")
     (row,) = db_rows(db, "SELECT status, stop_reason FROM runs")
     assert row["status"] == "faulted"
     assert "arm1.y" in row["stop_reason"] and "motor blocked" in row["stop_reason"]
@@ -121,5 +136,6 @@ async def test_gripper_port_lost_for_good_stops_the_run_with_a_gripper_error(tmp
         run_id = coordinator.run_id
         assert run_id is not None
     assert_every_attempt_recorded(db, run_id, watch)
+    _assert_interrupted_attempt_recorded(db, ArmId.ARM1, "gripper1")
     (row,) = db_rows(db, "SELECT status, stop_reason FROM runs")
     assert row["status"] == "faulted" and "gripper1" in row["stop_reason"]
