@@ -22,6 +22,9 @@ from harvestbot.eval.report import render_report
 from harvestbot.eval.text import summary_text
 from harvestbot.eval.trial import TrialResult
 
+#: The Table 4 test list (4 areas per arm count) is run this many times: single areas are noisy
+#: (one failed pick in a 2-berry area doubles its time per berry), two rounds fit the 5 minutes.
+DEFAULT_CYCLE_REPEATS = 2
 #: Progress lines at most this often on long runs (s), and always at the end.
 PROGRESS_EVERY_S = 5.0
 
@@ -62,8 +65,8 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--cycle-repeats",
         type=int,
-        default=1,
-        help="how many times to run the Table 4 test list (default 1; 0: skip)",
+        default=DEFAULT_CYCLE_REPEATS,
+        help=f"runs of the Table 4 test list (default {DEFAULT_CYCLE_REPEATS}; 0: skip)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(handler=_eval)

@@ -21,11 +21,11 @@ CAUSE_COLORS = {
     "unreachable": "#000000",
     "touching_pair_not_segmented": "#f781bf",
     "swinging_after_neighbour_pick": "#ff7f00",
-    "unripe_swallowed_with_target": "#4daf4a",
+    "unripe_swallowed_with_target": "#b8b800",
     "peduncle_tangled_with_obstacle": "#377eb8",
     "device_fault": "#333333",
 }
-OK_COLOR = "#2ca02c"
+OK_COLOR = "#1a9641"
 
 STYLE = """
 body { font-family: sans-serif; margin: 24px; color: #222; max-width: 1300px; }
@@ -92,7 +92,7 @@ def _table4(doc: dict[str, Any]) -> str:
         tests = ", ".join(f"{t['per_berry_s']:.1f} s ({t['picked']})" for t in p["tests"])
         rows.append(
             f"<tr><td class=l>{arms}</td><td class=l>paper (field)</td><td class=l>{tests}</td>"
-            f"<td>{p['mean_per_berry_s']:.2f}</td></tr>"
+            f"<td>{p['mean_per_berry_s']:.2f}</td><td></td></tr>"
         )
         for n in names:
             r = doc["results"][n]["table4"].get(arms) or {"tests": [], "mean_per_berry_s": None}
@@ -102,19 +102,30 @@ def _table4(doc: dict[str, Any]) -> str:
                 for t in r["tests"]
             )
             mean = r["mean_per_berry_s"]
+            per_attempt = r.get("per_attempt_s")
             rows.append(
                 f"<tr><td class=l>{arms}</td><td class=l>{escape(n)}</td><td class=l>{tests}</td>"
-                f"<td>{'-' if mean is None else format(mean, '.2f')}</td></tr>"
+                f"<td>{'-' if mean is None else format(mean, '.2f')}</td>"
+                f"<td>{'-' if per_attempt is None else format(per_attempt, '.2f')}</td></tr>"
             )
     speed = [f"paper (field) {doc['paper']['table4']['speedup']:.2f}x"]
+    per_attempt = []
     for n in names:
         s = doc["results"][n]["table4"].get("speedup")
         speed.append(f"{escape(n)} {'-' if s is None else format(s, '.2f') + 'x'}")
+        a = doc["results"][n]["table4"].get("speedup_per_attempt")
+        per_attempt.append(f"{escape(n)} {'-' if a is None else format(a, '.2f') + 'x'}")
     return (
         "<table><tr><th class=l>arms</th><th class=l>source</th>"
         "<th class=l>tests: time per picked berry (picked / ripe in the area)</th>"
-        f"<th>mean (s)</th></tr>{''.join(rows)}</table>"
-        f"<p>Two-arm speedup (one-arm mean / two-arm mean): {', '.join(speed)}.</p>"
+        "<th>per picked berry (s)</th><th>per attempt (s)</th></tr>"
+        f"{''.join(rows)}</table>"
+        "<p>Per picked berry: all manipulation time of the tests (first attempt's start to the "
+        "last attempt's end in each area) over all berries picked; the paper's column is the "
+        "mean of its four tests. Per attempt: the same time over every attempt made (failed "
+        "picks included), which does not depend on the success rate.</p>"
+        f"<p>Two-arm speedup (one-arm / two-arm time per picked berry): {', '.join(speed)}; "
+        f"per attempt: {', '.join(per_attempt)}.</p>"
     )
 
 
@@ -131,7 +142,7 @@ def _success_plot(doc: dict[str, Any], key: str, title: str) -> str:
     series = [("paper (field)", PAPER_COLOR, [doc["paper"]["table2"][g][key] for g in groups])]
     for n, r in doc["results"].items():
         series.append((f"{n} (sim)", _c(n), [r["table2"][g][key] for g in groups]))
-    return grouped_bars(groups, series, title=title, y_label="success (%)", y_max=110.0)
+    return grouped_bars(groups, series, title=title, y_label="success (%)", y_max=100.0)
 
 
 def _cycle_plot(doc: dict[str, Any]) -> str:
@@ -155,21 +166,21 @@ def _location_plot(name: str, locations: list[dict[str, Any]]) -> str:
             points.append((loc["dx_mm"], loc["dz_mm"], CAUSE_COLORS.get(loc["cause"], "#000"), "x"))
     causes = sorted({loc["cause"] for loc in locations if not loc["first_ok"] and loc["cause"]})
     legend = [("picked on the first attempt", OK_COLOR)] + [
-        (CAUSE_LABELS.get(c, c).split(" ", 1)[1][:24], CAUSE_COLORS.get(c, "#000")) for c in causes
+        (CAUSE_LABELS.get(c, c).split(" ", 1)[1], CAUSE_COLORS.get(c, "#000")) for c in causes
     ]
     xs = [p[0] for p in points] or [0.0]
     zs = [p[1] for p in points] or [0.0]
     half = max(60.0, max(abs(x) for x in xs) + 10)
     return scatter(
         points,
-        title=f"{name}: first attempts on the plant (x: crosses are failures)",
+        title=f"{name}: where first attempts fail on the plant (crosses: failures)",
         x_label="along the row from the plant's crown (mm)",
         y_label="height from the gutter top (mm)",
         x_range=(-half, half),
         y_range=(min(zs) - 20, max(zs) + 20),
         legend=legend,
-        width=520,
-        height=340,
+        width=600,
+        height=380,
     )
 
 

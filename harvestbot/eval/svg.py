@@ -8,7 +8,9 @@ from dataclasses import dataclass, field
 from html import escape
 
 #: Plot margins (px): left for the y labels, bottom for the x labels.
-LEFT, RIGHT, TOP, BOTTOM = 52, 12, 26, 44
+LEFT, RIGHT, TOP, BOTTOM = 52, 12, 44, 44
+#: Legend entries are laid out in a row at this height (px) under the title.
+LEGEND_Y = 32
 
 
 @dataclass
@@ -20,6 +22,7 @@ class Canvas:
     x_range: tuple[float, float]
     y_range: tuple[float, float]
     title: str = ""
+    top: int = TOP  # plot area's top edge (px): more when the legend takes several rows
     parts: list[str] = field(default_factory=list)
 
     def px(self, x: float) -> float:
@@ -30,7 +33,9 @@ class Canvas:
     def py(self, y: float) -> float:
         """Plot y in pixels (up is up)."""
         lo, hi = self.y_range
-        return self.height - BOTTOM - (y - lo) / (hi - lo or 1.0) * (self.height - TOP - BOTTOM)
+        return (
+            self.height - BOTTOM - (y - lo) / (hi - lo or 1.0) * (self.height - self.top - BOTTOM)
+        )
 
     def add(self, element: str) -> None:
         """Append raw SVG."""
@@ -51,24 +56,29 @@ class Canvas:
             self.add(f'<line x1="{x0}" y1="{y:.1f}" x2="{x1}" y2="{y:.1f}" stroke="#ddd"/>')
             self.text(x0 - 4, y + 4, fmt.format(t), anchor="end", size=10)
         self.add(
-            f'<rect x="{x0}" y="{TOP}" width="{x1 - x0}" height="{self.height - TOP - BOTTOM}" '
+            f'<rect x="{x0}" y="{self.top}" width="{x1 - x0}" '
+            f'height="{self.height - self.top - BOTTOM}" '
             'fill="none" stroke="#888"/>'
         )
         self.text((x0 + x1) / 2, self.height - 6, x_label)
         self.add(
-            f'<text x="12" y="{(TOP + self.height - BOTTOM) / 2:.1f}" font-size="11" '
+            f'<text x="12" y="{(self.top + self.height - BOTTOM) / 2:.1f}" font-size="11" '
             f'text-anchor="middle" transform="rotate(-90 12 '
-            f'{(TOP + self.height - BOTTOM) / 2:.1f})">{escape(y_label)}</text>'
+            f'{(self.top + self.height - BOTTOM) / 2:.1f})">{escape(y_label)}</text>'
         )
         if self.title:
             self.text(self.width / 2, 16, self.title, size=12)
 
-    def legend(self, items: Sequence[tuple[str, str]], x: float, y: float) -> None:
-        """Colour swatches with labels, one per line from pixel (x, y)."""
-        for i, (label, color) in enumerate(items):
-            yy = y + 14 * i
-            self.add(f'<rect x="{x:.1f}" y="{yy - 9:.1f}" width="10" height="10" fill="{color}"/>')
-            self.text(x + 14, yy, label, anchor="start", size=10)
+    def legend(self, items: Sequence[tuple[str, str]]) -> None:
+        """Colour swatches with labels in rows under the title (above the plot area)."""
+        x, y = float(LEFT), float(LEGEND_Y)
+        for label, color in items:
+            w = 18 + 5.6 * len(label)
+            if x + w > self.width - RIGHT and x > LEFT:
+                x, y = float(LEFT), y + 12
+            self.add(f'<rect x="{x:.1f}" y="{y - 8:.1f}" width="9" height="9" fill="{color}"/>')
+            self.text(x + 12, y, label, anchor="start", size=10)
+            x += w
 
     def svg(self) -> str:
         """The finished SVG element."""
@@ -105,7 +115,7 @@ def grouped_bars(
                 f'height="{c.py(0) - y:.1f}" fill="{color}"/>'
             )
             c.text((x0 + x1) / 2, y - 3, f"{v:.0f}", size=9)
-    c.legend([(label, color) for label, color, _ in series], LEFT + 8, TOP + 14)
+    c.legend([(label, color) for label, color, _ in series])
     return c.svg()
 
 
@@ -153,14 +163,10 @@ def histograms(
         if vs:
             med = sorted(vs)[len(vs) // 2]
             c.add(
-                f'<line x1="{c.px(med):.1f}" y1="{TOP}" x2="{c.px(med):.1f}" '
+                f'<line x1="{c.px(med):.1f}" y1="{c.top}" x2="{c.px(med):.1f}" '
                 f'y2="{c.py(0):.1f}" stroke="{color}" stroke-dasharray="4 3"/>'
             )
-    c.legend(
-        [(f"{label} (n={len(vs)}, median dashed)", color) for label, color, vs in series],
-        width - RIGHT - 220,
-        TOP + 14,
-    )
+    c.legend([(f"{label} (n={len(vs)}, median dashed)", color) for label, color, vs in series])
     return c.svg()
 
 
@@ -177,7 +183,7 @@ def scatter(
     height: int = 320,
 ) -> str:
     """Points ``(x, y, colour, shape)``; shape ``o`` (circle) or ``x`` (cross)."""
-    c = Canvas(width, height, x_range, y_range, title)
+    c = Canvas(width, height, x_range, y_range, title, top=TOP + 12 * max(0, len(legend) - 3))
     lo, hi = y_range
     step = (hi - lo) / 5
     c.axes(x_label, y_label, [lo + step * k for k in range(6)], "{:.0f}")
@@ -196,5 +202,5 @@ def scatter(
             c.add(
                 f'<circle cx="{px:.1f}" cy="{py:.1f}" r="3.5" fill="{color}" fill-opacity="0.6"/>'
             )
-    c.legend(legend, width - RIGHT - 150, TOP + 12)
+    c.legend(legend)
     return c.svg()

@@ -127,10 +127,25 @@ def _table4(trials: Sequence[TrialResult]) -> dict[str, object]:
             for k, r in enumerate(tests)
         ]
         values = [r.per_berry_s for r in tests if r.per_berry_s is not None]
-        means[arms] = round(statistics.fmean(values), 2) if values else None
-        per_arms[str(arms)] = {"tests": rows, "mean_per_berry_s": means[arms]}
+        # Pooled over the tests (all manipulation time / all picked berries): an area where a
+        # pick or two failed counts by its berries, not as one test among equals.
+        picked = sum(r.picked for r in tests)
+        span = sum(r.manipulation_s or 0.0 for r in tests)
+        attempts = sum(r.attempts_made for r in tests)
+        means[arms] = round(span / picked, 2) if picked else None
+        per_arms[str(arms)] = {
+            "tests": rows,
+            "mean_per_berry_s": means[arms],
+            "mean_of_tests_s": round(statistics.fmean(values), 2) if values else None,
+            "per_attempt_s": round(span / attempts, 2) if attempts else None,
+            "picked": picked,
+            "ripe": sum(r.spec.ripe or 0 for r in tests),
+        }
     m1, m2 = means[1], means[2]
     per_arms["speedup"] = round(m1 / m2, 3) if m1 and m2 else None
+    a1 = per_arms["1"]["per_attempt_s"]  # type: ignore[index]
+    a2 = per_arms["2"]["per_attempt_s"]  # type: ignore[index]
+    per_arms["speedup_per_attempt"] = round(a1 / a2, 3) if a1 and a2 else None
     return per_arms
 
 

@@ -56,7 +56,10 @@ def table3_text(doc: dict[str, Any]) -> str:
 def table4_text(doc: dict[str, Any]) -> str:
     """Table 4: manipulation time per picked berry with one and two arms."""
     names = list(doc["results"])
-    lines = ["Table 4 - manipulation time per picked berry (s), tests of one image area"]
+    lines = [
+        "Table 4 - manipulation time per picked berry (s), tests of one image area; "
+        "mean = all manipulation time / all picked berries"
+    ]
     for arms in ("1", "2"):
         p = doc["paper"]["table4"][arms]
         lines.append(
@@ -71,12 +74,21 @@ def table4_text(doc: dict[str, Any]) -> str:
             tests = ", ".join(
                 f"{_f(t['per_berry_s'])} ({t['picked']}/{t['ripe']})" for t in r["tests"]
             )
-            lines.append(f"  {n:<11}{tests} -> {_f(r['mean_per_berry_s'], '{:.2f}')}")
+            lines.append(
+                f"  {n:<11}{tests} -> {_f(r['mean_per_berry_s'], '{:.2f}')} per picked berry "
+                f"({r['picked']}/{r['ripe']} picked; {_f(r['per_attempt_s'], '{:.2f}')} s "
+                "per attempt)"
+            )
     speed = [f"paper (field) {doc['paper']['table4']['speedup']:.2f}x"]
     for n in names:
         s = doc["results"][n]["table4"].get("speedup")
         speed.append(f"{n} {_f(s, '{:.2f}x')}")
-    lines.append("two-arm speedup: " + ", ".join(speed))
+    lines.append("two-arm speedup (per picked berry): " + ", ".join(speed))
+    per_attempt = [
+        f"{n} {_f(doc['results'][n]['table4'].get('speedup_per_attempt'), '{:.2f}x')}"
+        for n in names
+    ]
+    lines.append("two-arm speedup (per attempt): " + ", ".join(per_attempt))
     return "\n".join(lines)
 
 

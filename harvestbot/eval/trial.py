@@ -6,7 +6,9 @@ Per target of a growth-type scene the protocol keeps at most two attempts (secti
   in the order they started, while the berry still hung on the plant (an attempt started after the
   berry was already severed, e.g. at a second detection of the same berry, is not an attempt at
   it); the first two count;
-- a target never detected gets two failures ``not_detected`` (as the paper counts Table 3);
+- a target never detected gets two failures ``not_detected`` (as the paper counts Table 3); when
+  the detection of its touching ripe partner covered it too (one blob for two fruits), the first
+  failure is ``touching_pair_not_segmented`` instead (Table 3 B(2));
 - a second attempt the controller could not make because the berry was not found again in the new
   frame is ``not_detected`` (the camera's failure, whatever the berry's motion);
 - a target severed by a failed attempt (an unripe berry swallowed with it) gets no second attempt:
@@ -18,6 +20,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
 import time
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field, replace
@@ -29,7 +32,8 @@ from harvestbot.core.types import FailureCause, PickOutcome
 from harvestbot.eval.configs import CONFIGS
 from harvestbot.eval.protocol import TrialSpec
 from harvestbot.sim.farm import scene_farm
-from harvestbot.sim.scene import Scene
+from harvestbot.sim.referee import MERGE_MARGIN_MM
+from harvestbot.sim.scene import BerrySpec, Scene
 from harvestbot.sim.scenegen import generate_row, generate_type_scene
 from harvestbot.sim.world import CutRecord
 
@@ -38,6 +42,11 @@ from harvestbot.sim.world import CutRecord
 TRIAL_SIM_LIMIT_S = 1800.0
 #: A trial whose real time passes this is stopped (s; one trial takes about 1 s of CPU).
 TRIAL_WALL_LIMIT_S = 240.0
+#: Two ripe berries this much beyond touching still count as a touching pair (mm, as the referee).
+MERGE_TOUCH_MM = 6.0
+#: A detection this much wider than either berry of a touching pair covered both (the referee's
+#: merge rule: one blob for two fruits, Table 3 B(2)).
+MERGE_WIDTH_RATIO = 1.15
 #: Length of a Table 4 test area: one image area of the rail.
 CYCLE_ROW_MM = 1200.0
 
@@ -196,6 +205,7 @@ async def _run(spec: TrialSpec, robot: RobotConfig) -> TrialResult:
             )
         cuts = list(rig.world.cuts)
         sim_time = rig.clock.now()
+        offset_mm = rig.world.base_offset_mm  # one image area: the arm frame's offset on the row
     made = [r for r in reports if r.outcome is not PickOutcome.SKIPPED]
     picks = tuple(round(r.result.duration_s, 3) for r in made if r.outcome is PickOutcome.PICKED)
     fails = tuple(
@@ -207,7 +217,7 @@ async def _run(spec: TrialSpec, robot: RobotConfig) -> TrialResult:
     if made:
         span = max(r.result.ended_s for r in made) - min(r.result.started_s for r in made)
     ripe = sum(b.ripe for p in scene.plants for b in p.berries)
-    targets = _targets(scene, reports, cuts) if spec.kind == "type" else ()
+    targets = _targets(scene, reports, cuts, offset_mm) if spec.kind == "type" else ()
     return TrialResult(
         spec,
         state,
@@ -233,8 +243,33 @@ def _not_found_again(report: AttemptReport) -> bool:
     return r.cause is FailureCause.NOT_DETECTED and r.ended_s <= r.started_s
 
 
+def _merged_into_other(
+    berry: BerrySpec, scene: Scene, reports: list[AttemptReport], offset_mm: float
+) -> bool:
+    """True when a first-pass detection aimed at another ripe berry touching ``berry`` also
+    covered ``berry``: one blob for two fruits (the referee's merge rule, seen from this side)."""
+    others = {b.id: b for p in scene.plants for b in p.berries if b.ripe and b.id != berry.id}
+    for r in reports:
+        partner = others.get(r.berry_id or "")
+        if partner is None or r.result.attempt != 1:
+            continue
+        gap = math.dist(berry.center_mm, partner.center_mm)
+        touching = gap < (berry.diameter_mm + partner.diameter_mm) / 2 + MERGE_TOUCH_MM
+        p = r.target.position
+        centre = (p.x + offset_mm, p.y, p.z)
+        reach = math.dist(centre, berry.center_mm) < (
+            berry.diameter_mm / 2 + MERGE_MARGIN_MM + r.target.diameter_mm / 2
+        )
+        wide = r.target.diameter_mm > MERGE_WIDTH_RATIO * max(
+            berry.diameter_mm, partner.diameter_mm
+        )
+        if touching and reach and wide:
+            return True
+    return False
+
+
 def _targets(
-    scene: Scene, reports: list[AttemptReport], cuts: list[CutRecord]
+    scene: Scene, reports: list[AttemptReport], cuts: list[CutRecord], offset_mm: float = 0.0
 ) -> tuple[TargetResult, ...]:
     out = []
     top_z = scene.table.top_z_mm
@@ -275,9 +310,17 @@ def _targets(
                 # Out of reach stays out of reach: the paper counts it twice (Table 3, (5)).
                 counted.append(replace(counted[0], attempt=2, duration_s=0.0))
             if not counted:
+                # Never a target of its own: merged into its touching partner's detection
+                # (Table 3 B(2)) or not detected at all. Either way the controller never went
+                # for it, so the second attempt is "not detected" too (section 11.2 counts both).
+                first = (
+                    FailureCause.NOT_SEGMENTED
+                    if _merged_into_other(berry, scene, reports, offset_mm)
+                    else FailureCause.NOT_DETECTED
+                )
                 counted = [
-                    Attempt(k, PickOutcome.FAILED.value, FailureCause.NOT_DETECTED.value, 0.0, 0)
-                    for k in (1, 2)
+                    Attempt(1, PickOutcome.FAILED.value, first.value, 0.0, 0),
+                    Attempt(2, PickOutcome.FAILED.value, FailureCause.NOT_DETECTED.value, 0.0, 0),
                 ]
             out.append(
                 TargetResult(

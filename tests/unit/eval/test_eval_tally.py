@@ -44,9 +44,10 @@ def test_table2_counts_first_and_second_attempts():
 def test_table4_means_and_speedup():
     results = [cycle("paper", 1, 2, 12.0), cycle("paper", 1, 4, 20.0), cycle("paper", 2, 6, 24.0)]
     t4 = tables_for("paper", results).table4
-    assert t4["1"]["mean_per_berry_s"] == 5.5  # (6.0 + 5.0) / 2
+    assert t4["1"]["mean_of_tests_s"] == 5.5  # (6.0 + 5.0) / 2
+    assert t4["1"]["mean_per_berry_s"] == 5.33  # pooled: 32 s / 6 berries
     assert t4["2"]["mean_per_berry_s"] == 4.0
-    assert t4["speedup"] == 1.375
+    assert t4["speedup"] == round(5.33 / 4.0, 3)
 
 
 def test_checks_compare_configurations_and_the_paper():
