@@ -216,6 +216,7 @@ class ArmWorker:
             found.detected_at,
             height_mm + SEARCH_MARGIN_MM,
             motion.scan_speed_mm_s,
+            max_offset_mm=self.config.planning.scan_correction_mm,
         )
         phases["scan"] = self.clock.now() - mark
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 from dataclasses import dataclass, field
 
 from harvestbot.core.geometry import Vec3
@@ -77,10 +78,23 @@ async def search_lift(arm: Arm, gripper: Gripper, top: Vec3, speed_mm_s: float) 
 
 
 async def scan(
-    arm: Arm, gripper: Gripper, start: Vec3, height_mm: float, speed_mm_s: float
+    arm: Arm,
+    gripper: Gripper,
+    start: Vec3,
+    height_mm: float,
+    speed_mm_s: float,
+    *,
+    max_offset_mm: float | None = None,
 ) -> ScanResult:
     """Scanning control from ``start`` up through ``height_mm`` of berry, centring on the IR
-    centroid with a PI loop; returns where it ended and the section estimates."""
+    centroid with a PI loop; returns where it ended and the section estimates.
+
+    ``max_offset_mm`` bounds the horizontal distance from ``start`` the corrections may take the
+    gripper (``planning.scan_correction_mm``, which the rail model reserves): a gripper that
+    follows a centroid biased by several sections in the mouth, or by a berry its wall pushes,
+    would otherwise carry the cluster sideways step after step. At the bound the integral stops
+    accumulating (anti-windup).
+    """
     here = start
     result = ScanResult(end=start, path=[start])
     integral_x = integral_y = 0.0
@@ -95,6 +109,15 @@ async def scan(
             integral_y += cy
             dx = _clip(SCAN_KP * cx + SCAN_KI * integral_x)
             dy = _clip(SCAN_KP * cy + SCAN_KI * integral_y)
+            if max_offset_mm is not None:
+                ox, oy = here.x + dx - start.x, here.y + dy - start.y
+                off = math.hypot(ox, oy)
+                if off > max_offset_mm:
+                    scale = max_offset_mm / off
+                    dx = start.x + ox * scale - here.x
+                    dy = start.y + oy * scale - here.y
+                    integral_x -= cx
+                    integral_y -= cy
             result.sections += 1
             result.centre_xy_mm = (here.x + cx, here.y + cy)
             if reading.diameter_mm is not None:
