@@ -457,7 +457,8 @@ def _describe(
     # The widest horizontal section is the berry's centre (scene convention).
     # Row widths, smoothed [1/4, 1/2, 1/4]: in Python, as the rows are few (the sums are
     # quarter-integers, exact in any float); the 0.92 threshold in float32 as numpy would have it.
-    widths = cv2.reduce(m8, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel().tolist()
+    row_px = cv2.reduce(m8, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel().tolist()
+    widths = row_px
     if h >= 3:
         widths = [
             widths[0],
@@ -470,16 +471,21 @@ def _describe(
     cut = float(np.float32(0.92) * np.float32(max(widths)))
     widest = [i for i, v in enumerate(widths) if v >= cut]
     r0, r1 = widest[0], widest[-1] + 1
-    # Column centre of the widest band: its first moment over its pixel count (exact sums).
-    band_moments = cv2.moments(m8[r0:r1], binaryImage=True)
-    center_u = band_moments["m10"] / max(1.0, band_moments["m00"])
+    # Column centre of the widest band: its first moment over its pixel count (integer sums,
+    # as cv2.moments would give them, from the column counts).
+    band_cols = cv2.reduce(m8[r0:r1], 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel().tolist()
+    center_u = sum(i * c for i, c in enumerate(band_cols)) / max(1, sum(band_cols))
     center_v = sum(widest) / len(widest)
     ripeness = _ripeness(m8, origin, area, hsv, pale, short, center_v)
     if ripeness < min_red_fraction:
         rejected.append(Rejected(bbox, f"not ripe (red fraction {ripeness:.2f})"))
         return
-    moments = cv2.moments(m8, binaryImage=True)
-    centroid = (x0 + moments["m10"] / moments["m00"], y0 + moments["m01"] / moments["m00"])
+    # Centroid from the row and column counts (the moments m10/m00, m01/m00).
+    col_px = cv2.reduce(m8, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel().tolist()
+    centroid = (
+        x0 + sum(i * c for i, c in enumerate(col_px)) / area,
+        y0 + sum(i * c for i, c in enumerate(row_px)) / area,
+    )
     # Score: how berry-like the outline is (solid, not elongated), in [0, 1].
     score = solidity * min(1.0, max(0.2, 1.6 - 0.3 * elongation))
     blobs.append(
