@@ -269,12 +269,12 @@ def _split_by_depth(
     gaps = np.flatnonzero(np.diff(ordered) > DEPTH_STEP_MM)
     edges = [float(ordered[0]) - 1.0] + [float(ordered[g] + ordered[g + 1]) / 2 for g in gaps]
     edges.append(float(ordered[-1]) + 1.0)
-    area = int(component.sum())
-    d = depth.astype(np.float32)
+    area = cv2.countNonZero(component.view(np.uint8))
     layer_masks = []
+    # The edges are (half-)integers: comparing the integer depths with them directly is exact.
     for lo, hi in itertools.pairwise(edges):
-        layer = interior & (d > lo) & (d <= hi)
-        if layer.sum() >= MIN_PART_SHARE * n_valid:
+        layer = interior & (depth > lo) & (depth <= hi)
+        if np.count_nonzero(layer) >= MIN_PART_SHARE * n_valid:
             layer_masks.append(layer)
     if len(layer_masks) < 2:
         return [(component, origin, False)]
@@ -313,7 +313,7 @@ def _pieces(
     parts: list[tuple[BoolArray, tuple[int, int], bool]] = []
     for k in range(count):
         sel = owner == k
-        if sel.sum() < MIN_PART_SHARE * area:
+        if np.count_nonzero(sel) < MIN_PART_SHARE * area:
             continue
         py, px = ys[sel], xs[sel]
         y0, y1, x0, x1 = int(py.min()), int(py.max()) + 1, int(px.min()), int(px.max()) + 1
