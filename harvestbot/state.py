@@ -162,6 +162,9 @@ class Snapshot:
     cycle_times: tuple[tuple[float, int, float], ...]  # (time_s, arm, seconds per pick)
     events: tuple[Event, ...]  # the newest events, oldest first
     frame_id: int | None = None
+    # time.monotonic() when the snapshot was taken (``time_s`` is on the controller's clock, which
+    # in simulation runs faster than real time): observers measure their latency against it.
+    sampled_at_s: float | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -188,8 +188,8 @@ class Console:
         )
 
     def status_latencies_s(self) -> list[float]:
-        """For each new snapshot rendered: seconds from its ``time_s`` (link clock, which must be
-        ``time.monotonic``) until its scene updates were queued to viser."""
+        """For each new snapshot rendered: seconds from its sampling (``sampled_at_s``, else its
+        ``time_s`` on ``time.monotonic``) until its scene updates were queued to viser."""
         return list(self._latencies)
 
     # ------------------------------------------------------------------ clients
@@ -285,7 +285,8 @@ class Console:
                     self._plot.data = panels.cycle_series(snap)
             if new_status:
                 self._last_snapshot_time = snap.time_s
-                self._latencies.append(time.monotonic() - snap.time_s)
+                sampled = snap.time_s if snap.sampled_at_s is None else snap.sampled_at_s
+                self._latencies.append(time.monotonic() - sampled)
             self._renders += 1
             if self._due("options", now, 1.0):
                 self._refresh_options(snap)

@@ -11,8 +11,8 @@
     does; ``--browsers`` uses three headless Chromium pages instead). Also the link's own tick
     interval p99, to show the status source is not slowed by the browsers.
 
-Only the fake link exists today; ``measure_estop`` and ``sample_status`` take any RobotLink, so
-the real controller's link plugs in unchanged.
+By default on the fake link; ``--sim`` plugs in the real controller's link (``harvestbot.link``)
+over the simulated robot with the wire emulators, as ``harvestbot run --sim`` runs it.
 """
 
 from __future__ import annotations
@@ -36,8 +36,8 @@ ESTOP_TARGET_S = 0.100
 STATUS_GROWTH_LIMIT = 0.10
 #: An arm counts as moving above this speed (mm/s).
 MOVING_MM_S = 20.0
-#: Waits for the link to reach a state (s): a start takes a homing phase first.
-STATE_TIMEOUT_S = 15.0
+#: Waits for the link to reach a state (s): a start takes homing and punnets first.
+STATE_TIMEOUT_S = 60.0
 #: The halted snapshot is looked for this often (s): well below the 40 Hz tick.
 POLL_S = 0.0002
 CHROMIUM = "/usr/bin/chromium"
@@ -65,6 +65,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--browsers", action="store_true", help="connect headless Chromium pages, not raw clients"
     )
+    parser.add_argument(
+        "--sim", action="store_true",
+        help="measure on the real controller driving the simulated robot (wire emulators), not "
+        "on the fake link",
+    )  # fmt: skip
+    parser.add_argument(
+        "--sim-speed", type=float, default=2.0,
+        help="with --sim: simulation speed-up (default 2; e-stop times are reported in wall and "
+        "in simulated time)",
+    )  # fmt: skip
 
 
 def _pct(values: list[float], q: float) -> float:
@@ -85,8 +95,12 @@ def wait_state(link: RobotLink, ok: Callable[[Snapshot], bool], timeout_s: float
     raise RuntimeError(f"the link did not reach the expected state within {timeout_s} s")
 
 
+#: An axis counts as halted below this speed (mm/s): a drive's velocity report is not exactly 0.
+HALTED_MM_S = 0.5
+
+
 def _halted(s: Snapshot) -> bool:
-    return s.run_state is RunState.ESTOPPED and all(a.speed_mm_s == 0.0 for a in s.arms)
+    return s.run_state is RunState.ESTOPPED and all(abs(a.speed_mm_s) < HALTED_MM_S for a in s.arms)
 
 
 def measure_estop(link: RobotLink, press: Callable[[], None], trials: int) -> list[float]:
@@ -209,10 +223,59 @@ def browser_pages(url: str, n: int) -> Iterator[list[Any]]:
             ctx.close()
 
 
+@contextmanager
+def simulated_link(speed: float) -> Iterator[RobotLink]:
+    """The real controller's link over the simulated robot (wire emulators), its asyncio loop in
+    a thread of its own, as ``harvestbot run --sim`` runs it; shut down on exit."""
+    import asyncio
+
+    from harvestbot.app import SimOptions, simulated_robot
+    from harvestbot.config.models import RobotConfig
+    from harvestbot.link import ControllerLink, running
+    from harvestbot.sim.farm import paper_farm
+    from harvestbot.sim.scene_view import world_view
+
+    ready = threading.Event()
+    held: dict[str, Any] = {}
+
+    async def main() -> None:
+        config = RobotConfig()
+        farm = paper_farm(config, 3)  # 40 image areas: every trial starts a fresh one
+        options = SimOptions(seed=3, speed=speed, wire=True, autostart=False)
+        async with simulated_robot(config, farm, options) as rig:
+            link = ControllerLink(
+                rig.coordinator, rig.clock, farm.map, lambda: world_view(rig.world)
+            )
+            async with running(link):
+                held.update(link=link, rig=rig, loop=asyncio.get_running_loop())
+                ready.set()
+                await rig.coordinator.run()
+
+    thread = threading.Thread(target=lambda: asyncio.run(main()), name="sim-robot", daemon=True)
+    thread.start()
+    if not ready.wait(60.0):
+        raise RuntimeError("the simulated robot did not start within 60 s")
+    try:
+        yield held["link"]
+    finally:
+        held["loop"].call_soon_threadsafe(held["rig"].coordinator.request_shutdown, "bench over")
+        thread.join(30.0)
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    """Measure both targets on the fake link."""
-    link = FakeRobotLink()
-    link.start()
+    """Measure both targets on the fake link (or, with --sim, on the real controller)."""
+    if args.sim:
+        with simulated_link(args.sim_speed) as sim_link:
+            return _measure(args, sim_link, "controller+sim (wire emulators)")
+    fake = FakeRobotLink()
+    fake.start()
+    try:
+        return _measure(args, fake, "fake")
+    finally:
+        fake.stop()
+
+
+def _measure(args: argparse.Namespace, link: RobotLink, name: str) -> dict[str, Any]:
     console = Console(
         link, ConsoleConfig(host="127.0.0.1", port=0), token=None, render_hz=args.render_hz
     )
@@ -251,10 +314,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         stats = console.stats()
     finally:
         console.stop()
-        link.stop()
     growth = some["p99_ms"] / none["p99_ms"] - 1.0
     return {
-        "link": "fake",
+        "link": name,
         "estop_callback_ms": _summary(callback),
         "estop_websocket_ms": _summary(wire),
         "estop_target_ms": 1000 * ESTOP_TARGET_S,

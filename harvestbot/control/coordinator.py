@@ -32,7 +32,7 @@ from harvestbot.control.punnets import PunnetHandler
 from harvestbot.control.rail_guard import RailGuard, watch
 from harvestbot.control.tracker import Tracker
 from harvestbot.core.clock import Clock
-from harvestbot.core.errors import DeviceError, HarvestbotError, SafetyError
+from harvestbot.core.errors import DeviceError, HarvestbotError, PlanningError, SafetyError
 from harvestbot.core.types import ArmId, DeviceHealth
 from harvestbot.devices import Arm, Camera, Gripper, Platform, PunnetStation
 from harvestbot.navigation.routing import Leg
@@ -45,8 +45,17 @@ from harvestbot.vision.pipeline import Perception
 class Driver(Protocol):
     """Drives the base along legs of the tour (the navigator)."""
 
+    @property
+    def node(self) -> str | None:
+        """The node the base is at (None while between nodes)."""
+        ...
+
     async def follow(self, legs: tuple[Leg, ...]) -> None:
         """Drive these legs in order; returns at the last node."""
+        ...
+
+    async def go_to(self, goal: str) -> object:
+        """Drive the shortest route to ``goal``."""
         ...
 
 
@@ -134,6 +143,7 @@ class Coordinator:
         self.done_seqs: set[int] = set(options.resume.done_seqs) if options.resume else set()
         self.areas_done = 0
         self._run_task: asyncio.Task[None] | None = None
+        self._estop_reason: str | None = None
         self._stop_reason: str | None = None
         self.finished = asyncio.Event()
 
@@ -246,6 +256,8 @@ class Coordinator:
 
     async def emergency_stop(self, reason: str) -> None:
         """Quick stop of every axis and the base, then end the run; reset needed afterwards."""
+        # Set first: moves in flight now fail with "quick stop" and must not read as a fault.
+        self._estop_reason = reason
         await self._all_arms(lambda a: a.quick_stop())
         if self.devices.platform is not None:
             with contextlib.suppress(HarvestbotError):
@@ -285,6 +297,7 @@ class Coordinator:
 
     async def _harvest(self) -> None:
         status, reason = "completed", None
+        self._estop_reason = None
         self._final_state = RunState.STOPPED
         try:
             await self._open_run()
@@ -309,13 +322,17 @@ class Coordinator:
             self.tracker.set_state(self._final_state, reason)
             await self._safe_halt()
             raise
-        except (DeviceError, SafetyError, ExceptionGroup) as caught:
+        except (DeviceError, SafetyError, PlanningError, ExceptionGroup) as caught:
             err = first_fault(caught)
             if err is None:
                 raise
-            status, reason = "faulted", str(err)
-            self.tracker.set_state(RunState.FAULTED, reason)
-            self.events.error("coordinator", f"run stopped: {reason}")
+            if self._estop_reason is not None:
+                status, reason = "stopped", self._estop_reason
+                self.tracker.set_state(RunState.ESTOPPED, reason)
+            else:
+                status, reason = "faulted", str(err)
+                self.tracker.set_state(RunState.FAULTED, reason)
+                self.events.error("coordinator", f"run stopped: {reason}")
             await self._safe_halt()
         finally:
             await self._close_run(status, reason)
@@ -361,7 +378,10 @@ class Coordinator:
         self.events.info("coordinator", f"run {status}" + (f": {reason}" if reason else ""))
 
     async def _fetch_punnet(self, arm_id: ArmId) -> None:
-        await self.punnets.fetch(self.workers[arm_id])
+        worker = self.workers[arm_id]
+        if (await worker.gripper.punnet()).attached and arm_id in self.punnet_fill:
+            return  # still holding this run's punnet (a restart after a stop or an e-stop)
+        await self.punnets.fetch(worker)
         self.punnet_fill[arm_id] = 0.0
         self.punnet_berries[arm_id] = 0
         if self.store is not None and self.run_id is not None:
@@ -373,21 +393,29 @@ class Coordinator:
         segments = self.tour.segments()
         stops = [s.stop for s in segments if s.stop is not None]
         for seq, segment in enumerate(segments):
-            ahead = tuple(s.node for s in stops[seq:])
-            self.tracker.tour_ahead = ahead
-            if self.driver is not None and segment.legs:
-                await self.driver.follow(segment.legs)
             stop = segment.stop
+            if stop is not None and seq in self.done_seqs:
+                continue  # harvested before a stop or a resume: do not even drive there
+            if self.options.max_areas is not None and self.areas_done >= self.options.max_areas:
+                break
+            self.tracker.tour_ahead = tuple(s.node for s in stops[seq:])
+            await self._drive(segment.legs, stop.node if stop is not None else self.tour.finish)
             if stop is None:
                 break
             self.tracker.base_node = stop.node
-            if seq in self.done_seqs:
-                continue
-            if self.options.max_areas is not None and self.areas_done >= self.options.max_areas:
-                break
             for hook in self.options.hooks:
                 await hook(stop)
             await self._harvest_area(seq, stop)
+
+    async def _drive(self, legs: tuple[Leg, ...], goal: str) -> None:
+        """Follow the tour's legs when the base is where they start; otherwise (a restart, a
+        resume, skipped areas) take the shortest route to the goal."""
+        if self.driver is None:
+            return
+        if legs and self.driver.node == legs[0].source:
+            await self.driver.follow(legs)
+        elif self.driver.node != goal:
+            await self.driver.go_to(goal)
 
     async def _harvest_area(self, seq: int, stop: ImageStop) -> None:
         if self.store is not None and self.run_id is not None:
@@ -478,8 +506,8 @@ class Coordinator:
 
 
 def first_fault(error: BaseException) -> HarvestbotError | None:
-    """The first device or safety error inside ``error`` (which may be an exception group)."""
-    if isinstance(error, DeviceError | SafetyError):
+    """The first device, safety or planning error inside ``error`` (maybe an exception group)."""
+    if isinstance(error, DeviceError | SafetyError | PlanningError):
         return error
     if isinstance(error, BaseExceptionGroup):
         for inner in error.exceptions:

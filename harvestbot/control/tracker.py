@@ -4,6 +4,7 @@ targets, cycle times. ``snapshot()`` freezes it together with the devices' lates
 
 from __future__ import annotations
 
+import time
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -161,6 +162,7 @@ class Tracker:
             cycle_times=tuple(self._cycles),
             events=self.events.recent(40),
             frame_id=self.frame_id,
+            sampled_at_s=time.monotonic(),
         )
 
     def _target_views(self, workers: dict[ArmId, ArmWorker]) -> list[TargetView]:
