@@ -578,9 +578,16 @@ def _ripeness(
     if not cv2.countNonZero(pale):
         return 1.0
     # Only pale pixels connected to the red part belong to this fruit.
-    n_labels, labels = cv2.connectedComponents(cv2.bitwise_or(pale, red), connectivity=8)
-    own = np.zeros(n_labels, bool)
-    own[labels[red.view(bool)]] = True
-    own[0] = False
-    pale_count = int(np.count_nonzero(own[labels[pale.view(bool)]]))
+    n_labels, labels, stats, _ = cv2.connectedComponentsWithStats(
+        cv2.bitwise_or(pale, red), connectivity=8
+    )
+    lab_lo, lab_hi, _, _ = cv2.minMaxLoc(labels, mask=red)
+    if lab_lo == lab_hi != 0:
+        # The red part lies in one component (the usual case): its pale pixels are the rest.
+        pale_count = int(stats[int(lab_lo), cv2.CC_STAT_AREA]) - cv2.countNonZero(red)
+    else:
+        own = np.zeros(n_labels, bool)
+        own[labels[red.view(bool)]] = True
+        own[0] = False
+        pale_count = int(np.count_nonzero(own[labels[pale.view(bool)]]))
     return round(area / (area + pale_count), 3)
