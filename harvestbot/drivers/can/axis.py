@@ -34,8 +34,9 @@ POSITION_WINDOW_MM = 0.5
 #: The quick-stop ramp (also used by halt) in mm/s^2: 600 mm/s stops in 20 ms (pause <= 50 ms).
 QUICK_STOP_DECELERATION_MM_S2 = 30_000.0
 #: A wait never times out before this much real time: handshakes cross the wire, whose latency
-#: does not shrink when the simulated clock runs faster than real time.
-WIRE_LATENCY_FLOOR_S = 1.0
+#: does not shrink when the simulated clock runs faster than real time, and a loaded controller
+#: PC (perception, the console) can stall the loop for a second without the drive being at fault.
+WIRE_LATENCY_FLOOR_S = 2.0
 #: Software limits on the drive sit this far outside the configured workspace.
 SOFT_LIMIT_MARGIN_MM = 5.0
 
