@@ -217,6 +217,7 @@ class ArmWorker:
             height_mm + SEARCH_MARGIN_MM,
             motion.scan_speed_mm_s,
             max_offset_mm=self.config.planning.scan_correction_mm,
+            max_z_mm=self.workspace.z[1],
         )
         phases["scan"] = self.clock.now() - mark
 

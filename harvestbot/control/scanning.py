@@ -85,6 +85,7 @@ async def scan(
     speed_mm_s: float,
     *,
     max_offset_mm: float | None = None,
+    max_z_mm: float | None = None,
 ) -> ScanResult:
     """Scanning control from ``start`` up through ``height_mm`` of berry, centring on the IR
     centroid with a PI loop; returns where it ended and the section estimates.
@@ -93,7 +94,8 @@ async def scan(
     gripper (``planning.scan_correction_mm``, which the rail model reserves): a gripper that
     follows a centroid biased by several sections in the mouth, or by a berry its wall pushes,
     would otherwise carry the cluster sideways step after step. At the bound the integral stops
-    accumulating (anti-windup).
+    accumulating (anti-windup). ``max_z_mm`` is the top of the arm's workspace: the scan ends
+    there (a move above it would be refused and fault the run).
     """
     here = start
     result = ScanResult(end=start, path=[start])
@@ -127,6 +129,8 @@ async def scan(
             lost += 0 if reading.sees_object else 1
             if lost >= SCAN_LOST_STEPS and result.sections > 0:
                 break
+        if max_z_mm is not None and here.z + SCAN_STEP_MM > max_z_mm:
+            break
         here = Vec3(here.x + dx, here.y + dy, here.z + SCAN_STEP_MM)
         await arm.move_to(here, speed_mm_s)
         result.path.append(here)
