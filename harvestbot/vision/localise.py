@@ -104,9 +104,16 @@ def localise(
     x = (u - intrinsics.cx) * z / intrinsics.fx
     y = (v - intrinsics.cy) * z / intrinsics.fy
     cam = Vec3(x, y, z)
+    # R @ cam + t with Python floats (the numpy round trip costs more than the arithmetic).
+    (r0, r1, r2), t = arm_from_camera.rotation.tolist(), arm_from_camera.translation.tolist()
+    arm = Vec3(
+        r0[0] * x + r0[1] * y + r0[2] * z + t[0],
+        r1[0] * x + r1[1] * y + r1[2] * z + t[1],
+        r2[0] * x + r2[1] * y + r2[2] * z + t[2],
+    )
     return Localised(
         center_camera_mm=cam,
-        center_arm_mm=arm_from_camera.apply_vec(cam),
+        center_arm_mm=arm,
         diameter_mm=diameter_mm,
         height_mm=blob.height_px * z / intrinsics.fy,
         surface_depth_mm=surface_mm,
