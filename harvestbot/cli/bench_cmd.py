@@ -24,6 +24,7 @@ BENCHES: tuple[str, ...] = (
     "physics",
     "can",
     "console",
+    "harvest",
 )
 
 
