@@ -204,15 +204,43 @@ def _configs(doc: dict[str, Any]) -> str:
     )
 
 
+def first_failures(doc: dict[str, Any], name: str, growth: str) -> str:
+    """The causes of the failed first attempts of one type, most frequent first."""
+    counts: dict[str, int] = {}
+    for loc in doc["results"][name]["locations"]:
+        if loc["type"] == growth and not loc["first_ok"]:
+            cause = str(loc["cause"])
+            counts[cause] = counts.get(cause, 0) + 1
+    ranked = sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))
+    return ", ".join(f"{CAUSE_LABELS.get(c, c)} {n}" for c, n in ranked) or "none"
+
+
 def _not_better(doc: dict[str, Any]) -> str:
     misses = [c for c in doc["checks"] if not c["ok"]]
     if not misses:
         return "<p>Every target of the evaluation is met.</p>"
-    items = "".join(f"<li>{escape(c['name'])}: {escape(c['detail'])}</li>" for c in misses)
+    items = []
+    for c in misses:
+        why = ""
+        growth = _type_of(c["name"])
+        if growth is not None:
+            parts = [
+                f"{escape(n)}: {escape(first_failures(doc, n, growth))}" for n in doc["results"]
+            ]
+            why = f"<br><span class=muted>failed first attempts: {'; '.join(parts)}</span>"
+        items.append(f"<li>{escape(c['name'])}: {escape(c['detail'])}{why}</li>")
     return (
         "<p>Where this run does <b>not</b> meet a target (docs/evaluation.md explains the "
-        f"mechanisms behind each):</p><ul>{items}</ul>"
+        f"mechanisms behind each):</p><ul>{''.join(items)}</ul>"
     )
+
+
+def _type_of(check_name: str) -> str | None:
+    """The growth type a check is about (``... type C's ...`` or ``paper C: ...``), if any."""
+    for t in TYPES:
+        if f"type {t.value}" in check_name or check_name.startswith(f"paper {t.value}:"):
+            return t.value
+    return None
 
 
 def render_report(doc: dict[str, Any]) -> str:
