@@ -243,6 +243,19 @@ def _not_found_again(report: AttemptReport) -> bool:
     return r.cause is FailureCause.NOT_DETECTED and r.ended_s <= r.started_s
 
 
+def _never_targeted(
+    berry: BerrySpec, scene: Scene, reports: list[AttemptReport], offset_mm: float, attempt: int
+) -> Attempt:
+    """The failed attempt of a target the controller did not go for: merged into its touching
+    partner's detection (Table 3 B(2)) or not detected."""
+    cause = (
+        FailureCause.NOT_SEGMENTED
+        if _merged_into_other(berry, scene, reports, offset_mm)
+        else FailureCause.NOT_DETECTED
+    )
+    return Attempt(attempt, PickOutcome.FAILED.value, cause.value, 0.0, 0)
+
+
 def _merged_into_other(
     berry: BerrySpec, scene: Scene, reports: list[AttemptReport], offset_mm: float
 ) -> bool:
@@ -283,6 +296,10 @@ def _targets(
                 key=lambda r: (r.result.started_s, r.result.attempt),
             )
             counted: list[Attempt] = []
+            if mine and mine[0].result.attempt > 1:
+                # First seen in the second frame (revealed by a neighbour's pick): the first
+                # pass missed it, so its first attempt failed as never targeted.
+                counted.append(_never_targeted(berry, scene, reports, offset_mm, 1))
             for r in mine:
                 if len(counted) == 2:
                     break
@@ -313,13 +330,8 @@ def _targets(
                 # Never a target of its own: merged into its touching partner's detection
                 # (Table 3 B(2)) or not detected at all. Either way the controller never went
                 # for it, so the second attempt is "not detected" too (section 11.2 counts both).
-                first = (
-                    FailureCause.NOT_SEGMENTED
-                    if _merged_into_other(berry, scene, reports, offset_mm)
-                    else FailureCause.NOT_DETECTED
-                )
                 counted = [
-                    Attempt(1, PickOutcome.FAILED.value, first.value, 0.0, 0),
+                    _never_targeted(berry, scene, reports, offset_mm, 1),
                     Attempt(2, PickOutcome.FAILED.value, FailureCause.NOT_DETECTED.value, 0.0, 0),
                 ]
             out.append(
