@@ -279,13 +279,14 @@ def _split_by_depth(
     if len(layer_masks) < 2:
         return [(component, origin, False)]
     ys, xs = np.nonzero(component)
-    best = np.full(ys.shape, np.inf)
-    owner = np.zeros(ys.shape, dtype=np.int64)
-    for k, layer in enumerate(layer_masks):
-        dist = cv2.distanceTransform((~layer).astype(np.uint8), cv2.DIST_L2, 3)[ys, xs]
-        closer = dist < best
-        best[closer] = dist[closer]
-        owner[closer] = k
+    # Each pixel joins the nearest layer (the first on ties, as argmin picks).
+    dists = np.stack(
+        [
+            cv2.distanceTransform((~layer).view(np.uint8), cv2.DIST_L2, 3)[ys, xs]
+            for layer in layer_masks
+        ]
+    )
+    owner = np.argmin(dists, axis=0).astype(np.int64)
     pieces: list[tuple[BoolArray, tuple[int, int], bool]] = []
     for piece, piece_origin, _ in _pieces(ys, xs, owner, len(layer_masks), origin, area):
         # A layer may be several objects at one depth: keep its connected parts apart.
