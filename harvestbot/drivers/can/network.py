@@ -354,10 +354,14 @@ class CanNetwork:
         while True:
             await self.clock.sleep(period)
             now = time.monotonic()  # consumer timeouts are wire timeouts: real time
+            # Frames still waiting for the reader mean this process, not the drives, was late
+            # (a stalled loop): judge heartbeats only once the backlog is read.
+            backlog = not self._reader.buffer.empty()
             for link in self.nodes.values():
                 seen = link.last_heartbeat_s
                 if (
-                    link.online
+                    not backlog
+                    and link.online
                     and seen is not None
                     and now - seen > self.config.heartbeat_timeout_s
                 ):
