@@ -130,7 +130,10 @@ def obstacle_blocks_many(
     stride = max(1, round(BLOCK_STRIDE_AT_640 * width / REFERENCE_WIDTH_PX))
     weight = stride * stride * (REFERENCE_WIDTH_PX / width) ** 2
     n_t = len(targets)
-    centers = np.array([t.center_arm_mm.to_array() for t, _ in targets])
+    centers = np.array(
+        [(t.center_arm_mm.x, t.center_arm_mm.y, t.center_arm_mm.z) for t, _ in targets],
+        dtype=np.float64,
+    )
     ws = np.maximum([t.diameter_mm for t, _ in targets], 1.0)
     hs = np.maximum([t.height_mm for t, _ in targets], 1.0)
     # The image region that can hold block points: project the corners of each whole ROI.

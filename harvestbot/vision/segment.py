@@ -167,22 +167,22 @@ def segment(
     scale = scale_of(width)
     raw = threshold(hsv, window)
     t1 = cv2.getTickCount()
-    # Morphology and contours only inside the box around the thresholded pixels (usually a
-    # band of the image), grown by more than the morphology can reach: the result is identical
-    # to the whole-image one, as everything outside stays 0.
+    # Morphology and contours only on the rows holding thresholded pixels (usually a band of
+    # the image), grown by more than the morphology can reach: the result is identical to the
+    # whole-image one, as everything outside stays 0. (Finding the rows is a cheap row-wise
+    # maximum; a column bound would cost a slow column-wise pass.)
     mask = np.zeros_like(raw)
-    bx, by, bw, bh = cv2.boundingRect(raw)
+    rows = np.flatnonzero(cv2.reduce(raw, 1, cv2.REDUCE_MAX).ravel())
     contours: Sequence[U8] = ()
-    if bw > 0:
+    if rows.size:
         margin = _morph_kernel_size(mode, morph_kernel_px, scale) + 2
-        cx0, cy0 = max(0, bx - margin), max(0, by - margin)
-        cx1, cy1 = min(width, bx + bw + margin), min(height, by + bh + margin)
-        crop = clean_mask(raw[cy0:cy1, cx0:cx1], mode, morph_kernel_px, scale)
-        mask[cy0:cy1, cx0:cx1] = crop
+        cy0, cy1 = max(0, int(rows[0]) - margin), min(height, int(rows[-1]) + 1 + margin)
+        crop = clean_mask(raw[cy0:cy1], mode, morph_kernel_px, scale)
+        mask[cy0:cy1] = crop
     t2 = cv2.getTickCount()
-    if bw > 0:
+    if rows.size:
         contours, _ = cv2.findContours(
-            crop, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE, offset=(cx0, cy0)
+            crop, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE, offset=(0, cy0)
         )
     t3 = cv2.getTickCount()
     min_area = MIN_BLOB_AREA_PX * scale * scale
