@@ -129,8 +129,9 @@ def painted_on_surface(blob: Blob, depth_mm: npt.NDArray[np.uint16], surface_mm:
     if values.size < 2 * MIN_DEPTH_SAMPLES:
         return False
     # The central spread ignores pixels of a stem or leaf edge in front.
-    ordered = np.sort(values)
-    p30, p70 = ordered[int(0.3 * (ordered.size - 1))], ordered[int(0.7 * (ordered.size - 1))]
+    k30, k70 = int(0.3 * (values.size - 1)), int(0.7 * (values.size - 1))
+    ordered = np.partition(values, (k30, k70))  # the two order statistics, without a full sort
+    p30, p70 = ordered[k30], ordered[k70]
     if float(p70 - p30) >= FLAT_SPREAD_MM:
         return False
     pad = max(2, int(0.3 * blob.diameter_px))

@@ -516,8 +516,9 @@ def _shading_range(m8: U8, origin: tuple[int, int], hsv: U8, interior: U8 | None
     v = hsv[y0 : y0 + h, x0 : x0 + w, 2][interior.view(bool)]
     if v.size < SHADING_MIN_PIXELS:
         return math.inf
-    v = np.sort(v)
-    lo, hi = int(v[int(0.2 * (v.size - 1))]), int(v[int(0.95 * (v.size - 1))])
+    k_lo, k_hi = int(0.2 * (v.size - 1)), int(0.95 * (v.size - 1))
+    v = np.partition(v, (k_lo, k_hi))  # the two order statistics, without a full sort
+    lo, hi = int(v[k_lo]), int(v[k_hi])
     return hi / max(lo, 1)
 
 
