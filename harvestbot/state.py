@@ -132,8 +132,8 @@ class Counters:
     picked: int = 0
     targets: int = 0
     attempts: int = 0
-    first_attempt_rate: float | None = None
-    two_attempt_rate: float | None = None
+    first_attempt_rate: float | None = None  # fraction 0-1 of targets picked at the first try
+    two_attempt_rate: float | None = None  # fraction 0-1 picked within two attempts
     seconds_per_berry: dict[str, float] = field(default_factory=dict)
     punnets_filled: int = 0
     sunlight: float | None = None
@@ -227,7 +227,8 @@ class FrameView:
     time_s: float
     image_bgr: npt.NDArray[np.uint8]
     scale: float  # image pixels per original pixel
-    detections: tuple[tuple[tuple[int, int, int, int], float], ...]  # (bbox px original, score)
+    # (bbox (x0, y0, x1, y1) in original pixels as core.Detection.bbox_px, score)
+    detections: tuple[tuple[tuple[int, int, int, int], float], ...]
     points_mm: npt.NDArray[np.float32]
     colors_rgb: npt.NDArray[np.uint8]
 

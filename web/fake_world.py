@@ -132,7 +132,7 @@ def render_frame(scene: SceneView, frame_id: int, time_s: float) -> FrameView:
         bgr = ripeness_bgr(berry.ripeness)
         cv2.circle(image, (int(u), int(v)), radius_px, bgr, thickness=-1, lineType=cv2.LINE_AA)
         if berry.ripeness >= RIPE_THRESHOLD:
-            bbox = (int(u) - radius_px, int(v) - radius_px, 2 * radius_px, 2 * radius_px)
+            bbox = (int(u) - radius_px, int(v) - radius_px, int(u) + radius_px, int(v) + radius_px)
             detections.append((bbox, round(0.7 + 0.3 * berry.ripeness, 2)))
         n = 60
         theta = rng.uniform(0, 2 * math.pi, n)

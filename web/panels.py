@@ -151,9 +151,9 @@ def annotate(frame: FrameView) -> npt.NDArray[np.uint8]:
     """The camera image (RGB) with each detection's box and score drawn on it."""
     img = np.ascontiguousarray(frame.image_bgr.copy())
     k = frame.scale
-    for (x, y, w, h), score in frame.detections:
-        p0 = (round(x * k), round(y * k))
-        p1 = (round((x + w) * k), round((y + h) * k))
+    for (x0, y0, x1, y1), score in frame.detections:  # core.Detection.bbox_px: corners
+        p0 = (round(x0 * k), round(y0 * k))
+        p1 = (round(x1 * k), round(y1 * k))
         cv2.rectangle(img, p0, p1, (255, 255, 0), 1, lineType=cv2.LINE_AA)
         cv2.putText(
             img,

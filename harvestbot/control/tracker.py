@@ -101,10 +101,8 @@ class Tracker:
             picked=self.picked,
             targets=targets,
             attempts=self.attempts,
-            first_attempt_rate=round(100 * self.first_attempt_picked / targets, 1)
-            if targets
-            else None,
-            two_attempt_rate=round(100 * self.picked / targets, 1) if targets else None,
+            first_attempt_rate=round(self.first_attempt_picked / targets, 3) if targets else None,
+            two_attempt_rate=round(self.picked / targets, 3) if targets else None,
             seconds_per_berry={
                 f"arm{a}": round(self._time_by_arm[a] / n, 2)
                 for a, n in sorted(self._picked_by_arm.items())

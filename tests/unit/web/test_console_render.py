@@ -50,9 +50,10 @@ def test_cycle_series_are_aligned_per_arm():
 
 
 def test_detections_are_drawn_scaled_on_the_image():
+    """Boxes are core.Detection.bbox_px corners (x0, y0, x1, y1) in original pixels."""
     img = np.zeros((100, 100, 3), np.uint8)
     frame = FrameView(
-        frame_id=1, time_s=0.0, image_bgr=img, scale=0.5, detections=(((40, 40, 80, 80), 0.9),),
+        frame_id=1, time_s=0.0, image_bgr=img, scale=0.5, detections=(((40, 40, 120, 120), 0.9),),
         points_mm=np.zeros((0, 3), np.float32), colors_rgb=np.zeros((0, 3), np.uint8),
     )  # fmt: skip
     out = panels.annotate(frame)
