@@ -72,6 +72,7 @@ def evaluate(
                 "scene_seed": r.spec.scene_seed,
                 "arms": r.spec.arms,
                 "run_state": r.run_state,
+                "message": r.message,
                 "first_ok": [x.first_ok for x in r.targets],
                 "picked": r.picked,
                 "sim_time_s": r.sim_time_s,

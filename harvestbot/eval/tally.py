@@ -46,6 +46,7 @@ class ConfigTables:
     fail_times_s: list[float] = field(default_factory=list)
     locations: list[dict[str, object]] = field(default_factory=list)
     aborted: list[str] = field(default_factory=list)
+    faulted: list[str] = field(default_factory=list)  # runs that ended faulted or stopped
     cpu_s: float = 0.0
 
     def as_dict(self) -> dict[str, object]:
@@ -58,6 +59,7 @@ class ConfigTables:
             "fail_times_s": self.fail_times_s,
             "locations": self.locations,
             "aborted": self.aborted,
+            "faulted": self.faulted,
             "cpu_s": round(self.cpu_s, 2),
         }
 
@@ -72,6 +74,11 @@ def tables_for(name: str, results: Sequence[TrialResult]) -> ConfigTables:
     out = ConfigTables(name)
     out.cpu_s = sum(r.cpu_s for r in mine)
     out.aborted = [f"{r.spec.label}: {r.message}" for r in mine if r.run_state == "aborted"]
+    out.faulted = [
+        f"{r.spec.label}: {r.run_state}: {r.message}"
+        for r in mine
+        if r.run_state not in ("completed", "aborted")
+    ]
     for t in TYPES:
         trials = [r for r in mine if r.spec.kind == "type" and r.spec.growth == t.value]
         targets = [x for r in trials for x in r.targets]
@@ -230,6 +237,13 @@ def checks(tables: dict[str, ConfigTables]) -> list[Check]:
                 f"{tab.name}: no trial stopped as hung",
                 not tab.aborted,
                 "; ".join(tab.aborted) if tab.aborted else "all trials ran to the end",
+            )
+        )
+        out.append(
+            Check(
+                f"{tab.name}: every run completed (no device or safety fault)",
+                not tab.faulted,
+                "; ".join(tab.faulted) if tab.faulted else "all runs completed",
             )
         )
     return out
