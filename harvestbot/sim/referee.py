@@ -90,6 +90,9 @@ class SimReferee:
             return Verdict(berry, PickOutcome.SKIPPED, FailureCause.UNREACHABLE)
         if result.cause is FailureCause.DEVICE_FAULT:
             return Verdict(berry, PickOutcome.FAILED, FailureCause.DEVICE_FAULT)
+        if result.cause is FailureCause.NOT_DETECTED and not result.detected:
+            # The camera did not find it again for its second attempt: nothing moved the arm.
+            return Verdict(berry, PickOutcome.FAILED, FailureCause.NOT_DETECTED)
         for cut in self._cuts(result):
             aimed = berry if berry is not None else (cut.ripe_swallowed or (None,))[0]
             if aimed is None:
