@@ -7,19 +7,23 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import sqlite3
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from harvestbot.app import SimOptions, SimRig, simulated_robot
 from harvestbot.config import RobotConfig, load_config
 from harvestbot.control.area import AttemptReport, HarvestSettings
+from harvestbot.control.picker import ArmWorker
+from harvestbot.core.geometry import Vec3
 from harvestbot.core.types import ArmId
 from harvestbot.sim.farm import SimFarm, scene_farm
 from harvestbot.sim.scenegen import generate_row, generate_type_scene
 
 ROOT = Path(__file__).resolve().parents[2]
 
+#: Simulated period at which ``during_move`` looks for the arm's speed once its move began.
+MOVE_POLL_S = 0.002
 #: Simulated period of the arm-status sampler (the arms publish at 40 Hz; sample finer).
 SAMPLE_PERIOD_S = 0.01
 #: Real seconds a whole scenario may take before the test gives up (a hang is a failure).
@@ -190,13 +194,74 @@ def arm_positions(rig: SimRig) -> dict[ArmId, tuple[float, float, float]]:
     return {a: arm.status().position.as_tuple() for a, arm in rig.coordinator.devices.arms.items()}
 
 
-async def arm_activity(rig: SimRig, arm: ArmId, activities: set[str], timeout_s: float) -> None:
-    """Wait (at most ``timeout_s`` real seconds) until ``arm``'s worker is moving in one of
-    ``activities``; polled on the rig's clock so a VirtualClock cannot jump past it."""
-    worker = rig.coordinator.workers[arm]
+@contextlib.asynccontextmanager
+async def running(rig: SimRig) -> AsyncIterator[asyncio.Task[None]]:
+    """The coordinator's session as a task; cancelled (never leaked) if the test fails first."""
+    task = asyncio.create_task(rig.coordinator.run(), name="scenario-run")
+    try:
+        yield task
+    finally:
+        if not task.done():
+            task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+
+
+async def during_move(
+    rig: SimRig,
+    activities: set[str],
+    action: Callable[[ArmId], Awaitable[object]],
+    timeout_s: float,
+) -> ArmId:
+    """Run ``action(arm)`` while an arm is moving in one of ``activities`` (the first such move of
+    either arm that the status shows in motion); waits at most ``timeout_s`` real seconds for it
+    and returns that arm.
+
+    The action runs from inside the worker's move, so a loaded machine cannot make the test miss
+    a short move by polling too late; either arm will do, as which arm picks first depends on
+    the perceived targets.
+    """
+    coordinator = rig.coordinator
+    fired: list[ArmId] = []
+    moves: list[str] = []
+
+    def wrap(worker: ArmWorker) -> None:
+        original = worker._move
+
+        async def move(to: Vec3, speed_mm_s: float, activity: str) -> None:
+            if fired or activity not in activities:
+                await original(to, speed_mm_s, activity)
+                return
+            moves.append(f"{worker.label} {activity}")
+            task = asyncio.ensure_future(original(to, speed_mm_s, activity))
+            while not task.done() and worker.arm.status().speed_mm_s <= 1.0:
+                await rig.clock.sleep(MOVE_POLL_S)
+            if not task.done() and not fired:
+                fired.append(worker.arm_id)
+                await action(worker.arm_id)
+            await task
+
+        worker._move = move  # type: ignore[method-assign]
+
+    for worker in coordinator.workers.values():
+        wrap(worker)
 
     async def wait() -> None:
-        while not (worker.activity in activities and worker.arm.status().speed_mm_s > 1.0):
-            await rig.clock.sleep(SAMPLE_PERIOD_S)
+        while not fired:
+            if coordinator.finished.is_set():
+                tracker = coordinator.tracker
+                raise AssertionError(
+                    f"the run ended ({tracker.run_state.value}: {tracker.message}) before an arm "
+                    f"was seen moving in {sorted(activities)}; moves: {moves}"
+                )
+            await asyncio.sleep(0.005)
 
-    await asyncio.wait_for(wait(), timeout_s)
+    try:
+        await asyncio.wait_for(wait(), timeout_s)
+    except TimeoutError:
+        tracker = coordinator.tracker
+        raise AssertionError(
+            f"no arm moved in {sorted(activities)} within {timeout_s} s real; the run is "
+            f"{tracker.run_state.value} ({tracker.message}); moves: {moves}"
+        ) from None
+    return fired[0]

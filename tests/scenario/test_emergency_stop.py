@@ -6,12 +6,13 @@ from __future__ import annotations
 import asyncio
 
 from scenario_kit import (
-    arm_activity,
     arm_positions,
     assert_every_attempt_recorded,
     db_rows,
+    during_move,
     rig_with_watch,
     row_farm,
+    running,
     sim_config,
 )
 
@@ -26,21 +27,30 @@ END_BOUND_S = 2.0
 #: Real seconds the run may take to end after the emergency stop (a hang fails the test).
 END_TIMEOUT_S = 10.0
 #: Real seconds to wait for the arm to be mid-pick.
-MID_PICK_TIMEOUT_S = 20.0
+MID_PICK_TIMEOUT_S = 30.0
+#: The moves of a pick's fast approach (the stop strikes while the arm travels under the berry).
+APPROACH = {"approach", "push", "offset"}
 
 
 async def test_emergency_stop_mid_pick_halts_every_axis_and_closes_the_records(tmp_path):
     config = sim_config()
     farm = row_farm(config, 2400.0, 5)
     db = tmp_path / "estop.sqlite"
-    async with rig_with_watch(config, farm, wire=False, db=db) as (rig, watch):
+    async with (
+        rig_with_watch(config, farm, wire=False, db=db) as (rig, watch),
+        running(rig) as run,
+    ):
         coordinator = rig.coordinator
-        run = asyncio.create_task(coordinator.run(), name="scenario-run")
-        await arm_activity(rig, ArmId.ARM1, {"approach", "push", "offset"}, MID_PICK_TIMEOUT_S)
-        assert any(a.status().speed_mm_s > 1.0 for a in coordinator.devices.arms.values())
-        stopped_at = rig.clock.now()
-        await coordinator.commands.put(Command(CommandKind.EMERGENCY_STOP, source="test"))
+        stopped: list[float] = []
+
+        async def emergency_stop(arm: ArmId) -> None:
+            assert coordinator.devices.arms[arm].status().speed_mm_s > 1.0
+            stopped.append(rig.clock.now())
+            await coordinator.commands.put(Command(CommandKind.EMERGENCY_STOP, source="test"))
+
+        await during_move(rig, APPROACH, emergency_stop, MID_PICK_TIMEOUT_S)
         await asyncio.wait_for(run, END_TIMEOUT_S)
+        (stopped_at,) = stopped
 
         assert coordinator.tracker.run_state is RunState.ESTOPPED
         assert "emergency stop by test" in coordinator.tracker.message

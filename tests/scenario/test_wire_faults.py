@@ -13,12 +13,13 @@ from __future__ import annotations
 import asyncio
 
 from scenario_kit import (
-    arm_activity,
+    RUN_TIMEOUT_S,
     assert_every_attempt_recorded,
     assert_no_rail_violation,
     db_rows,
+    during_move,
     rig_with_watch,
-    run_to_end,
+    running,
     type_farm,
     wire_config,
 )
@@ -27,10 +28,13 @@ from harvestbot.core.types import ArmId, Axis
 from harvestbot.sim.can_emulator.drive import EMCY_MOTOR_BLOCKED
 from harvestbot.state import RunState
 
-#: Real seconds to wait for an arm to be mid-pick (homing and punnets take ~60 s simulated).
-MID_PICK_TIMEOUT_S = 20.0
+#: Real seconds to wait for an arm to be mid-pick (homing and punnets take ~60 s simulated, ~3 s
+#: real at 20x; a loaded machine renders and perceives slowly).
+MID_PICK_TIMEOUT_S = 30.0
 #: Real seconds the run may take to end once faulted.
-END_TIMEOUT_S = 15.0
+END_TIMEOUT_S = 20.0
+#: The moves of a pick's fast approach (the fault strikes while the arm travels under the berry).
+APPROACH = {"approach", "push", "offset"}
 #: Simulated seconds after the end of the run over which no arm axis may move.
 STILL_S = 2.0
 #: The port comes back after this many real seconds (within the driver's reconnect timeout).
@@ -71,27 +75,32 @@ async def test_drive_fault_during_a_pick_stops_the_run_and_names_the_axis(tmp_pa
     config = wire_config()
     farm = type_farm(config, "A", 1)
     db = tmp_path / "fault.sqlite"
-    async with rig_with_watch(config, farm, wire=True, db=db) as (rig, watch):
+    async with (
+        rig_with_watch(config, farm, wire=True, db=db) as (rig, watch),
+        running(rig) as run,
+    ):
         coordinator = rig.coordinator
-        run = asyncio.create_task(coordinator.run(), name="scenario-run")
-        await arm_activity(rig, ArmId.ARM1, {"approach", "push", "offset"}, MID_PICK_TIMEOUT_S)
         hw = rig.extras["can"]
-        drive = hw.drive(ArmId.ARM1, Axis.Y)
-        drive.fault(EMCY_MOTOR_BLOCKED, hw.clock.now())
+
+        async def fault(arm: ArmId) -> None:
+            hw.drive(arm, Axis.Y).fault(EMCY_MOTOR_BLOCKED, hw.clock.now())
+
+        arm = await during_move(rig, APPROACH, fault, MID_PICK_TIMEOUT_S)
+        axis = f"{arm.label}.y"
         await asyncio.wait_for(run, END_TIMEOUT_S)
 
         tracker = coordinator.tracker
         assert tracker.run_state is RunState.FAULTED, tracker.message
-        assert "arm1.y" in tracker.message and "motor blocked" in tracker.message
+        assert axis in tracker.message and "motor blocked" in tracker.message
         await _assert_arms_still(rig)
         assert_no_rail_violation(rig, watch)
         run_id = coordinator.run_id
         assert run_id is not None
     assert_every_attempt_recorded(db, run_id, watch)
-    _assert_interrupted_attempt_recorded(db, ArmId.ARM1, "arm1.y")
+    _assert_interrupted_attempt_recorded(db, arm, axis)
     (row,) = db_rows(db, "SELECT status, stop_reason FROM runs")
     assert row["status"] == "faulted"
-    assert "arm1.y" in row["stop_reason"] and "motor blocked" in row["stop_reason"]
+    assert axis in row["stop_reason"] and "motor blocked" in row["stop_reason"]
     assert "started" not in {a["status"] for a in db_rows(db, "SELECT status FROM image_areas")}
 
 
@@ -99,16 +108,22 @@ async def test_gripper_port_lost_and_back_the_run_goes_on(tmp_path):
     config = wire_config()
     farm = type_farm(config, "A", 1)
     db = tmp_path / "replug.sqlite"
-    async with rig_with_watch(config, farm, wire=True, db=db) as (rig, watch):
+    async with (
+        rig_with_watch(config, farm, wire=True, db=db) as (rig, watch),
+        running(rig) as run,
+    ):
         coordinator = rig.coordinator
-        run = asyncio.create_task(run_to_end(rig), name="scenario-run")
-        await arm_activity(rig, ArmId.ARM1, {"approach", "push", "offset"}, MID_PICK_TIMEOUT_S)
-        link = rig.extras["links"][ArmId.ARM1]
-        await link.unplug(replug_after_s=REPLUG_AFTER_S)
-        await run
+        links = rig.extras["links"]
+
+        async def unplug(arm: ArmId) -> None:
+            await links[arm].unplug(replug_after_s=REPLUG_AFTER_S)
+
+        arm = await during_move(rig, APPROACH, unplug, MID_PICK_TIMEOUT_S)
+        link = links[arm]
+        await asyncio.wait_for(run, RUN_TIMEOUT_S)
         tracker = coordinator.tracker
         assert tracker.run_state is RunState.COMPLETED, tracker.message
-        gripper = coordinator.devices.grippers[ArmId.ARM1]
+        gripper = coordinator.devices.grippers[arm]
         assert link.unplugs == 1 and gripper.stats.reconnects >= 1
         assert_no_rail_violation(rig, watch)
         run_id = coordinator.run_id
@@ -123,19 +138,26 @@ async def test_gripper_port_lost_for_good_stops_the_run_with_a_gripper_error(tmp
     config = wire_config()
     farm = type_farm(config, "A", 1)
     db = tmp_path / "unplug.sqlite"
-    async with rig_with_watch(config, farm, wire=True, db=db) as (rig, watch):
+    async with (
+        rig_with_watch(config, farm, wire=True, db=db) as (rig, watch),
+        running(rig) as run,
+    ):
         coordinator = rig.coordinator
-        run = asyncio.create_task(coordinator.run(), name="scenario-run")
-        await arm_activity(rig, ArmId.ARM1, {"approach", "push", "offset"}, MID_PICK_TIMEOUT_S)
-        await rig.extras["links"][ArmId.ARM1].unplug()
+        links = rig.extras["links"]
+
+        async def unplug(arm: ArmId) -> None:
+            await links[arm].unplug()
+
+        arm = await during_move(rig, APPROACH, unplug, MID_PICK_TIMEOUT_S)
+        device = f"gripper{int(arm)}"
         await asyncio.wait_for(run, END_TIMEOUT_S + config.gripper.reconnect_timeout_s)
         tracker = coordinator.tracker
         assert tracker.run_state is RunState.FAULTED, tracker.message
-        assert "gripper1" in tracker.message
+        assert device in tracker.message
         await _assert_arms_still(rig)
         run_id = coordinator.run_id
         assert run_id is not None
     assert_every_attempt_recorded(db, run_id, watch)
-    _assert_interrupted_attempt_recorded(db, ArmId.ARM1, "gripper1")
+    _assert_interrupted_attempt_recorded(db, arm, device)
     (row,) = db_rows(db, "SELECT status, stop_reason FROM runs")
-    assert row["status"] == "faulted" and "gripper1" in row["stop_reason"]
+    assert row["status"] == "faulted" and device in row["stop_reason"]
