@@ -41,6 +41,8 @@ from harvestbot.config import RobotConfig
 from harvestbot.control.area import HarvestSettings
 from harvestbot.core.types import ArmId
 
+#: Run states of a wire run that held together (stopped: after --wire-areas image areas).
+HELD_TOGETHER = ("completed", "stopped")
 HELP = "the simulated harvest: speed over real time (direct and wire), safety, memory"
 
 #: Targets of issue 7.
@@ -415,7 +417,7 @@ def report(result: dict[str, Any]) -> str:
             + (f" ({w['message']})" if w["state"] != "completed" else ""),
             f"  {w['simulated_s']} simulated s in {w['real_s']} real s: achieved "
             f"{w['speedup_real']}x (target {WIRE_TARGET_X:.0f}x: "
-            f"{met[w['clock_speed'] >= WIRE_TARGET_X and w['state'] == 'completed']}: the clock "
+            f"{met[w['clock_speed'] >= WIRE_TARGET_X and w['state'] in HELD_TOGETHER]}: the clock "
             "runs at its speed by construction, so what counts is that the run holds together); "
             f"{w['picked']} picked in {w['attempts']} attempts ({w['attempts_recorded']} recorded)",
             f"  simulated seconds per berry {w['seconds_per_berry']} (direct, same seed: "

@@ -144,6 +144,7 @@ class Coordinator:
         self.areas_done = 0
         self._run_task: asyncio.Task[None] | None = None
         self._estop_reason: str | None = None
+        self._stopped_early = False
         self._stop_reason: str | None = None
         self.finished = asyncio.Event()
 
@@ -298,6 +299,7 @@ class Coordinator:
     async def _harvest(self) -> None:
         status, reason = "completed", None
         self._estop_reason = None
+        self._stopped_early = False
         self._final_state = RunState.STOPPED
         try:
             await self._open_run()
@@ -316,7 +318,11 @@ class Coordinator:
                 await self._tour()
                 guard.cancel()
             await self._finish()
-            self.tracker.set_state(RunState.COMPLETED, "tour completed")
+            if self._stopped_early:  # --max-areas: not the whole tour, so it can be resumed
+                status, reason = "stopped", f"stopped after {self.areas_done} image area(s)"
+                self.tracker.set_state(RunState.STOPPED, reason)
+            else:
+                self.tracker.set_state(RunState.COMPLETED, "tour completed")
         except asyncio.CancelledError:
             status, reason = "stopped", self._stop_reason or "cancelled"
             self.tracker.set_state(self._final_state, reason)
@@ -397,6 +403,7 @@ class Coordinator:
             if stop is not None and seq in self.done_seqs:
                 continue  # harvested before a stop or a resume: do not even drive there
             if self.options.max_areas is not None and self.areas_done >= self.options.max_areas:
+                self._stopped_early = True
                 break
             self.tracker.tour_ahead = tuple(s.node for s in stops[seq:])
             await self._drive(segment.legs, stop.node if stop is not None else self.tour.finish)
