@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
+from calibration.csvtable import read_numeric_csv
 from harvestbot.core.errors import ConfigurationError
 from harvestbot.core.geometry import RigidTransform, rpy_from_rotation
 
@@ -70,36 +71,8 @@ class ExtrinsicFit:
 
 def read_pairs(path: str | Path) -> tuple[FloatArray, FloatArray]:
     """Read ``cx,cy,cz,ax,ay,az`` rows into (camera points, arm points), each (N, 3)."""
-    p = Path(path)
-    source = str(p)
-    if not p.is_file():
-        raise ConfigurationError("file not found", source=source)
-    try:
-        with p.open(newline="", encoding="utf-8") as f:
-            rows = list(csv.reader(f))
-    except (OSError, UnicodeDecodeError, csv.Error) as e:
-        raise ConfigurationError(f"cannot read: {e}", source=source) from None
-    if not rows or tuple(c.strip().lower() for c in rows[0]) != HEADER:
-        raise ConfigurationError(
-            "expected the header cx,cy,cz,ax,ay,az", source=source, key="row 1"
-        )
-    data: list[list[float]] = []
-    for i, row in enumerate(rows[1:], start=2):
-        if not row or all(not c.strip() for c in row):
-            continue
-        if len(row) != 6:
-            raise ConfigurationError(
-                f"expected 6 values, got {len(row)}", source=source, key=f"row {i}"
-            )
-        try:
-            values = [float(c) for c in row]
-        except ValueError:
-            raise ConfigurationError(
-                f"not a number in {row!r}", source=source, key=f"row {i}"
-            ) from None
-        if not all(math.isfinite(v) for v in values):
-            raise ConfigurationError("values must be finite", source=source, key=f"row {i}")
-        data.append(values)
+    source = str(path)
+    data = [values for _row, values in read_numeric_csv(path, HEADER)]
     if not data:
         raise ConfigurationError("no pairs in the file", source=source)
     a = np.array(data, dtype=np.float64)

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from calibration.csvtable import read_numeric_csv
 from harvestbot.config.loader import validate_mapping
 from harvestbot.config.models import LightModelConfig, RobotConfig
 from harvestbot.core.errors import ConfigurationError
@@ -79,34 +80,10 @@ class LightFit:
 
 def read_samples(path: str | Path) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """Read ``ir,h,s,v`` rows; ConfigurationError naming the file and row on bad input."""
-    p = Path(path)
-    source = str(p)
-    if not p.is_file():
-        raise ConfigurationError("file not found", source=source)
-    try:
-        with p.open(newline="", encoding="utf-8") as f:
-            rows = list(csv.reader(f))
-    except (OSError, UnicodeDecodeError, csv.Error) as e:
-        raise ConfigurationError(f"cannot read: {e}", source=source) from None
-    if not rows or tuple(c.strip().lower() for c in rows[0]) != HEADER:
-        raise ConfigurationError("expected the header ir,h,s,v", source=source, key="row 1")
+    source = str(path)
     data: list[list[float]] = []
-    for i, row in enumerate(rows[1:], start=2):
-        if not row or all(not c.strip() for c in row):
-            continue
-        if len(row) != 4:
-            raise ConfigurationError(
-                f"expected 4 values, got {len(row)}", source=source, key=f"row {i}"
-            )
-        try:
-            values = [float(c) for c in row]
-        except ValueError:
-            raise ConfigurationError(
-                f"not a number in {row!r}", source=source, key=f"row {i}"
-            ) from None
+    for i, values in read_numeric_csv(path, HEADER):
         ir, h, s, v = values
-        if not all(math.isfinite(x) for x in values):
-            raise ConfigurationError("values must be finite", source=source, key=f"row {i}")
         if ir < 0 or not 0 <= h < 180 or not 0 <= s <= 255 or not 0 <= v <= 255:
             raise ConfigurationError(
                 "expected ir >= 0, 0 <= h < 180, 0 <= s, v <= 255",
