@@ -177,8 +177,10 @@ class Platform(Protocol):
     async def drive_to(self, goal: BasePose, action: str, speed_m_s: float) -> None:
         """Drive to ``goal`` with the edge's action (forward, sideways, reverse, free, dock).
 
-        Returns when the goal is reached; while ``obstacle`` is True the base stops and waits.
-        Cancellation halts the base.
+        Returns when the goal is reached. On waypoint edges (forward, sideways, reverse, dock)
+        the base stops while ``obstacle`` is True and waits; on ``free`` edges it may go round
+        the obstacle (the paper's dynamic window approach). Cancellation halts the base; a
+        ``stop()`` during the drive ends it with DeviceError.
         """
         ...
 
