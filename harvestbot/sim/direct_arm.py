@@ -20,6 +20,7 @@ from collections.abc import AsyncIterator, Callable
 from harvestbot.config.models import ArmConfig, AxisConfig, MotionConfig, RobotConfig
 from harvestbot.core.clock import Clock
 from harvestbot.core.errors import DeviceError, SafetyError
+from harvestbot.core.fanout import Fanout
 from harvestbot.core.geometry import Vec3
 from harvestbot.core.types import ArmId, ArmStatus, Axis, DeviceHealth
 from harvestbot.planning.motion import CartesianMove, plan_move
@@ -97,7 +98,7 @@ class DirectArm:
         self.homed = False
         self.paused = False
         self._changed = asyncio.Event()
-        self._subscribers: set[asyncio.Queue[ArmStatus]] = set()
+        self._fanout: Fanout[ArmStatus] = Fanout(SUBSCRIBER_QUEUE)
         self._status = self._make_status()
         self.last_direction = dict.fromkeys(_AXES, 0)
         self.frame_active = False  # the collision frame is on arm 1's sensor
@@ -119,16 +120,7 @@ class DirectArm:
 
     def subscribe(self) -> AsyncIterator[ArmStatus]:
         """Every status published from now on (40 Hz)."""
-        queue: asyncio.Queue[ArmStatus] = asyncio.Queue(maxsize=SUBSCRIBER_QUEUE)
-        self._subscribers.add(queue)
-        return self._drain(queue)
-
-    async def _drain(self, queue: asyncio.Queue[ArmStatus]) -> AsyncIterator[ArmStatus]:
-        try:
-            while True:
-                yield await queue.get()
-        finally:
-            self._subscribers.discard(queue)
+        return self._fanout.subscribe()
 
     def _make_status(self) -> ArmStatus:
         if self.fault_reason is not None:
@@ -166,10 +158,7 @@ class DirectArm:
                     self.trip(axis.value, STALL)
                     break
         self._status = self._make_status()
-        for queue in self._subscribers:
-            if queue.full():
-                queue.get_nowait()
-            queue.put_nowait(self._status)
+        self._fanout.publish(self._status)
 
     def trip(self, axis: str, reason: str) -> None:
         """Fault the arm (stall or end-stop): it stops where it is."""

@@ -16,6 +16,7 @@ from typing import Any
 
 from harvestbot.config.models import ArmConfig, CanConfig, MotionConfig
 from harvestbot.core.errors import DeviceError, SafetyError
+from harvestbot.core.fanout import Fanout
 from harvestbot.core.geometry import Vec3
 from harvestbot.core.types import ArmId, ArmStatus, Axis, DeviceHealth
 from harvestbot.drivers.can.axis import Cia402Axis
@@ -74,7 +75,7 @@ class CanArm:
             )
             for axis in AXES
         }
-        self._subscribers: set[asyncio.Queue[ArmStatus]] = set()
+        self._fanout: Fanout[ArmStatus] = Fanout(SUBSCRIBER_QUEUE)
         self._paused = False
         self._hold = False  # halted after a cancelled or failed move: resume does not restart it
         self._pause_started_s: float | None = None
@@ -109,16 +110,7 @@ class CanArm:
 
     def subscribe(self) -> AsyncIterator[ArmStatus]:
         """Every status published from now on (40 Hz)."""
-        queue: asyncio.Queue[ArmStatus] = asyncio.Queue(maxsize=SUBSCRIBER_QUEUE)
-        self._subscribers.add(queue)
-        return self._drain(queue)
-
-    async def _drain(self, queue: asyncio.Queue[ArmStatus]) -> AsyncIterator[ArmStatus]:
-        try:
-            while True:
-                yield await queue.get()
-        finally:
-            self._subscribers.discard(queue)
+        return self._fanout.subscribe()
 
     def frame_wall_time(self, status: ArmStatus) -> float | None:
         """Bus timestamp (``time.time``) of the newest frame behind ``status`` (bench probe)."""
@@ -167,10 +159,7 @@ class CanArm:
         wall = max(a.status_wall_s for a in axes)
         self._frame_times.append((status, wall, self.network.dispatch_wall_s))
         self.published += 1
-        for queue in self._subscribers:
-            if queue.full():
-                queue.get_nowait()
-            queue.put_nowait(status)
+        self._fanout.publish(status)
 
     def _health(self) -> tuple[DeviceHealth, str | None]:
         for axis in AXES:
