@@ -142,29 +142,32 @@ def obstacle_blocks_many(
     corners = np.where(_CORNER_PICK[None], hi[:, None, :], lo[:, None, :])  # (T, 8, 3)
     cam = corners @ camera_from_arm.rotation.T + camera_from_arm.translation
     with np.errstate(divide="ignore", invalid="ignore"):
-        us = intrinsics.fx * cam[..., 0] / cam[..., 2] + intrinsics.cx
-        vs = intrinsics.fy * cam[..., 1] / cam[..., 2] + intrinsics.cy
+        focal = np.array([intrinsics.fx, intrinsics.fy])
+        uv = cam[..., :2] * focal / cam[..., 2:] + np.array([intrinsics.cx, intrinsics.cy])
         # int() of each bound as before (truncation), clipped to the image.
-        u0s = np.clip(np.trunc(us.min(axis=1)), 0, width)
-        u1s = np.clip(np.trunc(us.max(axis=1)) + 2, 0, width)
-        v0s = np.clip(np.trunc(vs.min(axis=1)), 0, height)
-        v1s = np.clip(np.trunc(vs.max(axis=1)) + 2, 0, height)
-    usable = ~(cam[..., 2] <= 1.0).any(axis=1) & (u0s < u1s) & (v0s < v1s)
-    boxes = np.stack([u0s, u1s, v0s, v1s], axis=1)
+        size = np.array([width, height], dtype=np.float64)
+        first = np.minimum(np.maximum(np.trunc(uv.min(axis=1)), 0), size)
+        end = np.minimum(np.maximum(np.trunc(uv.max(axis=1)) + 2, 0), size)
+    usable = ~(cam[..., 2] <= 1.0).any(axis=1) & (first < end).all(axis=1)
+    boxes = np.stack([first[:, 0], end[:, 0], first[:, 1], end[:, 1]], axis=1)
     boxes[~usable] = 0
     if rays is not None and rays[0].shape != depth_mm.shape:
         rays = None  # maps for another image size
+    # Integer depths: compare with integer bounds (the table screen is per target); depth 0
+    # is no depth.
+    near = max(1, math.ceil(depth_min_mm))
+    far = np.floor(
+        np.minimum(depth_max_mm, [t.center_camera_mm.z + table_screen_mm for t, _ in targets])
+    ).tolist()
     zs: list[npt.NDArray[np.uint16]] = []
-    owns: list[npt.NDArray[np.bool_]] = []
     sizes = np.zeros(n_t, dtype=np.intp)
     cols = np.zeros(n_t, dtype=np.intp)  # sampled columns of each target's region
     box_list = boxes.astype(np.intp).tolist()
     for i, ((_, blob), (u0, u1, v0, v1)) in enumerate(zip(targets, box_list, strict=True)):
         if u0 >= u1:
             continue
-        roi = depth_mm[v0:v1:stride, u0:u1:stride]
-        # The target's own points are not obstacles.
-        own = np.zeros(roi.shape, dtype=bool)
+        roi = depth_mm[v0:v1:stride, u0:u1:stride].copy()
+        # The target's own points are not obstacles: their depth becomes 0 (none) here.
         bx0, by0, bx1, by1 = blob.bbox_px
         ox0, oy0 = max(bx0, u0), max(by0, v0)
         ox1, oy1 = min(bx1, u1), min(by1, v1)
@@ -173,21 +176,15 @@ def obstacle_blocks_many(
             kx0, ky0 = -(-(ox0 - u0) // stride), -(-(oy0 - v0) // stride)
             sx0, sy0 = u0 + kx0 * stride, v0 + ky0 * stride
             if sx0 < ox1 and sy0 < oy1:
-                sub = blob.mask[sy0 - by0 : oy1 - by0 : stride, sx0 - bx0 : ox1 - bx0 : stride]
-                own[ky0 : ky0 + sub.shape[0], kx0 : kx0 + sub.shape[1]] = sub
+                own = blob.mask[sy0 - by0 : oy1 - by0 : stride, sx0 - bx0 : ox1 - bx0 : stride]
+                roi[ky0 : ky0 + own.shape[0], kx0 : kx0 + own.shape[1]][own] = 0
         zs.append(roi.ravel())
-        owns.append(own.ravel())
         sizes[i] = roi.size
         cols[i] = roi.shape[1]
     counts = np.zeros((n_t, 13))
     if zs:
         raw = np.concatenate(zs)
-        # Integer depths: compare with integer bounds (the table screen is per target).
-        far = np.floor(
-            np.minimum(depth_max_mm, [t.center_camera_mm.z + table_screen_mm for t, _ in targets])
-        )
-        ok = (raw >= math.ceil(depth_min_mm)) & (raw <= np.repeat(far.astype(np.int32), sizes))
-        ok &= ~np.concatenate(owns)
+        ok = (raw >= near) & (raw <= np.repeat(np.array(far, dtype=np.int32), sizes))
         # Only a few percent of the region's points survive (most lie far behind, beyond the
         # table screen): back-project those alone.
         sel = np.flatnonzero(ok)
@@ -205,8 +202,8 @@ def obstacle_blocks_many(
         code = _block_codes(p[0], p[1], p[2]).astype(np.intp) + 13 * tid
         counts = np.bincount(code, minlength=13 * n_t).reshape(n_t, 13) * weight
     out = []
-    for row in counts[:, :12].tolist():
-        n = [round(v) for v in row]
+    # np.rint rounds half to even, as round() did.
+    for n in np.rint(counts[:, :12]).astype(np.int64).tolist():
         # BlockCounts' fields are in _TOP order.
         top, bottom = BlockCounts(*n[:6]), BlockCounts(*n[6:])
         out.append(ObstacleBlocks(top=top, bottom=bottom, threshold=threshold))

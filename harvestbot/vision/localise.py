@@ -8,7 +8,10 @@ visible surface lies ``SURFACE_TO_CENTRE * radius`` in front of its centre (the 
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any, Literal
 
 import cv2
 import numpy as np
@@ -16,7 +19,7 @@ import numpy.typing as npt
 
 from harvestbot.core.geometry import RigidTransform, Vec3
 from harvestbot.core.types import CameraIntrinsics
-from harvestbot.vision.segment import Blob
+from harvestbot.vision.segment import Blob, FlatPixels, pixel_index
 
 #: Median visible-surface depth lies this many radii in front of a round berry's centre.
 SURFACE_TO_CENTRE = 0.707
@@ -56,26 +59,82 @@ def berry_depth(
 
     The mask is eroded by one pixel first: edge pixels mix berry and background depths.
     """
-    x0, y0, x1, y1 = blob.bbox_px
-    roi = depth_mm[y0:y1, x0:x1]
-    mask = np.ascontiguousarray(blob.mask)
-    mask_px = None
-    if min(mask.shape) >= 5:
-        # 3x3 square erosion; the masks are 0/1, so views suffice.
-        eroded = cv2.erode(mask.view(np.uint8), _SQUARE3)
-        eroded_px = cv2.countNonZero(eroded)
-        if eroded_px >= MIN_DEPTH_SAMPLES:
-            mask, mask_px = eroded.view(bool), eroded_px
-    if mask_px is None:
-        mask_px = int(np.count_nonzero(mask))
-    values = roi[mask]
-    values = values[(values >= depth_min_mm) & (values <= depth_max_mm)]
-    if values.size < max(MIN_DEPTH_SAMPLES, MIN_VALID_SHARE * mask_px):
-        return None
-    med = _median(values)
-    # Integer depths and a (half-)integer median: the comparisons are exact.
-    near = values[(values >= med - OUTLIER_MM) & (values <= med + OUTLIER_MM)]
-    return _median(near) if near.size >= MIN_DEPTH_SAMPLES else med
+    return depth_stats([blob], depth_mm, depth_min_mm, depth_max_mm)[0][0]
+
+
+def depth_stats(
+    blobs: Sequence[Blob],
+    depth_mm: npt.NDArray[np.uint16],
+    depth_min_mm: float,
+    depth_max_mm: float,
+) -> tuple[list[float | None], list[float]]:
+    """For every blob at once: :func:`berry_depth` and the central spread of its depths (the
+    30th to 70th percentile over the whole mask, holes ignored; inf with too few samples), the
+    flatness half of :func:`painted_on_surface`.
+
+    Medians and percentiles are read from sorts of all samples by (blob, depth).
+    """
+    n = len(blobs)
+    if not n:
+        return [], []
+    # The surface's samples: the mask eroded with a 3x3 square (cv2.erode's border: outside
+    # the box counts as inside), or the whole mask if that leaves too few.
+    masks = [np.ascontiguousarray(b.mask).view(np.uint8) for b in blobs]
+    flats = [_flat(m, b) for m, b in zip(masks, blobs, strict=True)]
+    cores = [
+        _flat(cv2.erode(m, _SQUARE3), b) if min(m.shape) >= 5 else f
+        for m, b, f in zip(masks, blobs, flats, strict=True)
+    ]
+    cores = [c if c[0].size >= MIN_DEPTH_SAMPLES else f for c, f in zip(cores, flats, strict=True)]
+    index, counts = pixel_index(cores + flats, depth_mm.shape[1])
+    split = sum(counts[:n])
+    core, total = _sorted_by_blob(depth_mm, index[:split], counts[:n])
+    # The surface: the in-range depths' median, outliers dropped, the median again. Integer
+    # depths and a (half-)integer median: the bounds as integers are exact.
+    lo = _bound(core, np.full(n, math.ceil(depth_min_mm)), "left")
+    hi = _bound(core, np.full(n, math.floor(depth_max_mm)), "right")
+    med = _run_medians(core, lo, hi - lo)
+    usable = hi - lo >= np.maximum(MIN_DEPTH_SAMPLES, MIN_VALID_SHARE * total)
+    near_lo = np.maximum(lo, _bound(core, np.ceil(med - OUTLIER_MM), "left"))
+    near_hi = np.minimum(hi, _bound(core, np.floor(med + OUTLIER_MM), "right"))
+    near = _run_medians(core, near_lo, near_hi - near_lo)
+    surface = np.where(near_hi - near_lo >= MIN_DEPTH_SAMPLES, near, med)
+    surfaces: list[float | None] = [
+        v if u else None for v, u in zip(surface.tolist(), usable.tolist(), strict=True)
+    ]
+    # The central spread of the valid depths ignores a stem or leaf edge in front.
+    whole, total = _sorted_by_blob(depth_mm, index[split:], counts[n:])
+    valid = _bound(whole, np.ones(n), "left")
+    count = np.cumsum(total) - valid
+    spread = np.full(n, math.inf)
+    enough = count >= 2 * MIN_DEPTH_SAMPLES
+    depth = whole & 0xFFFF
+    k30 = valid[enough] + (0.3 * (count[enough] - 1)).astype(np.intp)
+    k70 = valid[enough] + (0.7 * (count[enough] - 1)).astype(np.intp)
+    spread[enough] = depth[k70].astype(np.float64) - depth[k30]
+    return surfaces, spread.tolist()
+
+
+def _sorted_by_blob(
+    depth_mm: npt.NDArray[np.uint16], index: npt.NDArray[np.intp], counts: list[int]
+) -> tuple[npt.NDArray[np.uint32], npt.NDArray[np.intp]]:
+    """``(blob << 16) | depth`` of the pixels at ``index`` (``counts`` per blob), sorted: each
+    blob's depths ascending in one run; and the run lengths."""
+    ids = np.repeat(np.arange(len(counts), dtype=np.uint32), counts)
+    return np.sort((ids << 16) | depth_mm.reshape(-1).take(index)), np.array(counts)
+
+
+def _bound(
+    key: npt.NDArray[np.uint32], depth: npt.NDArray[np.float64], side: Literal["left", "right"]
+) -> npt.NDArray[np.intp]:
+    """Where each blob's ``depth`` (one per blob, clipped to uint16) falls in its sorted run."""
+    blob = np.arange(depth.size, dtype=np.uint32) << 16
+    return np.searchsorted(key, blob | np.clip(depth, 0, 0xFFFF).astype(np.uint32), side=side)
+
+
+def _flat(mask: npt.NDArray[Any], blob: Blob) -> FlatPixels:
+    """A 0/1 mask over the blob's box as :data:`FlatPixels`."""
+    return mask.ravel().nonzero()[0], mask.shape[1], blob.bbox_px[0], blob.bbox_px[1]
 
 
 def _median(values: npt.NDArray[np.uint16]) -> float:
@@ -85,6 +144,18 @@ def _median(values: npt.NDArray[np.uint16]) -> float:
     if values.size % 2:
         return float(part[k])
     return 0.5 * (float(part[k]) + float(part[:k].max()))
+
+
+def _run_medians(
+    key: npt.NDArray[np.uint32], start: npt.NDArray[np.intp], count: npt.NDArray[np.intp]
+) -> npt.NDArray[np.float64]:
+    """Median depth of each run ``key[start : start + count]`` (0 for empty runs)."""
+    if not key.size:
+        return np.zeros(start.size)
+    value = (key & 0xFFFF).astype(np.float64)
+    hi = np.minimum(start + count // 2, key.size - 1)
+    lo = np.minimum(start + np.maximum(count - 1, 0) // 2, key.size - 1)
+    return np.where(count > 0, 0.5 * (value[hi] + value[lo]), 0.0)
 
 
 def localise(
@@ -123,17 +194,18 @@ def localise(
 def painted_on_surface(blob: Blob, depth_mm: npt.NDArray[np.uint16], surface_mm: float) -> bool:
     """True when the blob is flat in depth and flush with its surroundings (a label on the
     gutter, a sign on a post): the 3D cue that separates red paint from red fruit."""
+    spread = depth_stats([blob], depth_mm, 0, 0xFFFF)[1][0]
+    return flat_and_flush(blob, depth_mm, surface_mm, spread)
+
+
+def flat_and_flush(
+    blob: Blob, depth_mm: npt.NDArray[np.uint16], surface_mm: float, spread_mm: float
+) -> bool:
+    """:func:`painted_on_surface` given the blob's central depth spread (from
+    :func:`depth_stats`): flat, and most of the pixels around it within ``FLUSH_MM``."""
+    if spread_mm >= FLAT_SPREAD_MM:
+        return False
     x0, y0, x1, y1 = blob.bbox_px
-    values = depth_mm[y0:y1, x0:x1][blob.mask]
-    values = values[values > 0]
-    if values.size < 2 * MIN_DEPTH_SAMPLES:
-        return False
-    # The central spread ignores pixels of a stem or leaf edge in front.
-    k30, k70 = int(0.3 * (values.size - 1)), int(0.7 * (values.size - 1))
-    ordered = np.partition(values, (k30, k70))  # the two order statistics, without a full sort
-    p30, p70 = ordered[k30], ordered[k70]
-    if float(p70 - p30) >= FLAT_SPREAD_MM:
-        return False
     pad = max(2, int(0.3 * blob.diameter_px))
     height, width = depth_mm.shape
     rx0, ry0 = max(0, x0 - pad), max(0, y0 - pad)

@@ -7,6 +7,7 @@ with their obstacle blocks.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import cv2
@@ -20,9 +21,9 @@ from harvestbot.vision.blocks import obstacle_blocks_many, ray_stack
 from harvestbot.vision.light import HsvWindow, ThresholdMode, estimate_light, threshold_window
 from harvestbot.vision.localise import (
     Localised,
-    berry_depth,
+    depth_stats,
+    flat_and_flush,
     localise,
-    painted_on_surface,
     surroundings_depth,
 )
 from harvestbot.vision.segment import Blob, Rejected, SegmentationMode, segment
@@ -130,12 +131,15 @@ class Perception:
         detections: list[Detection | None] = []
         located: list[tuple[int, Localised, Blob]] = []  # (slot in detections, 3D, blob)
         rejected = list(seg.rejected)
-        localise_ticks = 0
-        for blob in seg.blobs:
+        ta = cv2.getTickCount()
+        # Depth statistics of every blob in one vectorised pass.
+        surfaces: list[float | None] = [None] * len(seg.blobs)
+        spreads: list[float] = [math.inf] * len(seg.blobs)
+        if has_depth:
+            surfaces, spreads = depth_stats(seg.blobs, depth, cam.depth_min_mm, cam.depth_max_mm)
+        localise_ticks = cv2.getTickCount() - ta
+        for blob, surface, spread in zip(seg.blobs, surfaces, spreads, strict=True):
             ta = cv2.getTickCount()
-            surface = (
-                berry_depth(blob, depth, cam.depth_min_mm, cam.depth_max_mm) if has_depth else None
-            )
             if surface is None:
                 localise_ticks += cv2.getTickCount() - ta
                 around = surroundings_depth(blob, depth) if has_depth else None
@@ -153,7 +157,7 @@ class Perception:
                     )
                 )
                 continue
-            if self.segmentation == "improved" and painted_on_surface(blob, depth, surface):
+            if self.segmentation == "improved" and flat_and_flush(blob, depth, surface, spread):
                 rejected.append(Rejected(blob.bbox_px, "flat and flush with a surface (paint)"))
                 localise_ticks += cv2.getTickCount() - ta
                 continue

@@ -104,12 +104,50 @@ class Rejected:
 
 @dataclass(frozen=True, slots=True, eq=False)
 class Segmentation:
-    """What segmentation found: berry candidates, rejected blobs and the cleaned mask."""
+    """What segmentation found: berry candidates, rejected blobs and the cleaned mask.
+
+    The cleaned mask is kept for the band of rows that held thresholded pixels
+    (``band`` from row ``band_y0``); :attr:`mask` builds the whole-image mask on request.
+    """
 
     blobs: list[Blob]
     rejected: list[Rejected]
-    mask: U8
+    band: U8
+    band_y0: int
+    image_shape: tuple[int, int]
     timings_ms: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def mask(self) -> U8:
+        """The cleaned mask (0/255) of the whole image."""
+        out = np.zeros(self.image_shape, np.uint8)
+        out[self.band_y0 : self.band_y0 + self.band.shape[0]] = self.band
+        return out
+
+
+@dataclass(slots=True, eq=False)
+class _Part:
+    """A berry candidate on its way through the tests; ``mask`` covers its box.
+
+    ``key`` orders blobs and rejections as the contours and their parts were found.
+    """
+
+    mask: BoolArray
+    x0: int
+    y0: int
+    key: int
+    split: bool = False
+    #: The contour in image coordinates while the part is a whole blob (else found when needed).
+    outline: U8 | None = None
+    #: The whole blob's mask with a one-pixel zero border (0/1), while the part is one.
+    canvas: U8 | None = None
+    #: The mask eroded with ``_CROSS`` (0/1) and the image indices of its pixels, when known.
+    interior: U8 | None = None
+    interior_index: npt.NDArray[np.intp] | None = None
+    area: int = 0
+    short: float = 0.0
+    long_: float = 0.0
+    score: float = 0.0
 
 
 def scale_of(width_px: int) -> float:
@@ -171,68 +209,33 @@ def segment(
     # the image), grown by more than the morphology can reach: the result is identical to the
     # whole-image one, as everything outside stays 0. (Finding the rows is a cheap row-wise
     # maximum; a column bound would cost a slow column-wise pass.)
-    mask = np.zeros_like(raw)
     rows = np.flatnonzero(cv2.reduce(raw, 1, cv2.REDUCE_MAX).ravel())
+    cy0, band = 0, raw[:0]
     contours: Sequence[U8] = ()
     if rows.size:
         margin = _morph_kernel_size(mode, morph_kernel_px, scale) + 2
         cy0, cy1 = max(0, int(rows[0]) - margin), min(height, int(rows[-1]) + 1 + margin)
-        crop = clean_mask(raw[cy0:cy1], mode, morph_kernel_px, scale)
-        mask[cy0:cy1] = crop
+        band = clean_mask(raw[cy0:cy1], mode, morph_kernel_px, scale)
     t2 = cv2.getTickCount()
     if rows.size:
         contours, _ = cv2.findContours(
-            crop, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE, offset=(0, cy0)
+            band, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE, offset=(0, cy0)
         )
     t3 = cv2.getTickCount()
-    min_area = MIN_BLOB_AREA_PX * scale * scale
-    max_side = 0.6 * max(width, height)
-    blobs: list[Blob] = []
-    rejected: list[Rejected] = []
-    pale = _pale_bounds(window)
-    for contour in contours:
-        x, y, w, h = cv2.boundingRect(contour)
-        if w * h < min_area:
-            continue
-        bbox = (x, y, x + w, y + h)
-        if max(w, h) > max_side:
-            rejected.append(Rejected(bbox, "too large for a berry in this image"))
-            continue
-        filled = np.zeros((h, w), np.uint8)
-        cv2.drawContours(filled, [contour], -1, 1, thickness=cv2.FILLED, offset=(-x, -y))
-        if mode == "paper":
-            # The paper's blob: the mask's pixels (holes stay holes).
-            component = (filled & (mask[y : y + h, x : x + w] > 0)).astype(bool)
-            parts: list[tuple[BoolArray, tuple[int, int], bool, U8 | None]] = [
-                (component, (x, y), False, contour)
-            ]
-        else:
-            component = filled.view(bool)  # holes (highlights) filled
-            # Its 4-connected interior (cv2.erode's border: outside the box counts as inside),
-            # shared by the depth layers and the shading test of the whole blob.
-            interior = cv2.erode(filled, _CROSS)
-            layers = (
-                _split_by_depth(component, depth_mm[y : y + h, x : x + w], (x, y), interior)
-                if depth_mm is not None and w * h >= SPLIT_MIN_AREA_PX * scale * scale
-                else [(component, (x, y), False)]
-            )
-            parts = []  # (mask, origin, was split, outline if still the whole blob)
-            for layer, layer_origin, by_depth in layers:
-                for piece, piece_origin, by_shape in _split(layer, layer_origin, scale):
-                    whole = not (by_depth or by_shape)
-                    parts.append((piece, piece_origin, not whole, contour if whole else None))
-        for part, origin, was_split, outline in parts:
-            _describe(
-                part, origin, was_split, outline, hsv, mode, window, pale, scale, min_area,
-                min_red_fraction, blobs, rejected,
-                interior if mode == "improved" and outline is not None else None,
-            )  # fmt: skip
+    rejected: list[tuple[int, Rejected]] = []
+    parts = _candidates(
+        contours, band, cy0, hsv.shape[:2], mode, scale, depth_mm, rejected
+    )  # fmt: skip
+    blobs = _describe(parts, hsv, mode, window, scale, min_red_fraction, rejected)
+    rejected.sort(key=lambda kr: kr[0])
     t4 = cv2.getTickCount()
     f = 1000.0 / cv2.getTickFrequency()
     return Segmentation(
         blobs,
-        rejected,
-        mask,
+        [r for _, r in rejected],
+        band,
+        cy0,
+        (height, width),
         {
             "threshold": (t1 - t0) * f,
             "morphology": (t2 - t1) * f,
@@ -242,64 +245,164 @@ def segment(
     )
 
 
-def _split_by_depth(
-    component: BoolArray,
-    depth: npt.NDArray[np.uint16],
-    origin: tuple[int, int],
-    interior_u8: U8 | None = None,
-) -> list[tuple[BoolArray, tuple[int, int], bool]]:
-    """Cut a blob into depth layers: its valid depths sorted, split wherever consecutive values
-    jump by more than ``DEPTH_STEP_MM``; pixels without depth join the nearest layer.
-
-    ``interior_u8``: the blob's mask eroded with ``_CROSS`` (0/1), if already computed."""
-    # Depths on the outline mix the berry with what is behind it: judge the interior only.
-    if interior_u8 is None:
-        interior_u8 = cv2.erode(component.view(np.uint8), _CROSS)
-    interior = interior_u8.view(bool)
-    values = depth[interior]
-    values = values[values > 0]
-    n_valid = values.size
-    if n_valid < 8:
-        return [(component, origin, False)]
-    ordered_mm = np.sort(values)
-    # Most blobs are one surface: the largest step of the sorted integer depths says so cheaply.
-    if int((ordered_mm[1:] - ordered_mm[:-1]).max()) <= DEPTH_STEP_MM:
-        return [(component, origin, False)]
-    ordered = ordered_mm.astype(np.float32)
-    gaps = np.flatnonzero(np.diff(ordered) > DEPTH_STEP_MM)
-    edges = [float(ordered[0]) - 1.0] + [float(ordered[g] + ordered[g + 1]) / 2 for g in gaps]
-    edges.append(float(ordered[-1]) + 1.0)
-    area = cv2.countNonZero(component.view(np.uint8))
-    layer_masks = []
-    # The edges are (half-)integers: comparing the integer depths with them directly is exact.
-    for lo, hi in itertools.pairwise(edges):
-        layer = interior & (depth > lo) & (depth <= hi)
-        if np.count_nonzero(layer) >= MIN_PART_SHARE * n_valid:
-            layer_masks.append(layer)
-    if len(layer_masks) < 2:
-        return [(component, origin, False)]
-    ys, xs = np.nonzero(component)
-    # Each pixel joins the nearest layer (the first on ties, as argmin picks).
-    dists = np.stack(
-        [
-            cv2.distanceTransform((~layer).view(np.uint8), cv2.DIST_L2, 3)[ys, xs]
-            for layer in layer_masks
-        ]
+def _candidates(
+    contours: Sequence[U8],
+    band: U8,
+    band_y0: int,
+    image_shape: tuple[int, int],
+    mode: SegmentationMode,
+    scale: float,
+    depth_mm: npt.NDArray[np.uint16] | None,
+    rejected: list[tuple[int, Rejected]],
+) -> list[_Part]:
+    """The blobs of the external contours, cut into parts (improved mode: depth layers and
+    necks); blobs too large for a berry go to ``rejected``."""
+    min_area = MIN_BLOB_AREA_PX * scale * scale
+    max_side = 0.6 * max(image_shape)
+    parts: list[_Part] = []
+    wholes: list[tuple[_Part, U8]] = []  # improved: (the whole blob, its zero-padded canvas)
+    key = 0  # (blob number << 16) | part number
+    for contour in contours:
+        x, y, w, h = cv2.boundingRect(contour)
+        if w * h < min_area:
+            continue
+        key += 1 << 16
+        if max(w, h) > max_side:
+            bbox = (x, y, x + w, y + h)
+            rejected.append((key, Rejected(bbox, "too large for a berry in this image")))
+            continue
+        # The filled outline on a canvas with a zero border (the distance transform wants one).
+        canvas = np.zeros((h + 2, w + 2), np.uint8)
+        cv2.drawContours(canvas, [contour], -1, 1, thickness=cv2.FILLED, offset=(1 - x, 1 - y))
+        filled = canvas[1:-1, 1:-1]
+        if mode == "paper":
+            # The paper's blob: the mask's pixels (holes stay holes).
+            crop = band[y - band_y0 : y - band_y0 + h, x : x + w]
+            component = cv2.bitwise_and(filled, crop).view(bool)
+            parts.append(_Part(component, x, y, key, outline=contour))
+            continue
+        # Holes (highlights) filled. Its 4-connected interior (cv2.erode's border: outside the
+        # box counts as inside) serves the depth layers and the shading test of the whole blob.
+        whole = _Part(filled.view(bool), x, y, key, outline=contour, canvas=canvas)
+        whole.interior = cv2.erode(filled, _CROSS)
+        wholes.append((whole, canvas))
+    if mode == "paper":
+        return parts
+    # The interiors' image indices, all at once (the depth layers and shading read them).
+    index, counts = pixel_index([_flat_pixels(w, True) for w, _ in wholes], image_shape[1])
+    for (whole, _), own in zip(wholes, _runs(index, counts), strict=True):
+        whole.interior_index = own
+    layered = (
+        _layered_depths(wholes, index, counts, depth_mm, scale)
+        if depth_mm is not None
+        else [None] * len(wholes)
     )
-    owner = np.argmin(dists, axis=0).astype(np.int64)
-    pieces: list[tuple[BoolArray, tuple[int, int], bool]] = []
-    for piece, piece_origin, _ in _pieces(ys, xs, owner, len(layer_masks), origin, area):
-        # A layer may be several objects at one depth: keep its connected parts apart.
-        n, labels, stats, _ = cv2.connectedComponentsWithStats(
-            piece.astype(np.uint8), connectivity=8
+    for (whole, canvas), ordered in zip(wholes, layered, strict=True):
+        origin = (whole.x0, whole.y0)
+        layers = (
+            [(whole.mask, origin, False)]
+            if ordered is None or depth_mm is None
+            else _split_by_depth(whole, depth_mm, ordered)
         )
+        k = whole.key
+        for layer, layer_origin, by_depth in layers:
+            pieces = _split(layer, layer_origin, scale, canvas if not by_depth else None)
+            for piece, (px, py), by_shape in pieces:
+                if by_depth or by_shape:
+                    parts.append(_Part(piece, px, py, k, split=True))
+                else:
+                    whole.key = k
+                    parts.append(whole)
+                k += 1
+    return parts
+
+
+def _layered_depths(
+    wholes: Sequence[tuple[_Part, U8]],
+    index: npt.NDArray[np.intp],
+    counts: list[int],
+    depth_mm: npt.NDArray[np.uint16],
+    scale: float,
+) -> list[npt.NDArray[np.int32] | None]:
+    """For each blob: the sorted valid depths of its interior when they fall into at least two
+    layers (gaps of more than ``DEPTH_STEP_MM``, each layer at least ``MIN_PART_SHARE`` of the
+    valid samples), else None. Depths on the outline mix the berry with what is behind it,
+    hence the interior; blobs too small to hold two berries are not layered.
+
+    All blobs at once: their interior depths (``index``, ``counts``: the interiors' image
+    indices, concatenated) sorted by (blob, depth) in one pass.
+    """
+    n = len(wholes)
+    out: list[npt.NDArray[np.int32] | None] = [None] * n
+    if not n:
+        return out
+    min_area = SPLIT_MIN_AREA_PX * scale * scale
+    picked = [p.mask.size >= min_area for p, _ in wholes]
+    if not any(picked):
+        return out
+    ids = np.repeat(np.arange(n, dtype=np.uint32), counts)
+    values = depth_mm.reshape(-1).take(index)
+    valid = (values > 0) & np.repeat(picked, counts)
+    # One sort over (blob, depth): each blob's valid depths, ascending, in one run.
+    key = np.sort((ids[valid] << 16) | values[valid])
+    blob = key >> 16
+    ordered = (key & 0xFFFF).astype(np.int32)
+    n_valid = np.bincount(blob, minlength=n)
+    starts = np.cumsum(n_valid) - n_valid
+    step = np.flatnonzero((blob[1:] == blob[:-1]) & (ordered[1:] - ordered[:-1] > DEPTH_STEP_MM))
+    if not step.size:
+        return out
+    # Layers: the runs between a blob's start and its gaps; count those big enough.
+    bounds = np.sort(np.concatenate([starts[n_valid > 0], step + 1]))
+    run = np.diff(np.append(bounds, key.size))
+    run_blob = blob[bounds]
+    big = run >= MIN_PART_SHARE * n_valid[run_blob]
+    n_big = np.bincount(run_blob[big], minlength=n)
+    for i in np.flatnonzero((n_big >= 2) & (n_valid >= 8)).tolist():
+        out[i] = ordered[starts[i] : starts[i] + n_valid[i]]
+    return out
+
+
+def _split_by_depth(
+    whole: _Part, depth_mm: npt.NDArray[np.uint16], ordered: npt.NDArray[np.int32]
+) -> list[tuple[BoolArray, tuple[int, int], bool]]:
+    """Cut a blob into depth layers at the gaps of ``ordered`` (its valid interior depths,
+    sorted; at least two layers big enough); pixels without depth join the nearest layer."""
+    component, (x0, y0) = whole.mask, (whole.x0, whole.y0)
+    h, w = component.shape
+    depth = depth_mm[y0 : y0 + h, x0 : x0 + w]
+    assert whole.interior is not None
+    n_valid = ordered.size
+    gaps = np.flatnonzero(np.diff(ordered) > DEPTH_STEP_MM)
+    edges = [int(ordered[0]) - 1] + [int(ordered[g] + ordered[g + 1]) // 2 for g in gaps]
+    edges.append(int(ordered[-1]) + 1)
+    sizes = np.diff([0, *(gaps + 1).tolist(), n_valid]).tolist()
+    area = cv2.countNonZero(component.view(np.uint8))
+    # Each layer big enough: its interior pixels with depth in (lo, hi] (the edges are the
+    # midpoints of the gaps, so for integer depths that is [floor(lo) + 1, floor(hi)]).
+    layers = [
+        cv2.bitwise_and(cv2.inRange(depth, lo + 1, hi), whole.interior)
+        for lo, hi, size in zip(edges[:-1], edges[1:], sizes, strict=True)
+        if size >= MIN_PART_SHARE * n_valid
+    ]
+    # Each pixel joins the nearest layer (the first on ties, as argmin picks).
+    dists = [cv2.distanceTransform(1 - layer, cv2.DIST_L2, 3) for layer in layers]
+    owner = np.argmin(np.stack(dists), axis=0).astype(np.uint8) + 1
+    owner *= component
+    pieces: list[tuple[BoolArray, tuple[int, int], bool]] = []
+    for k in range(1, len(layers) + 1):
+        piece = (owner == k).view(np.uint8)
+        if cv2.countNonZero(piece) < MIN_PART_SHARE * area:
+            continue
+        # A layer may be several objects at one depth: keep its connected parts apart.
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(piece, connectivity=8)
         for i in range(1, n):
             if stats[i, cv2.CC_STAT_AREA] < MIN_PART_SHARE * area:
                 continue
-            x, y, w, h = (int(v) for v in stats[i, :4])
-            sub = labels[y : y + h, x : x + w] == i
-            pieces.append((sub, (piece_origin[0] + x, piece_origin[1] + y), True))
-    return pieces or [(component, origin, False)]
+            x, y, pw, ph = (int(v) for v in stats[i, :4])
+            sub = labels[y : y + ph, x : x + pw] == i
+            pieces.append((sub, (x0 + x, y0 + y), True))
+    return pieces or [(component, (x0, y0), False)]
 
 
 def _pieces(
@@ -325,14 +428,17 @@ def _pieces(
 
 
 def _split(
-    component: BoolArray, origin: tuple[int, int], scale: float
+    component: BoolArray, origin: tuple[int, int], scale: float, padded: U8 | None = None
 ) -> list[tuple[BoolArray, tuple[int, int], bool]]:
-    """Split a blob of touching berries at its necks (distance-transform peaks)."""
+    """Split a blob of touching berries at its necks (distance-transform peaks).
+
+    ``padded``: the mask (0/1) with a one-pixel zero border, if already at hand."""
     m8 = component.view(np.uint8)
     area = cv2.countNonZero(m8)
     if area < SPLIT_MIN_AREA_PX * scale * scale:
         return [(component, origin, False)]
-    padded = cv2.copyMakeBorder(m8, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+    if padded is None:
+        padded = cv2.copyMakeBorder(m8, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
     dist = cv2.distanceTransform(padded, cv2.DIST_L2, 3)[1:-1, 1:-1]
     r_max = float(cv2.minMaxLoc(dist)[1])
     if r_max < 2.0 * scale or area < SPLIT_AREA_RATIO * math.pi * r_max * r_max:
@@ -403,123 +509,211 @@ def _square(size: int) -> U8:
 
 
 def _describe(
-    part: BoolArray,
-    origin: tuple[int, int],
-    was_split: bool,
-    outline: U8 | None,
+    parts: Sequence[_Part],
     hsv: U8,
     mode: SegmentationMode,
     window: HsvWindow,
-    pale: tuple[U8, U8],
     scale: float,
-    min_area: float,
     min_red_fraction: float,
-    blobs: list[Blob],
-    rejected: list[Rejected],
-    interior: U8 | None = None,
-) -> None:
-    """Measure one part, reject it or append it as a Blob.
+    rejected: list[tuple[int, Rejected]],
+) -> list[Blob]:
+    """Measure the parts, reject those that are no (ripe) berry, return the rest as Blobs.
 
-    ``outline`` is the part's contour in image coordinates when it is a whole blob (else None);
-    ``interior`` its mask eroded with ``_CROSS`` when already computed.
+    Per part only what needs its outline (size and shape) and its surroundings (ripeness);
+    brightness range, widest section and centroid for all parts at once from their pixels.
     """
-    h, w = part.shape
-    x0, y0 = origin
-    bbox = (x0, y0, x0 + w, y0 + h)
-    m8 = part.view(np.uint8)
-    area = cv2.countNonZero(m8)
-    if area < min_area:
-        rejected.append(Rejected(bbox, "too small"))
-        return
-    if outline is None:
-        contours, _ = cv2.findContours(m8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-        outline = max(contours, key=cv2.contourArea)
-    (_, _), (rw, rh), _ = cv2.minAreaRect(outline)
-    short, long_ = max(1.0, min(rw, rh) + 1), max(1.0, max(rw, rh) + 1)
-    rectangularity = area / (short * long_)
-    elongation = long_ / short
-    hull = cv2.convexHull(outline)
-    # Contour areas run through pixel centres: add half the perimeter to compare with pixels.
-    hull_area = cv2.contourArea(hull) + 0.5 * cv2.arcLength(hull, True) + 1.0
-    solidity = min(1.0, area / hull_area)
-    if mode == "improved":
-        if area >= RECTANGLE_MIN_AREA_PX * scale * scale and rectangularity > MAX_RECTANGULARITY:
-            rejected.append(Rejected(bbox, "rectangular (a sign or label, not a berry)"))
-            return
-        if elongation > MAX_ELONGATION:
-            rejected.append(Rejected(bbox, "elongated (not a berry)"))
-            return
-        if solidity < MIN_SOLIDITY:
-            rejected.append(Rejected(bbox, "ragged outline (not a berry)"))
-            return
-        if _shading_range(m8, origin, hsv, interior) < MIN_SHADING_RANGE:
-            rejected.append(Rejected(bbox, "flat colour (painted, not a curved fruit)"))
-            return
-    # The widest horizontal section is the berry's centre (scene convention).
-    # Row widths, smoothed [1/4, 1/2, 1/4]: in Python, as the rows are few (the sums are
-    # quarter-integers, exact in any float); the 0.92 threshold in float32 as numpy would have it.
-    row_px = cv2.reduce(m8, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel().tolist()
-    widths = row_px
-    if h >= 3:
-        widths = [
-            widths[0],
-            *(
-                0.5 * b + 0.25 * (a + c)
-                for a, b, c in zip(widths[:-2], widths[1:-1], widths[2:], strict=True)
-            ),
-            widths[-1],
-        ]
-    cut = float(np.float32(0.92) * np.float32(max(widths)))
-    widest = [i for i, v in enumerate(widths) if v >= cut]
-    r0, r1 = widest[0], widest[-1] + 1
-    # Column centre of the widest band: its first moment over its pixel count (integer sums,
-    # as cv2.moments would give them, from the column counts).
-    band_cols = cv2.reduce(m8[r0:r1], 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel().tolist()
-    center_u = sum(i * c for i, c in enumerate(band_cols)) / max(1, sum(band_cols))
-    center_v = sum(widest) / len(widest)
-    ripeness = _ripeness(m8, origin, area, hsv, pale, short, center_v)
-    if ripeness < min_red_fraction:
-        rejected.append(Rejected(bbox, f"not ripe (red fraction {ripeness:.2f})"))
-        return
-    # Centroid from the row and column counts (the moments m10/m00, m01/m00).
-    col_px = cv2.reduce(m8, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel().tolist()
-    centroid = (
-        x0 + sum(i * c for i, c in enumerate(col_px)) / area,
-        y0 + sum(i * c for i, c in enumerate(row_px)) / area,
-    )
-    # Score: how berry-like the outline is (solid, not elongated), in [0, 1].
-    score = solidity * min(1.0, max(0.2, 1.6 - 0.3 * elongation))
-    blobs.append(
-        Blob(
-            bbox_px=bbox,
-            mask=part,
-            area_px=area,
-            centroid_px=centroid,
-            center_px=(x0 + center_u, y0 + center_v),
-            diameter_px=float(short),
-            height_px=float(long_),
-            ripeness=ripeness,
-            score=round(score, 3),
-            split=was_split,
+    min_area = MIN_BLOB_AREA_PX * scale * scale
+    kept: list[_Part] = []
+    for part in parts:
+        h, w = part.mask.shape
+        bbox = (part.x0, part.y0, part.x0 + w, part.y0 + h)
+        m8 = part.mask.view(np.uint8)
+        area = cv2.countNonZero(m8)
+        if area < min_area:
+            rejected.append((part.key, Rejected(bbox, "too small")))
+            continue
+        outline = part.outline
+        if outline is None:
+            contours, _ = cv2.findContours(m8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+            outline = max(contours, key=cv2.contourArea)
+        (_, _), (rw, rh), _ = cv2.minAreaRect(outline)
+        short, long_ = max(1.0, min(rw, rh) + 1), max(1.0, max(rw, rh) + 1)
+        rectangularity = area / (short * long_)
+        elongation = long_ / short
+        hull = cv2.convexHull(outline)
+        # Contour areas run through pixel centres: add half the perimeter to compare with pixels.
+        hull_area = cv2.contourArea(hull) + 0.5 * cv2.arcLength(hull, True) + 1.0
+        solidity = min(1.0, area / hull_area)
+        if mode == "improved":
+            reason = None
+            if (
+                area >= RECTANGLE_MIN_AREA_PX * scale * scale
+                and rectangularity > MAX_RECTANGULARITY
+            ):
+                reason = "rectangular (a sign or label, not a berry)"
+            elif elongation > MAX_ELONGATION:
+                reason = "elongated (not a berry)"
+            elif solidity < MIN_SOLIDITY:
+                reason = "ragged outline (not a berry)"
+            if reason is not None:
+                rejected.append((part.key, Rejected(bbox, reason)))
+                continue
+        part.area, part.short, part.long_ = area, short, long_
+        # Score: how berry-like the outline is (solid, not elongated), in [0, 1].
+        part.score = solidity * min(1.0, max(0.2, 1.6 - 0.3 * elongation))
+        kept.append(part)
+    if mode == "improved" and kept:
+        flat = _shading_ranges(kept, hsv) < MIN_SHADING_RANGE
+        for part in itertools.compress(kept, flat.tolist()):
+            h, w = part.mask.shape
+            bbox = (part.x0, part.y0, part.x0 + w, part.y0 + h)
+            rejected.append((part.key, Rejected(bbox, "flat colour (painted, not a curved fruit)")))
+        kept = list(itertools.compress(kept, (~flat).tolist()))
+    if not kept:
+        return []
+    centres, centroids = _centres(kept)
+    pale = _pale_bounds(window)
+    blobs: list[Blob] = []
+    for part, (cu, cv), centroid in zip(kept, centres, centroids, strict=True):
+        h, w = part.mask.shape
+        bbox = (part.x0, part.y0, part.x0 + w, part.y0 + h)
+        m8 = part.mask.view(np.uint8)
+        ripeness = _ripeness(m8, (part.x0, part.y0), part.area, hsv, pale, part.short, cv)
+        if ripeness < min_red_fraction:
+            rejected.append((part.key, Rejected(bbox, f"not ripe (red fraction {ripeness:.2f})")))
+            continue
+        blobs.append(
+            Blob(
+                bbox_px=bbox,
+                mask=part.mask,
+                area_px=part.area,
+                centroid_px=centroid,
+                center_px=(part.x0 + cu, part.y0 + cv),
+                diameter_px=float(part.short),
+                height_px=float(part.long_),
+                ripeness=ripeness,
+                score=round(part.score, 3),
+                split=part.split,
+            )
         )
+    return blobs
+
+
+FlatPixels = tuple[npt.NDArray[np.intp], int, int, int]
+"""Pixels as flat indices into a 2-D array of ``width`` columns whose (0, 0) lies at image
+column ``x0``, row ``y0``: ``(indices, width, x0, y0)``."""
+
+
+def pixel_index(parts: Sequence[FlatPixels], width: int) -> tuple[npt.NDArray[np.intp], list[int]]:
+    """Image indices (``row * width + column``) of several parts' pixels, concatenated, and the
+    count per part."""
+    counts = [p[0].size for p in parts]
+    if not parts:
+        return np.zeros(0, dtype=np.intp), counts
+    ids = np.repeat(np.arange(len(parts)), counts)
+    rows, cols = np.divmod(
+        np.concatenate([p[0] for p in parts]), np.array([p[1] for p in parts])[ids]
     )
+    # (row + y0) * W + col + x0, with the per-part constant y0 * W + x0 added once.
+    base = np.array([p[3] * width + p[2] for p in parts])[ids]
+    return rows * width + cols + base, counts
 
 
-def _shading_range(m8: U8, origin: tuple[int, int], hsv: U8, interior: U8 | None = None) -> float:
-    """Brightness range inside the outline (95th / 20th percentile of V), inf if too small.
+def _runs(values: npt.NDArray[np.intp], counts: list[int]) -> list[npt.NDArray[np.intp]]:
+    """``values`` cut into consecutive runs of ``counts`` elements (views)."""
+    ends = list(itertools.accumulate(counts))
+    return [values[e - c : e] for e, c in zip(ends, counts, strict=True)]
 
-    ``interior``: ``m8`` eroded with ``_CROSS``, if already computed."""
-    if interior is None:
-        interior = cv2.erode(m8, _CROSS)
-    h, w = m8.shape
-    x0, y0 = origin
-    v = hsv[y0 : y0 + h, x0 : x0 + w, 2][interior.view(bool)]
-    if v.size < SHADING_MIN_PIXELS:
-        return math.inf
-    k_lo, k_hi = int(0.2 * (v.size - 1)), int(0.95 * (v.size - 1))
-    v = np.partition(v, (k_lo, k_hi))  # the two order statistics, without a full sort
-    lo, hi = int(v[k_lo]), int(v[k_hi])
-    return hi / max(lo, 1)
+
+def _flat_pixels(part: _Part, interior: bool) -> FlatPixels:
+    """A part's pixels (or its interior's, the mask eroded with ``_CROSS``) as flat indices."""
+    w = part.mask.shape[1]
+    if interior:
+        if part.interior is None:
+            part.interior = cv2.erode(part.mask.view(np.uint8), _CROSS)
+        return part.interior.ravel().nonzero()[0], w, part.x0, part.y0
+    if part.canvas is not None:
+        return part.canvas.ravel().nonzero()[0], w + 2, part.x0 - 1, part.y0 - 1
+    flat = np.ascontiguousarray(part.mask.view(np.uint8)).ravel().nonzero()[0]
+    return flat, w, part.x0, part.y0
+
+
+def _interior_indices(parts: Sequence[_Part], width: int) -> None:
+    """Set ``interior_index`` on the parts that lack it."""
+    todo = [p for p in parts if p.interior_index is None]
+    if todo:
+        found = pixel_index([_flat_pixels(p, True) for p in todo], width)
+        for part, own in zip(todo, _runs(*found), strict=True):
+            part.interior_index = own
+
+
+def _shading_ranges(parts: Sequence[_Part], hsv: U8) -> npt.NDArray[np.float64]:
+    """Brightness range inside each part's outline: the 95th over the 20th percentile of V over
+    its interior (inf with fewer than ``SHADING_MIN_PIXELS`` interior pixels)."""
+    _interior_indices(parts, hsv.shape[1])
+    known = [p.interior_index for p in parts if p.interior_index is not None]
+    counts = [own.size for own in known]
+    index = np.concatenate(known)
+    ids = np.repeat(np.arange(len(parts), dtype=np.uint32), counts)
+    v = hsv.reshape(-1).take(3 * index + 2)
+    # Sorted by (part, V): each part's values in one ascending run.
+    ordered = np.sort((ids << 8) | v) & 0xFF
+    n = np.array(counts)
+    start = np.cumsum(n) - n
+    out = np.full(len(parts), math.inf)
+    ok = n >= SHADING_MIN_PIXELS
+    k_lo = start[ok] + (0.2 * (n[ok] - 1)).astype(np.intp)
+    k_hi = start[ok] + (0.95 * (n[ok] - 1)).astype(np.intp)
+    out[ok] = ordered[k_hi] / np.maximum(ordered[k_lo], 1)
+    return out
+
+
+def _centres(
+    parts: Sequence[_Part],
+) -> tuple[list[tuple[float, float]], list[tuple[float, float]]]:
+    """For each part: the centre of its widest horizontal section (the berry's centre, scene
+    convention) relative to its box, and its centroid in image coordinates.
+
+    The widest section: the rows whose width, smoothed [1/4, 1/2, 1/4] (the first and last row
+    as they are), reaches 0.92 of the widest (in float32); its column centre is the mean column
+    of its pixels. Row and column counts per part, the rest for all parts at once."""
+    n = len(parts)
+    masks = [p.mask.view(np.uint8) for p in parts]
+    widths = np.concatenate([cv2.reduce(m, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S) for m in masks])
+    widths = widths.ravel().astype(np.float64)
+    heights = np.array([m.shape[0] for m in masks])
+    row0 = np.cumsum(heights) - heights  # each part's first row in the stacked rows
+    smooth = widths.copy()
+    smooth[1:-1] = 0.5 * widths[1:-1] + 0.25 * (widths[:-2] + widths[2:])
+    last = row0 + heights - 1
+    smooth[row0], smooth[last] = widths[row0], widths[last]
+    row_part = np.repeat(np.arange(n), heights)
+    row = np.arange(widths.size) - row0[row_part]
+    cut = (np.float32(0.92) * np.maximum.reduceat(smooth, row0).astype(np.float32)).astype(float)
+    wide = smooth >= cut[row_part]
+    center_v = np.bincount(row_part, wide * row, n) / np.bincount(row_part, wide, n)
+    r0 = np.minimum.reduceat(np.where(wide, row, widths.size), row0).tolist()
+    r1 = (np.maximum.reduceat(np.where(wide, row, -1), row0) + 1).tolist()
+    # Column counts of each whole part and of its widest band.
+    sums = [cv2.reduce(m, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S) for m in masks]
+    sums += [
+        cv2.reduce(m[a:b], 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S)
+        for m, a, b in zip(masks, r0, r1, strict=True)
+    ]
+    cols = np.concatenate(sums, axis=1).ravel()
+    span = np.array([m.shape[1] for m in masks] * 2)
+    col_part = np.repeat(np.arange(2 * n), span)
+    col = np.arange(cols.size) - (np.cumsum(span) - span)[col_part]
+    count = np.bincount(col_part, cols, 2 * n)
+    moment = np.bincount(col_part, cols * col, 2 * n)
+    area = np.bincount(row_part, widths, n)
+    center_u = moment[n:] / np.maximum(1, count[n:])
+    cx = np.array([p.x0 for p in parts]) + moment[:n] / area
+    cy = np.array([p.y0 for p in parts]) + np.bincount(row_part, widths * row, n) / area
+    return (
+        list(zip(center_u.tolist(), center_v.tolist(), strict=True)),
+        list(zip(cx.tolist(), cy.tolist(), strict=True)),
+    )
 
 
 _CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
