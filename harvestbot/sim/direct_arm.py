@@ -35,6 +35,9 @@ STATION_SPEED_MM_S = 100.0
 END_STOP = "end-stop tripped"
 STALL = "motor blocked (stall)"
 BLOCKAGES = (END_STOP, STALL)
+#: A move this close to its end counts as ended: a clock sleep of the remaining time can wake an
+#: ulp short of ``t0 + duration``, and a remaining wait of 0 s would re-sleep for nothing.
+END_TOLERANCE_S = 1e-9
 
 Blocked = Callable[[str, str | None], bool]
 
@@ -47,29 +50,35 @@ class _Mover:
         self.rest = start
         self.move: CartesianMove | None = None
         self.t0 = 0.0
+        self.duration = 0.0  # of ``move`` (asked for at every status and world step)
         self.target: Vec3 | None = None
 
-    def position(self) -> Vec3:
+    def _elapsed(self) -> float | None:
+        """Seconds into the running move, or None when there is none (it has ended)."""
         if self.move is None:
-            return self.rest
+            return None
         t = self.clock.now() - self.t0
-        if t >= self.move.duration:
-            self.rest, self.move = self.move.position(self.move.duration), None
-            return self.rest
-        return self.move.position(t)
+        if t >= self.duration - END_TOLERANCE_S:
+            self.rest, self.move = self.move.position(self.duration), None
+            return None
+        return t
+
+    def position(self) -> Vec3:
+        t = self._elapsed()
+        return self.rest if t is None or self.move is None else self.move.position(t)
 
     def speed(self) -> float:
-        if self.move is None:
-            return 0.0
-        return self.move.speed(self.clock.now() - self.t0)
+        t = self._elapsed()
+        return 0.0 if t is None or self.move is None else self.move.speed(t)
 
     def start(self, target: Vec3, speed: float, accel: float) -> float:
         here = self.position()
         self.move = plan_move(here, target, speed, accel)
+        self.duration = self.move.duration
         self.t0 = self.clock.now()
         self.rest = here
         self.target = target
-        return self.move.duration
+        return self.duration
 
     def stop(self) -> None:
         self.rest = self.position()
@@ -77,7 +86,12 @@ class _Mover:
 
     @property
     def moving(self) -> bool:
-        return self.move is not None and self.clock.now() - self.t0 < self.move.duration
+        return self._elapsed() is not None
+
+    @property
+    def end_s(self) -> float:
+        """Clock time the running move ends (meaningless without one)."""
+        return self.t0 + self.duration
 
 
 class DirectArm:
@@ -97,9 +111,9 @@ class DirectArm:
         self.stopped = False
         self.homed = False
         self.paused = False
-        self._changed = asyncio.Event()
+        self._waiters: set[asyncio.Future[None]] = set()  # moves waiting for a change
         self._fanout: Fanout[ArmStatus] = Fanout(SUBSCRIBER_QUEUE)
-        self._status = self._make_status()
+        self._status = self._make_status(self.mover.position())
         self.last_direction = dict.fromkeys(_AXES, 0)
         self.frame_active = False  # the collision frame is on arm 1's sensor
 
@@ -122,7 +136,7 @@ class DirectArm:
         """Every status published from now on (40 Hz)."""
         return self._fanout.subscribe()
 
-    def _make_status(self) -> ArmStatus:
+    def _make_status(self, pos: Vec3) -> ArmStatus:
         if self.fault_reason is not None:
             health, reason = DeviceHealth.FAULTED, f"{self.fault_axis}: {self.fault_reason}"
         elif self.stopped:
@@ -131,18 +145,15 @@ class DirectArm:
             health, reason = DeviceHealth.PAUSED, None
         else:
             health, reason = DeviceHealth.NORMAL, None
-        pos = self.mover.position()
+        moving = self.mover.moving
         target = self.mover.target
         reached = (
-            not self.mover.moving
-            and not self.paused
-            and target is not None
-            and pos.distance_to(target) < 0.5
+            not moving and not self.paused and target is not None and pos.distance_to(target) < 0.5
         )
         return ArmStatus(
             self.config.id,
             pos,
-            self.mover.speed(),
+            self.mover.speed() if moving else 0.0,
             reached,
             self.homed,
             health,
@@ -150,14 +161,16 @@ class DirectArm:
             self.clock.now(),
         )
 
-    def publish(self) -> None:
-        """Check the world (stalls) and publish one status (called by the 40 Hz task)."""
+    def publish(self, position: Vec3 | None = None) -> None:
+        """Check the world (stalls) and publish one status (called by the 40 Hz task);
+        ``position``: the mover's position now, when the caller has it already."""
         if self._blocked is not None and self.mover.moving and self.fault_reason is None:
             for axis in _AXES:
                 if self._blocked(self.device, axis.value):
                     self.trip(axis.value, STALL)
                     break
-        self._status = self._make_status()
+        pos = self.mover.position() if position is None else position
+        self._status = self._make_status(pos)
         self._fanout.publish(self._status)
 
     def trip(self, axis: str, reason: str) -> None:
@@ -166,7 +179,7 @@ class DirectArm:
             self.mover.stop()
             self.fault_reason = reason
             self.fault_axis = axis
-            self._changed.set()
+            self._notify()
 
     # --- commands --------------------------------------------------------------------------------
     def _check(self) -> None:
@@ -178,36 +191,54 @@ class DirectArm:
             raise DeviceError(self.device, "quick stop; reset first")
 
     async def _run(self, target: Vec3, speed: float) -> None:
-        """Move to ``target``, honouring pause (replanned on resume), raising on a fault."""
+        """Move to ``target``, honouring pause (replanned on resume), raising on a fault.
+
+        The move's end is known from its profile, so this sleeps until then and is woken early
+        only by a change of state (fault, pause, resume, quick stop, reset): no periodic ticks.
+        """
         accel = self.motion.acceleration_mm_s2
         self.mover.start(target, speed, accel)
         try:
             while True:
                 self._check()
-                wait = STATUS_PERIOD_S
+                wait: float | None = None  # paused: until something changes
                 if not self.paused:
                     if not self.mover.moving:
                         if self.mover.position().distance_to(target) <= 1e-6:
                             return
                         self.mover.start(target, speed, accel)
-                    move = self.mover.move
-                    if move is not None:
-                        wait = min(wait, self.mover.t0 + move.duration - self.clock.now())
-                self._changed.clear()
-                await self._wait_changed(max(0.0, wait))
+                    if self.mover.move is not None:
+                        wait = max(0.0, self.mover.end_s - self.clock.now())
+                await self._wait_changed(wait)
         except BaseException:
             self.mover.stop()
             raise
 
-    async def _wait_changed(self, seconds: float) -> None:
-        sleeper = asyncio.ensure_future(self.clock.sleep(seconds))
-        changed = asyncio.ensure_future(self._changed.wait())
+    def _notify(self) -> None:
+        """Wake every waiting move: the arm's state changed."""
+        for waiter in self._waiters:
+            if not waiter.done():
+                waiter.set_result(None)
+
+    async def _wait_changed(self, seconds: float | None) -> None:
+        """Until ``_notify`` or, unless None, ``seconds`` of clock time have passed."""
+        woken: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+        self._waiters.add(woken)
+        timer: asyncio.Future[None] | None = None
+        if seconds is not None:
+
+            def timed_out(_timer: object) -> None:
+                if not woken.done():
+                    woken.set_result(None)
+
+            timer = asyncio.ensure_future(self.clock.sleep(seconds))
+            timer.add_done_callback(timed_out)
         try:
-            await asyncio.wait({sleeper, changed}, return_when=asyncio.FIRST_COMPLETED)
+            await woken
         finally:
-            sleeper.cancel()
-            changed.cancel()
-            await asyncio.gather(sleeper, changed, return_exceptions=True)
+            self._waiters.discard(woken)
+            if timer is not None:
+                timer.cancel()
 
     async def home(self) -> None:
         """Home z, y, x to their home positions."""
@@ -249,18 +280,18 @@ class DirectArm:
         """Stop where it is; a running move waits for resume."""
         self.paused = True
         self.mover.stop()
-        self._changed.set()
+        self._notify()
 
     async def resume(self) -> None:
         """Continue after pause."""
         self.paused = False
-        self._changed.set()
+        self._notify()
 
     async def quick_stop(self) -> None:
         """Stop now; reset needed."""
         self.stopped = True
         self.mover.stop()
-        self._changed.set()
+        self._notify()
 
     async def unblock(self) -> None:
         """Clear an end-stop trip or stall and back off 10 mm."""
@@ -287,7 +318,7 @@ class DirectArm:
         self.stopped = False
         self.paused = False
         self.homed = False
-        self._changed.set()
+        self._notify()
 
 
 _AXES = (Axis.X, Axis.Y, Axis.Z)
@@ -360,6 +391,9 @@ class DirectRobot:
         self.arms = {a.id: DirectArm(a, config.motion, clock, blocked) for a in config.arms}
         self.station = DirectStation(config, clock)
         self._task: asyncio.Task[None] | None = None
+        #: Called after every status tick, in the tick (instruments that must see each status
+        #: without a task of their own waking 40 times a second).
+        self.tick_observers: list[Callable[[], None]] = []
 
     @classmethod
     @contextlib.asynccontextmanager
@@ -377,15 +411,19 @@ class DirectRobot:
 
     def step(self) -> None:
         """One status tick: the collision frame, then every arm publishes."""
+        # Stopping a mover (a trip) keeps it where it is now, so one position per arm serves.
+        where = {arm_id: arm.mover.position() for arm_id, arm in self.arms.items()}
         one, two = self.arms.get(ArmId.ARM1), self.arms.get(ArmId.ARM2)
         if one is not None and two is not None:
-            gap = two.mover.position().x - one.mover.position().x
+            gap = where[ArmId.ARM2].x - where[ArmId.ARM1].x
             active = gap < self.config.rail.collision_frame_mm
             if active and not one.frame_active:
                 one.trip("x", END_STOP)
             one.frame_active = active
-        for arm in self.arms.values():
-            arm.publish()
+        for arm_id, arm in self.arms.items():
+            arm.publish(where[arm_id])
+        for observer in self.tick_observers:
+            observer()
 
     async def _status_loop(self) -> None:
         deadline = self.clock.now()
