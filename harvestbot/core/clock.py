@@ -3,8 +3,9 @@ real time and tests need not sleep for real.
 
 - ``SystemClock``: the real monotonic clock.
 - ``ScaledClock``: real time multiplied by a speed factor (the simulator with wire emulators).
-- ``VirtualClock``: time moves only when advanced; sleepers wake in deadline order. ``run_for`` and
-  ``advance`` drive it from a test or from the simulator's stepping task.
+- ``VirtualClock``: time moves only when advanced; sleepers wake in deadline order. ``advance``
+  and ``run_until_idle`` drive it from a test; ``run_free`` (``--speed max``) moves it whenever
+  the event loop has nothing left to run at the current instant.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import asyncio
 import contextlib
 import heapq
 import itertools
+import logging
 import time
 from collections.abc import AsyncIterator
 from typing import Protocol
@@ -81,9 +83,10 @@ class ScaledClock:
 class VirtualClock:
     """Simulated time that only moves when advanced.
 
-    Sleepers are futures in a heap keyed by deadline; ``advance`` moves time forward and wakes
-    every sleeper whose deadline has passed, in order, yielding to the loop between them so woken
-    tasks run at the time they asked for.
+    Sleepers are futures in a heap keyed by deadline (ties in the order they went to sleep).
+    ``advance`` moves time forward and wakes every sleeper whose deadline has passed, in order,
+    yielding to the loop between them so woken tasks run at the time they asked for;
+    ``run_free`` moves it whenever the event loop has nothing left to run.
     """
 
     def __init__(self, start: float = 0.0) -> None:
@@ -91,6 +94,8 @@ class VirtualClock:
         self._sleepers: list[tuple[float, int, asyncio.Future[None]]] = []
         self._counter = itertools.count()
         self._busy = 0
+        # Resolved when run_free, waiting because it could not move time, may be able to now.
+        self._kick: asyncio.Future[None] | None = None
 
     @contextlib.asynccontextmanager
     async def busy(self) -> AsyncIterator[None]:
@@ -100,18 +105,23 @@ class VirtualClock:
             yield
         finally:
             self._busy -= 1
+            if not self._busy:
+                self._wake_driver()
 
     def now(self) -> float:
         """Current simulated time in seconds."""
         return self._now
 
     async def sleep(self, seconds: float) -> None:
-        """Wait until ``advance`` has moved time by ``seconds``."""
+        """Wait until time has moved by ``seconds``; ``<= 0`` only yields to the loop once (a
+        task that waits for time to pass must sleep a positive time, or time never moves)."""
         if seconds <= 0:
             await asyncio.sleep(0)
             return
         fut: asyncio.Future[None] = asyncio.get_running_loop().create_future()
         heapq.heappush(self._sleepers, (self._now + seconds, next(self._counter), fut))
+        if self._kick is not None:
+            self._wake_driver()
         await fut
 
     @property
@@ -123,6 +133,31 @@ class VirtualClock:
     def _drop_cancelled(self) -> None:
         while self._sleepers and self._sleepers[0][2].done():
             heapq.heappop(self._sleepers)
+
+    def _wake_driver(self) -> None:
+        if self._kick is not None and not self._kick.done():
+            self._kick.set_result(None)
+
+    async def _wait_for_work(self) -> None:
+        """Until a sleeper arrives or busy work ends (run_free has nothing to move time for)."""
+        self._kick = asyncio.get_running_loop().create_future()
+        try:
+            await self._kick
+        finally:
+            self._kick = None
+
+    def _wake_earliest(self) -> None:
+        """Move time to the earliest deadline and wake the sleeper(s) waiting for it, in the
+        order they went to sleep (their first steps run in that order in one loop iteration)."""
+        self._drop_cancelled()
+        if not self._sleepers:
+            return
+        deadline = self._sleepers[0][0]
+        self._now = max(self._now, deadline)
+        while self._sleepers and self._sleepers[0][0] <= deadline:
+            fut = heapq.heappop(self._sleepers)[2]
+            if not fut.done():
+                fut.set_result(None)
 
     async def advance(self, seconds: float) -> None:
         """Move time forward by ``seconds``, waking sleepers in deadline order."""
@@ -154,22 +189,53 @@ async def _let_loop_run(rounds: int = 5) -> None:
         await asyncio.sleep(0)
 
 
-#: How long ``run_free`` waits in real time when nothing can move (a thread is busy).
-_REAL_POLL_S = 0.0002
+#: Loop iterations run_free waits without seeing the loop idle before it moves time anyway (a
+#: task spinning on ``sleep(0)`` would otherwise stop simulated time for ever).
+MAX_SETTLE_ROUNDS = 10_000
+#: Without a way to see the loop's ready queue (not CPython's loop), iterations per time jump.
+BLIND_ROUNDS = 8
+
+_log = logging.getLogger(__name__)
 
 
-async def run_free(clock: VirtualClock, *, idle_rounds: int = 8) -> None:
+async def _settle(loop: asyncio.AbstractEventLoop) -> bool:
+    """Yield until nothing else in the loop is ready to run; False when it never got there.
+
+    CPython's event loop keeps its runnable callbacks in ``_ready``; while this task runs, the
+    queue holds only the others' (what is left of this iteration and what it scheduled). Empty
+    means every task woken at this instant has done all it can before time moves on. Another
+    loop (no ``_ready``) gets the fixed BLIND_ROUNDS.
+    """
+    ready = getattr(loop, "_ready", None)
+    if ready is None:
+        await _let_loop_run(BLIND_ROUNDS)
+        return True
+    for _ in range(MAX_SETTLE_ROUNDS):
+        await asyncio.sleep(0)
+        if not ready:
+            return True
+    return False
+
+
+async def run_free(clock: VirtualClock) -> None:
     """Drive a VirtualClock as fast as the machine allows ("--speed max").
 
-    Whenever the loop has run ``idle_rounds`` iterations with nothing left to do and no work is
-    marked ``busy``, time jumps to the earliest sleeper's deadline. Everything that waits must
-    wait on this clock or inside ``clock.busy()``; real IO that is not marked would be skipped
-    over. Runs until cancelled.
+    Whenever the loop has nothing left to run and no work is marked ``busy``, time jumps to the
+    earliest sleeper's deadline and every sleeper due then is woken (in the order they went to
+    sleep). Everything that waits must wait on this clock or inside ``clock.busy()``; real IO
+    that is not marked would be skipped over. Runs until cancelled.
     """
+    loop = asyncio.get_running_loop()
+    warned = False
     while True:
-        await _let_loop_run(idle_rounds)
-        deadline = clock.next_deadline
-        if clock._busy or deadline is None:
-            await asyncio.sleep(_REAL_POLL_S)
+        if not await _settle(loop) and not warned:
+            warned = True
+            _log.warning(
+                "virtual clock: the event loop did not go idle in %d iterations (a task "
+                "spinning on sleep(0)?); time moves on regardless",
+                MAX_SETTLE_ROUNDS,
+            )
+        if clock._busy or clock.next_deadline is None:
+            await clock._wait_for_work()
             continue
-        await clock.advance(max(0.0, deadline - clock.now()))
+        clock._wake_earliest()

@@ -1,5 +1,7 @@
 import asyncio
+import contextlib
 import time
+from collections.abc import AsyncIterator
 
 import pytest
 
@@ -65,3 +67,86 @@ async def test_run_free_jumps_time_and_waits_for_busy_work():
     driver.cancel()
     with pytest.raises(asyncio.CancelledError):
         await driver
+
+
+@contextlib.asynccontextmanager
+async def _driven(clock: VirtualClock) -> AsyncIterator[asyncio.Task[None]]:
+    driver = asyncio.create_task(run_free(clock))
+    try:
+        yield driver
+    finally:
+        driver.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await driver
+
+
+async def test_run_free_wakes_sleepers_due_together_in_the_order_they_slept():
+    clock = VirtualClock()
+    woke: list[tuple[str, float]] = []
+
+    async def sleeper(name: str, seconds: float) -> None:
+        await clock.sleep(seconds)
+        woke.append((name, clock.now()))
+
+    async with _driven(clock):
+        names = (("late", 2.0), ("b", 1.0), ("a", 1.0), ("c", 1.0))
+        await asyncio.gather(*(sleeper(n, s) for n, s in names))
+    assert woke == [("b", 1.0), ("a", 1.0), ("c", 1.0), ("late", 2.0)]
+
+
+async def test_run_free_lets_work_at_one_instant_finish_however_long_before_time_moves():
+    # A chain of hand-overs through queues takes one loop iteration per hop; time must not move
+    # on after a fixed number of iterations (the old rule was 8) while the chain still runs.
+    clock = VirtualClock()
+    hops = 50
+    queues: list[asyncio.Queue[float]] = [asyncio.Queue() for _ in range(hops + 1)]
+    seen_at: list[float] = []
+
+    async def relay(i: int) -> None:
+        await queues[i + 1].put(await queues[i].get())
+
+    async def start() -> None:
+        await clock.sleep(1.0)
+        await queues[0].put(clock.now())
+
+    async def finish() -> None:
+        seen_at.append(await queues[hops].get())
+        seen_at.append(clock.now())
+
+    async def later() -> None:
+        await clock.sleep(1.001)
+        seen_at.append(clock.now())
+
+    async with _driven(clock):
+        tasks = [asyncio.create_task(relay(i)) for i in range(hops)]
+        tasks += [asyncio.create_task(finish()), asyncio.create_task(later())]
+        await start()
+        await asyncio.gather(*tasks)
+    # The last hop ran at the instant of the first, before the sleeper due 1 ms later woke.
+    assert seen_at == [1.0, 1.0, pytest.approx(1.001)]
+
+
+async def test_run_free_moves_time_past_a_task_spinning_on_sleep_zero(caplog):
+    clock = VirtualClock()
+    stop = False
+
+    async def spinner() -> None:
+        while not stop:  # waits for time to pass with sleep(0): time would never move
+            await clock.sleep(0)
+
+    async with _driven(clock):
+        spin = asyncio.create_task(spinner())
+        await clock.sleep(1.0)
+        assert clock.now() == 1.0
+        stop = True
+        await spin
+    assert "did not go idle" in caplog.text
+
+
+async def test_run_free_waits_for_a_sleeper_without_spinning():
+    clock = VirtualClock()
+    async with _driven(clock):
+        await asyncio.sleep(0.01)  # real time: the loop has nothing to run meanwhile
+        assert clock._kick is not None  # the driver is parked on a future, not polling
+        await clock.sleep(5.0)  # a new sleeper wakes the driver
+        assert clock.now() == 5.0
