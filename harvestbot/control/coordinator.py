@@ -464,7 +464,9 @@ class Coordinator:
         self.tracker.report(report)
         if self.store is not None and self.run_id is not None and self.area_id is not None:
             t = report.target
-            await self.store.call(
+            # Shielded: an attempt the tracker has counted is written even when the run is
+            # cancelled meanwhile (an e-stop or a sibling arm's fault during the write).
+            write = self.store.call(
                 self.store.store.record_attempt,
                 AttemptRecord(
                     run_id=self.run_id,
@@ -482,6 +484,7 @@ class Coordinator:
                     detail=r.detail(),
                 ),
             )
+            await asyncio.shield(write)
         if r.punnet_fill is not None:
             self.punnet_fill[r.arm] = r.punnet_fill
         if r.cut_verified:
