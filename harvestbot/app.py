@@ -206,7 +206,8 @@ async def _devices(
         robot = await stack.enter_async_context(DirectRobot.start(config, clock))
         grippers: dict[ArmId, object] = {}
         for arm_id, arm in robot.arms.items():
-            world.set_gripper_source(arm_id, lambda _t, a=arm: a.mover.position())
+            # The mover knows where the arm is now, not at other times: sampled, interpolated.
+            world.set_gripper_source(arm_id, lambda _t, a=arm: a.mover.position(), sampled=True)
             grippers[arm_id] = DirectGripper(
                 world.gripper_world(arm_id),
                 device=f"gripper{int(arm_id)}",
