@@ -39,6 +39,7 @@ from typing import Any
 from harvestbot.cli._common import add_config_option, config_from_args
 from harvestbot.config import RobotConfig
 from harvestbot.control.area import HarvestSettings
+from harvestbot.control.rail_guard import rail_gap_mm
 from harvestbot.core.types import ArmId
 
 #: Run states of a wire run that held together (stopped: after --wire-areas image areas).
@@ -53,8 +54,6 @@ WIRE_TARGET_X = 20.0
 STATION_PUNNETS = 100
 #: Real seconds between two RSS samples.
 RSS_PERIOD_S = 0.5
-#: Simulated seconds between two rail-gap samples (the arms' 40 Hz status period).
-GAP_PERIOD_S = 0.025
 #: Real seconds between two event-loop lag probes in the wire run.
 LAG_PROBE_S = 0.01
 #: The loop runs late when a probe oversleeps by more than this (s).
@@ -182,6 +181,26 @@ class _RssSampler:
             )
 
 
+class _GapWatch:
+    """The rail gap at every status: the smallest seen and how many were below the safety
+    distance (running figures: a 1,000-berry series would otherwise keep every sample)."""
+
+    def __init__(self, arms: dict[ArmId, Any], safety_mm: float) -> None:
+        self.arms = arms
+        self.safety_mm = safety_mm
+        self.min_mm: float | None = None
+        self.violations = 0
+
+    def sample(self) -> None:
+        gap = rail_gap_mm(self.arms)
+        if gap is None:
+            return
+        if self.min_mm is None or gap < self.min_mm:
+            self.min_mm = gap
+        if gap < self.safety_mm:
+            self.violations += 1
+
+
 # --- one run --------------------------------------------------------------------------------------
 
 
@@ -198,6 +217,7 @@ async def _harvest(
     """One simulated run of the paper's tunnel; its figures."""
     from harvestbot.app import SimOptions, simulated_robot
     from harvestbot.records import HarvestStore, summarise
+    from harvestbot.sim.direct_arm import DirectRobot
     from harvestbot.sim.farm import paper_farm
 
     farm = paper_farm(config, seed)
@@ -209,11 +229,11 @@ async def _harvest(
         settings=HarvestSettings(arms=config.planning.arms),
         max_areas=max_areas,
     )
-    gaps: list[float] = []
     lags: list[float] = []
     t0, cpu0 = time.perf_counter(), time.process_time()
     async with simulated_robot(config, farm, options) as rig:
         arms = rig.coordinator.devices.arms
+        gaps = _GapWatch(arms, config.rail.safety_distance_mm)
         reports = 0
         sink = rig.coordinator.area.sink
 
@@ -227,12 +247,15 @@ async def _harvest(
         rig.coordinator.area.sink = counting_sink
 
         async def sample_gaps() -> None:
-            while True:
-                if ArmId.ARM1 in arms and ArmId.ARM2 in arms:
-                    gaps.append(
-                        arms[ArmId.ARM2].status().position.x - arms[ArmId.ARM1].status().position.x
-                    )
-                await rig.clock.sleep(GAP_PERIOD_S)
+            # Wire arms: at every status arm 1 publishes, as the rail guard checks.
+            stream = arms[ArmId.ARM1].subscribe()
+            try:
+                async for _status in stream:
+                    gaps.sample()
+            finally:
+                close = getattr(stream, "aclose", None)
+                if close is not None:
+                    await close()
 
         async def probe_lag() -> None:
             while True:
@@ -240,7 +263,12 @@ async def _harvest(
                 await asyncio.sleep(LAG_PROBE_S)
                 lags.append(time.perf_counter() - start - LAG_PROBE_S)
 
-        tasks = [asyncio.create_task(sample_gaps(), name="bench-gaps")]
+        tasks = []
+        direct = rig.extras.get("robot")
+        if isinstance(direct, DirectRobot):
+            direct.tick_observers.append(gaps.sample)  # in the 40 Hz tick itself
+        elif ArmId.ARM1 in arms:
+            tasks.append(asyncio.create_task(sample_gaps(), name="bench-gaps"))
         if wire:
             tasks.append(asyncio.create_task(probe_lag(), name="bench-lag"))
         try:
@@ -265,7 +293,6 @@ async def _harvest(
         summary = summarise(store, run_id)
     finally:
         store.close()
-    safety = config.rail.safety_distance_mm
     out: dict[str, Any] = {
         "seed": seed,
         "ripe_berries": ripe,
@@ -282,8 +309,8 @@ async def _harvest(
         "cpu_s": round(cpu_s, 2),
         "speedup_real": round(sim_s / real_s, 1),
         "speedup_cpu": round(sim_s / cpu_s, 1),
-        "min_rail_gap_mm": round(min(gaps), 1) if gaps else None,
-        "safety_violations": sum(1 for g in gaps if g < safety),
+        "min_rail_gap_mm": None if gaps.min_mm is None else round(gaps.min_mm, 1),
+        "safety_violations": gaps.violations,
         "rail_guard_tripped": "rail:" in message,
     }
     if wire and lags:
@@ -397,8 +424,8 @@ def report(result: dict[str, Any]) -> str:
         f"  {d['simulated_s']} simulated s in {d['real_s']} real s: {d['speedup_real']}x real "
         f"time ({d['speedup_cpu']}x per CPU second; target {DIRECT_TARGET_X:.0f}x: "
         f"{met[(d['speedup_real'] or 0) >= DIRECT_TARGET_X]})",
-        f"  safety violations {d['safety_violations']} (rail gap sampled every "
-        f"{GAP_PERIOD_S * 1000:.0f} ms simulated)",
+        f"  safety violations {d['safety_violations']} (rail gap sampled at every 40 Hz "
+        "status of arm 1)",
         f"  peak RSS {d['peak_rss_mb']} MB; RSS after each tunnel "
         f"{d['rss_after_each_tunnel_mb']} MB (growth after the second "
         f"{d['rss_growth_after_second_mb']} MB)",
