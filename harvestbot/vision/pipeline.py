@@ -137,13 +137,11 @@ class Perception:
         spreads: list[float] = [math.inf] * len(seg.blobs)
         if has_depth:
             surfaces, spreads = depth_stats(seg.blobs, depth, cam.depth_min_mm, cam.depth_max_mm)
-        localise_ticks = cv2.getTickCount() - ta
+        v = self.vision
         for blob, surface, spread in zip(seg.blobs, surfaces, spreads, strict=True):
-            ta = cv2.getTickCount()
             if surface is None:
-                localise_ticks += cv2.getTickCount() - ta
                 around = surroundings_depth(blob, depth) if has_depth else None
-                if around is not None and around > self.vision.max_range_mm:
+                if around is not None and around > v.max_range_mm:
                     rejected.append(Rejected(blob.bbox_px, "out of reach (no depth, far behind)"))
                     continue
                 detections.append(
@@ -159,24 +157,20 @@ class Perception:
                 continue
             if self.segmentation == "improved" and flat_and_flush(blob, depth, surface, spread):
                 rejected.append(Rejected(blob.bbox_px, "flat and flush with a surface (paint)"))
-                localise_ticks += cv2.getTickCount() - ta
                 continue
             loc = localise(blob, surface, intr, self.arm_from_camera)
-            v = self.vision
             if loc.center_camera_mm.z > v.max_range_mm:
                 rejected.append(Rejected(blob.bbox_px, "out of reach (too far from the camera)"))
-                localise_ticks += cv2.getTickCount() - ta
                 continue
             if not v.min_berry_diameter_mm <= loc.diameter_mm <= v.max_berry_diameter_mm:
                 rejected.append(
                     Rejected(blob.bbox_px, f"{loc.diameter_mm:.0f} mm cannot be a berry")
                 )
-                localise_ticks += cv2.getTickCount() - ta
                 continue
-            localise_ticks += cv2.getTickCount() - ta
             located.append((len(detections), loc, blob))
             detections.append(None)
         tb = cv2.getTickCount()
+        localise_ticks = tb - ta
         # One vectorised pass over the cloud around every target of the frame.
         all_blocks = obstacle_blocks_many(
             [(loc, blob) for _, loc, blob in located],

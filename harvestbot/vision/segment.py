@@ -284,6 +284,7 @@ def _candidates(
         # Holes (highlights) filled. Its 4-connected interior (cv2.erode's border: outside the
         # box counts as inside) serves the depth layers and the shading test of the whole blob.
         whole = _Part(filled.view(bool), x, y, key, outline=contour, canvas=canvas)
+        whole.area = cv2.countNonZero(filled)
         whole.interior = cv2.erode(filled, _CROSS)
         wholes.append((whole, canvas))
     if mode == "paper":
@@ -306,7 +307,11 @@ def _candidates(
         )
         k = whole.key
         for layer, layer_origin, by_depth in layers:
-            pieces = _split(layer, layer_origin, scale, canvas if not by_depth else None)
+            pieces = (
+                _split(layer, layer_origin, scale)
+                if by_depth
+                else _split(layer, layer_origin, scale, canvas, whole.area)
+            )
             for piece, (px, py), by_shape in pieces:
                 if by_depth or by_shape:
                     parts.append(_Part(piece, px, py, k, split=True))
@@ -428,13 +433,18 @@ def _pieces(
 
 
 def _split(
-    component: BoolArray, origin: tuple[int, int], scale: float, padded: U8 | None = None
+    component: BoolArray,
+    origin: tuple[int, int],
+    scale: float,
+    padded: U8 | None = None,
+    area: int = 0,
 ) -> list[tuple[BoolArray, tuple[int, int], bool]]:
     """Split a blob of touching berries at its necks (distance-transform peaks).
 
-    ``padded``: the mask (0/1) with a one-pixel zero border, if already at hand."""
+    ``padded``: the mask (0/1) with a one-pixel zero border, and ``area`` its pixel count, if
+    already at hand."""
     m8 = component.view(np.uint8)
-    area = cv2.countNonZero(m8)
+    area = area or cv2.countNonZero(m8)
     if area < SPLIT_MIN_AREA_PX * scale * scale:
         return [(component, origin, False)]
     if padded is None:
@@ -527,13 +537,13 @@ def _describe(
     for part in parts:
         h, w = part.mask.shape
         bbox = (part.x0, part.y0, part.x0 + w, part.y0 + h)
-        m8 = part.mask.view(np.uint8)
-        area = cv2.countNonZero(m8)
+        area = part.area or cv2.countNonZero(part.mask.view(np.uint8))
         if area < min_area:
             rejected.append((part.key, Rejected(bbox, "too small")))
             continue
         outline = part.outline
         if outline is None:
+            m8 = part.mask.view(np.uint8)
             contours, _ = cv2.findContours(m8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
             outline = max(contours, key=cv2.contourArea)
         (_, _), (rw, rh), _ = cv2.minAreaRect(outline)
@@ -759,24 +769,20 @@ def _ripeness(
     # Only the band above the widest section, within the berry's width, can hold its shoulders.
     rx0, rx1 = max(0, x0 - 1), min(width, x0 + w + 1)
     ry0, ry1 = max(0, y0 - reach), min(height, y0 + round(center_v))
-    if ry0 >= ry1:
+    oy, ox = y0 - ry0, x0 - rx0  # the blob's origin in the band (oy >= 0 as ry0 <= y0)
+    rows = min(h, ry1 - ry0 - oy)  # the blob's rows above its widest section
+    if rows <= 0:
         return 1.0
     pale = cv2.inRange(hsv[ry0:ry1, rx0:rx1], pale_bounds[0], pale_bounds[1])
     if not cv2.countNonZero(pale):
         return 1.0
     red = np.zeros(pale.shape, np.uint8)
-    oy, ox = y0 - ry0, x0 - rx0  # the blob's origin in the band (oy >= 0 as ry0 <= y0)
-    rows = min(h, ry1 - ry0 - oy)
     red[oy : oy + rows, ox : ox + w] = m8[:rows]
     near = cv2.dilate(red, _disc(2 * reach + 1))
-    # Pale pixels near the red part and not in it; all three masks hold 0/1 from here on.
-    pale = cv2.subtract(cv2.bitwise_and(pale, near), red)
-    if not cv2.countNonZero(pale):
-        return 1.0
-    # Only pale pixels connected to the red part belong to this fruit.
-    n_labels, labels, stats, _ = cv2.connectedComponentsWithStats(
-        cv2.bitwise_or(pale, red), connectivity=8
-    )
+    # The red part and the pale pixels near it (0/1): only pale pixels connected to the red
+    # part belong to this fruit.
+    fruit = cv2.bitwise_or(cv2.bitwise_and(pale, near), red)
+    n_labels, labels, stats, _ = cv2.connectedComponentsWithStats(fruit, connectivity=8)
     lab_lo, lab_hi, _, _ = cv2.minMaxLoc(labels, mask=red)
     if lab_lo == lab_hi != 0:
         # The red part lies in one component (the usual case): its pale pixels are the rest.
@@ -785,5 +791,5 @@ def _ripeness(
         own = np.zeros(n_labels, bool)
         own[labels[red.view(bool)]] = True
         own[0] = False
-        pale_count = int(np.count_nonzero(own[labels[pale.view(bool)]]))
+        pale_count = int(np.count_nonzero(own[labels[cv2.subtract(fruit, red).view(bool)]]))
     return round(area / (area + pale_count), 3)
