@@ -8,6 +8,7 @@ visible surface lies ``SURFACE_TO_CENTRE * radius`` in front of its centre (the 
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -37,8 +38,8 @@ FLAT_SPREAD_MM = 2.5
 #: the surface behind (a berry hangs in front of whatever is behind it).
 FLUSH_SHARE = 0.7
 FLUSH_MM = 12.0
-#: Structuring element of the one-pixel erosion of a berry mask.
-_SQUARE3 = np.ones((3, 3), np.uint8)
+#: Structuring element of the one-pixel erosion of a berry mask (its 4-connected interior).
+_CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,7 +58,8 @@ def berry_depth(
 ) -> float | None:
     """Robust median depth (mm) of the berry's visible surface, or None when unusable.
 
-    The mask is eroded by one pixel first: edge pixels mix berry and background depths.
+    The mask is eroded by one pixel first (its 4-connected interior): edge pixels mix berry
+    and background depths.
     """
     return depth_stats([blob], depth_mm, depth_min_mm, depth_max_mm)[0][0]
 
@@ -68,27 +70,32 @@ def depth_stats(
     depth_min_mm: float,
     depth_max_mm: float,
 ) -> tuple[list[float | None], list[float]]:
-    """For every blob at once: :func:`berry_depth` and the central spread of its depths (the
-    30th to 70th percentile over the whole mask, holes ignored; inf with too few samples), the
-    flatness half of :func:`painted_on_surface`.
+    """For every blob at once: :func:`berry_depth` and the central spread of the same depth
+    samples (30th to 70th percentile, holes ignored; inf with too few), the flatness half of
+    :func:`painted_on_surface`.
 
-    Medians and percentiles are read from sorts of all samples by (blob, depth).
+    Segmentation's interiors are reused when the blobs carry them; medians and percentiles are
+    read from one sort of all samples by (blob, depth).
     """
     n = len(blobs)
     if not n:
         return [], []
-    # The surface's samples: the mask eroded with a 3x3 square (cv2.erode's border: outside
-    # the box counts as inside), or the whole mask if that leaves too few.
-    masks = [np.ascontiguousarray(b.mask).view(np.uint8) for b in blobs]
-    flats = [_flat(m, b) for m, b in zip(masks, blobs, strict=True)]
-    cores = [
-        _flat(cv2.erode(m, _SQUARE3), b) if min(m.shape) >= 5 else f
-        for m, b, f in zip(masks, blobs, flats, strict=True)
+    # The samples: the blob's interior (its mask eroded with a 3x3 cross: edge pixels mix berry
+    # and background depths), or its whole mask when the interior is thin or nearly empty.
+    width = depth_mm.shape[1]
+    todo = [b for b in blobs if b.interior is None]
+    found = iter(_runs(*pixel_index([_interior(b) for b in todo], width)))
+    samples = [b.interior if b.interior is not None else next(found) for b in blobs]
+    thin = [
+        i
+        for i, (b, own) in enumerate(zip(blobs, samples, strict=True))
+        if own.size < MIN_DEPTH_SAMPLES or min(b.mask.shape) < 5
     ]
-    cores = [c if c[0].size >= MIN_DEPTH_SAMPLES else f for c, f in zip(cores, flats, strict=True)]
-    index, counts = pixel_index(cores + flats, depth_mm.shape[1])
-    split = sum(counts[:n])
-    core, total = _sorted_by_blob(depth_mm, index[:split], counts[:n])
+    whole = iter(_runs(*pixel_index([_flat(blobs[i].mask, blobs[i]) for i in thin], width)))
+    for i in thin:
+        samples[i] = next(whole)
+    counts = [own.size for own in samples]
+    core, total = _sorted_by_blob(depth_mm, np.concatenate(samples), counts)
     # The surface: the in-range depths' median, outliers dropped, the median again. Integer
     # depths and a (half-)integer median: the bounds as integers are exact.
     lo = _bound(core, np.full(n, math.ceil(depth_min_mm)), "left")
@@ -103,12 +110,11 @@ def depth_stats(
         v if u else None for v, u in zip(surface.tolist(), usable.tolist(), strict=True)
     ]
     # The central spread of the valid depths ignores a stem or leaf edge in front.
-    whole, total = _sorted_by_blob(depth_mm, index[split:], counts[n:])
-    valid = _bound(whole, np.ones(n), "left")
+    valid = _bound(core, np.ones(n), "left")
     count = np.cumsum(total) - valid
     spread = np.full(n, math.inf)
     enough = count >= 2 * MIN_DEPTH_SAMPLES
-    depth = whole & 0xFFFF
+    depth = core & 0xFFFF
     k30 = valid[enough] + (0.3 * (count[enough] - 1)).astype(np.intp)
     k70 = valid[enough] + (0.7 * (count[enough] - 1)).astype(np.intp)
     spread[enough] = depth[k70].astype(np.float64) - depth[k30]
@@ -135,6 +141,17 @@ def _bound(
 def _flat(mask: npt.NDArray[Any], blob: Blob) -> FlatPixels:
     """A 0/1 mask over the blob's box as :data:`FlatPixels`."""
     return mask.ravel().nonzero()[0], mask.shape[1], blob.bbox_px[0], blob.bbox_px[1]
+
+
+def _runs(values: npt.NDArray[np.intp], counts: list[int]) -> list[npt.NDArray[np.intp]]:
+    """``values`` cut into consecutive runs of ``counts`` elements (views)."""
+    ends = list(itertools.accumulate(counts))
+    return [values[e - c : e] for e, c in zip(ends, counts, strict=True)]
+
+
+def _interior(blob: Blob) -> FlatPixels:
+    """A blob's interior (its mask eroded with a 3x3 cross) as :data:`FlatPixels`."""
+    return _flat(cv2.erode(np.ascontiguousarray(blob.mask).view(np.uint8), _CROSS), blob)
 
 
 def _median(values: npt.NDArray[np.uint16]) -> float:

@@ -92,6 +92,9 @@ class Blob:
     ripeness: float
     score: float
     split: bool = False
+    #: Image indices (``row * image width + column``) of its interior's pixels (the mask eroded
+    #: with a 3x3 cross), row by row, when segmentation found them.
+    interior: npt.NDArray[np.intp] | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -495,21 +498,11 @@ def _peaks(dist: U8, r_max: float) -> list[tuple[float, float, float]]:
 def _ridge_min(
     dist: npt.NDArray[np.float32], a: tuple[float, float], b: tuple[float, float]
 ) -> float:
-    """Smallest distance-transform value on the straight line between two peaks."""
-    n = max(2, int(math.hypot(b[0] - a[0], b[1] - a[1])) + 1)
-    # Both coordinates at once, in float32 as before: start + step * s, rounded.
-    start = np.array([[a[0]], [a[1]]], dtype=np.float32)
-    step = np.array([[b[0] - a[0]], [b[1] - a[1]]], dtype=np.float32)
-    pts = np.rint(start + step * _unit_steps(n)).astype(np.intp)
-    return float(dist[pts[1], pts[0]].min())
-
-
-@functools.lru_cache(maxsize=256)
-def _unit_steps(n: int) -> npt.NDArray[np.float32]:
-    """``n`` evenly spaced float32 values from 0 to 1 (cached; read-only)."""
-    s = (np.arange(n, dtype=np.float32) / (n - 1)).astype(np.float32, copy=False)
-    s.setflags(write=False)
-    return s
+    """Smallest distance-transform value on the straight line between two peaks (the pixels an
+    8-connected line from one to the other passes)."""
+    line = np.zeros(dist.shape, np.uint8)
+    cv2.line(line, (int(a[0]), int(a[1])), (int(b[0]), int(b[1])), 1)
+    return float(cv2.minMaxLoc(dist, mask=line)[0])
 
 
 @functools.lru_cache(maxsize=64)
@@ -604,6 +597,7 @@ def _describe(
                 ripeness=ripeness,
                 score=round(part.score, 3),
                 split=part.split,
+                interior=part.interior_index,
             )
         )
     return blobs
