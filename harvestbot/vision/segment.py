@@ -772,10 +772,11 @@ def _ripeness(
         return 1.0
     red = np.zeros(pale.shape, np.uint8)
     red[oy : oy + rows, ox : ox + w] = m8[:rows]
-    near = cv2.dilate(red, _disc(2 * reach + 1))
-    # The red part and the pale pixels near it (0/1): only pale pixels connected to the red
-    # part belong to this fruit.
-    fruit = cv2.bitwise_or(cv2.bitwise_and(pale, near), red)
+    # Pale pixels within reach of the red part (Euclidean distance: the cost does not grow
+    # with the reach, as a disc-shaped dilation's would), and the red part: 0/1. Only pale
+    # pixels connected to the red part belong to this fruit.
+    away = cv2.distanceTransform(red ^ 1, cv2.DIST_L2, cv2.DIST_MASK_5)
+    fruit = cv2.bitwise_or(cv2.bitwise_and(pale, (away <= reach).view(np.uint8)), red)
     n_labels, labels, stats, _ = cv2.connectedComponentsWithStats(fruit, connectivity=8)
     lab_lo, lab_hi, _, _ = cv2.minMaxLoc(labels, mask=red)
     if lab_lo == lab_hi != 0:
