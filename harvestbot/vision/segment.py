@@ -480,8 +480,14 @@ def _peaks(dist: U8, r_max: float) -> list[tuple[float, float, float]]:
     ridge_checks = 0
     for j in order:
         x, y, r = float(xl[j]), float(yl[j]), vl[j]
-        # Plateaus give many maxima inside one lobe: skip those inside an accepted circle.
-        if any(math.hypot(x - ax, y - ay) < max(r, ar) for ax, ay, ar in accepted):
+        # Plateaus give many maxima inside one lobe: skip those inside an accepted circle
+        # (a plain loop: cheaper than any() over a generator for a handful of circles).
+        inside = False
+        for ax, ay, ar in accepted:
+            if math.hypot(x - ax, y - ay) < (r if r > ar else ar):
+                inside = True
+                break
+        if inside:
             continue
         ridge_checks += 1
         if ridge_checks > MAX_PEAK_CANDIDATES:
