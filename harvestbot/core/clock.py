@@ -201,18 +201,20 @@ _log = logging.getLogger(__name__)
 async def _settle(loop: asyncio.AbstractEventLoop) -> bool:
     """Yield until nothing else in the loop is ready to run; False when it never got there.
 
-    CPython's event loop keeps its runnable callbacks in ``_ready``; while this task runs, the
-    queue holds only the others' (what is left of this iteration and what it scheduled). Empty
-    means every task woken at this instant has done all it can before time moves on. Another
-    loop (no ``_ready``) gets the fixed BLIND_ROUNDS.
+    CPython's event loop keeps its runnable callbacks in ``_ready`` and its timers in the heap
+    ``_scheduled``; while this task runs, the queue holds only the others' (what is left of this
+    iteration and what it scheduled). Empty, with no timer due, means every task woken at this
+    instant has done all it can before time moves on. Another loop (no ``_ready``) gets the
+    fixed BLIND_ROUNDS.
     """
     ready = getattr(loop, "_ready", None)
-    if ready is None:
+    timers = getattr(loop, "_scheduled", None)
+    if ready is None or timers is None:
         await _let_loop_run(BLIND_ROUNDS)
         return True
     for _ in range(MAX_SETTLE_ROUNDS):
         await asyncio.sleep(0)
-        if not ready:
+        if not ready and not (timers and timers[0].when() <= loop.time()):
             return True
     return False
 

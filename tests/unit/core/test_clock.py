@@ -150,3 +150,17 @@ async def test_run_free_waits_for_a_sleeper_without_spinning():
         assert clock._kick is not None  # the driver is parked on a future, not polling
         await clock.sleep(5.0)  # a new sleeper wakes the driver
         assert clock.now() == 5.0
+
+
+async def test_run_free_runs_a_timer_due_now_before_time_moves():
+    clock = VirtualClock()
+    ran_at: list[float] = []
+
+    async def schedule() -> None:
+        await clock.sleep(1.0)
+        asyncio.get_running_loop().call_later(0, lambda: ran_at.append(clock.now()))
+        await clock.sleep(0.5)  # nothing else ready meanwhile: only the timer is due
+
+    async with _driven(clock):
+        await asyncio.gather(schedule(), clock.sleep(1.5))
+    assert ran_at == [1.0]
