@@ -233,7 +233,7 @@ def flat_and_flush(
     around = around[around > 0].astype(np.float32)
     if around.size < MIN_DEPTH_SAMPLES:
         return False
-    flush = float(np.mean(np.abs(around - surface_mm) <= FLUSH_MM))
+    flush = int(np.count_nonzero(np.abs(around - surface_mm) <= FLUSH_MM)) / around.size
     return flush >= FLUSH_SHARE
 
 
