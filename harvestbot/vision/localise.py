@@ -96,21 +96,29 @@ def depth_stats(
         samples[i] = next(whole)
     counts = [own.size for own in samples]
     core, total = _sorted_by_blob(depth_mm, np.concatenate(samples), counts)
+    blob = np.arange(n, dtype=np.uint32) << 16  # each blob's run starts at key blob << 16
+
+    def at(depth: npt.NDArray[np.float64] | int, side: Literal["left", "right"]) -> Any:
+        """Where each blob's ``depth`` (one per blob, or one for all; clipped to uint16) falls
+        in its sorted run."""
+        value = min(max(depth, 0), 0xFFFF) if isinstance(depth, int) else _u16(depth)
+        return np.searchsorted(core, blob | value, side=side)
+
     # The surface: the in-range depths' median, outliers dropped, the median again. Integer
     # depths and a (half-)integer median: the bounds as integers are exact.
-    lo = _bound(core, np.full(n, math.ceil(depth_min_mm)), "left")
-    hi = _bound(core, np.full(n, math.floor(depth_max_mm)), "right")
+    lo = at(math.ceil(depth_min_mm), "left")
+    hi = at(math.floor(depth_max_mm), "right")
     med = _run_medians(core, lo, hi - lo)
     usable = hi - lo >= np.maximum(MIN_DEPTH_SAMPLES, MIN_VALID_SHARE * total)
-    near_lo = np.maximum(lo, _bound(core, np.ceil(med - OUTLIER_MM), "left"))
-    near_hi = np.minimum(hi, _bound(core, np.floor(med + OUTLIER_MM), "right"))
+    near_lo = np.maximum(lo, at(np.ceil(med - OUTLIER_MM), "left"))
+    near_hi = np.minimum(hi, at(np.floor(med + OUTLIER_MM), "right"))
     near = _run_medians(core, near_lo, near_hi - near_lo)
     surface = np.where(near_hi - near_lo >= MIN_DEPTH_SAMPLES, near, med)
     surfaces: list[float | None] = [
         v if u else None for v, u in zip(surface.tolist(), usable.tolist(), strict=True)
     ]
     # The central spread of the valid depths ignores a stem or leaf edge in front.
-    valid = _bound(core, np.ones(n), "left")
+    valid = at(1, "left")
     count = np.cumsum(total) - valid
     spread = np.full(n, math.inf)
     enough = count >= 2 * MIN_DEPTH_SAMPLES
@@ -130,12 +138,9 @@ def _sorted_by_blob(
     return np.sort((ids << 16) | depth_mm.reshape(-1).take(index)), np.array(counts)
 
 
-def _bound(
-    key: npt.NDArray[np.uint32], depth: npt.NDArray[np.float64], side: Literal["left", "right"]
-) -> npt.NDArray[np.intp]:
-    """Where each blob's ``depth`` (one per blob, clipped to uint16) falls in its sorted run."""
-    blob = np.arange(depth.size, dtype=np.uint32) << 16
-    return np.searchsorted(key, blob | np.clip(depth, 0, 0xFFFF).astype(np.uint32), side=side)
+def _u16(depth: npt.NDArray[np.float64]) -> npt.NDArray[np.uint32]:
+    """Depths clipped to the uint16 range, as uint32 (to combine with a blob's key)."""
+    return np.clip(depth, 0, 0xFFFF).astype(np.uint32)
 
 
 def _flat(mask: npt.NDArray[Any], blob: Blob) -> FlatPixels:

@@ -350,24 +350,29 @@ def _layered_depths(
         return out
     ids = np.repeat(np.arange(n, dtype=np.uint32), counts)
     values = depth_mm.reshape(-1).take(index)
-    valid = (values > 0) & np.repeat(picked, counts)
-    # One sort over (blob, depth): each blob's valid depths, ascending, in one run.
+    # Valid depths: 1 .. 65527 mm (0 is no depth; the top few values are treated as none too,
+    # so that consecutive keys of two blobs always differ by more than a depth step).
+    valid = values - np.uint16(1) < np.uint16(0xFFF7)
+    if not all(picked):
+        valid &= np.repeat(picked, counts)
+    # One sort over (blob, depth): each blob's valid depths, ascending, in one run. Runs of
+    # depths: cut wherever consecutive keys differ by more than a depth step (a gap, or the
+    # next blob).
     key = np.sort((ids[valid] << 16) | values[valid])
-    blob = key >> 16
-    ordered = (key & 0xFFFF).astype(np.int32)
-    n_valid = np.bincount(blob, minlength=n)
-    starts = np.cumsum(n_valid) - n_valid
-    step = np.flatnonzero((blob[1:] == blob[:-1]) & (ordered[1:] - ordered[:-1] > DEPTH_STEP_MM))
-    if not step.size:
+    if not key.size:
         return out
-    # Layers: the runs between a blob's start and its gaps; count those big enough.
-    bounds = np.sort(np.concatenate([starts[n_valid > 0], step + 1]))
-    run = np.diff(np.append(bounds, key.size))
-    run_blob = blob[bounds]
-    big = run >= MIN_PART_SHARE * n_valid[run_blob]
-    n_big = np.bincount(run_blob[big], minlength=n)
-    for i in np.flatnonzero((n_big >= 2) & (n_valid >= 8)).tolist():
-        out[i] = ordered[starts[i] : starts[i] + n_valid[i]]
+    bounds = np.concatenate([[0], np.flatnonzero(np.diff(key) > DEPTH_STEP_MM) + 1])
+    run = np.diff(bounds, append=key.size)
+    run_blob = key[bounds] >> 16
+    n_valid = np.bincount(run_blob, run, n)
+    # Layers: the runs big enough; a blob with two of them is layered.
+    n_big = np.bincount(run_blob[run >= MIN_PART_SHARE * n_valid[run_blob]], minlength=n)
+    layered = np.flatnonzero((n_big >= 2) & (n_valid >= 8)).tolist()
+    if layered:
+        starts = (np.cumsum(n_valid) - n_valid).astype(np.intp).tolist()
+        for i in layered:
+            run_i = key[starts[i] : starts[i] + int(n_valid[i])]
+            out[i] = (run_i & 0xFFFF).astype(np.int32)
     return out
 
 
