@@ -115,8 +115,9 @@ class Perception:
         window = self.window(light)
         intr = frame.intrinsics
         depth = frame.depth_mm
-        # A sparse look is enough to tell a depth image from an all-zero placeholder.
-        has_depth = depth.shape == color.shape[:2] and bool(depth[::8, ::8].any() or depth.any())
+        # A sparse look (every 16th row: contiguous memory, cheap) is enough to tell a depth image
+        # from an all-zero placeholder.
+        has_depth = depth.shape == color.shape[:2] and bool(depth[::16].any() or depth.any())
         t2 = cv2.getTickCount()
         seg = segment(
             hsv,
