@@ -85,7 +85,6 @@ class Blob:
     bbox_px: tuple[int, int, int, int]
     mask: BoolArray
     area_px: int
-    centroid_px: tuple[float, float]
     center_px: tuple[float, float]
     diameter_px: float
     height_px: float
@@ -95,6 +94,13 @@ class Blob:
     #: Image indices (``row * image width + column``) of its interior's pixels (the mask eroded
     #: with a 3x3 cross), row by row, when segmentation found them.
     interior: npt.NDArray[np.intp] | None = None
+
+    @property
+    def centroid_px(self) -> tuple[float, float]:
+        """The mask's centroid in image coordinates (computed on request: nothing downstream
+        needs it per frame)."""
+        m = cv2.moments(self.mask.view(np.uint8), binaryImage=True)
+        return (self.bbox_px[0] + m["m10"] / m["m00"], self.bbox_px[1] + m["m01"] / m["m00"])
 
 
 @dataclass(frozen=True, slots=True)
@@ -534,7 +540,7 @@ def _describe(
     """Measure the parts, reject those that are no (ripe) berry, return the rest as Blobs.
 
     Per part only what needs its outline (size and shape) and its surroundings (ripeness);
-    brightness range, widest section and centroid for all parts at once from their pixels.
+    brightness range and widest section for all parts at once from their pixels.
     """
     min_area = MIN_BLOB_AREA_PX * scale * scale
     kept: list[_Part] = []
@@ -585,10 +591,10 @@ def _describe(
         kept = list(itertools.compress(kept, (~flat).tolist()))
     if not kept:
         return []
-    centres, centroids = _centres(kept)
+    centres = _centres(kept)
     pale = _pale_bounds(window)
     blobs: list[Blob] = []
-    for part, (cu, cv), centroid in zip(kept, centres, centroids, strict=True):
+    for part, (cu, cv) in zip(kept, centres, strict=True):
         h, w = part.mask.shape
         bbox = (part.x0, part.y0, part.x0 + w, part.y0 + h)
         m8 = part.mask.view(np.uint8)
@@ -601,7 +607,6 @@ def _describe(
                 bbox_px=bbox,
                 mask=part.mask,
                 area_px=part.area,
-                centroid_px=centroid,
                 center_px=(part.x0 + cu, part.y0 + cv),
                 diameter_px=float(part.short),
                 height_px=float(part.long_),
@@ -683,11 +688,9 @@ def _shading_ranges(parts: Sequence[_Part], hsv: U8) -> npt.NDArray[np.float64]:
     return out
 
 
-def _centres(
-    parts: Sequence[_Part],
-) -> tuple[list[tuple[float, float]], list[tuple[float, float]]]:
+def _centres(parts: Sequence[_Part]) -> list[tuple[float, float]]:
     """For each part: the centre of its widest horizontal section (the berry's centre, scene
-    convention) relative to its box, and its centroid in image coordinates.
+    convention) relative to its box.
 
     The widest section: the rows whose width, smoothed [1/4, 1/2, 1/4] (the first and last row
     as they are), reaches 0.92 of the widest (in float32); its column centre is the mean column
@@ -709,26 +712,19 @@ def _centres(
     center_v = np.bincount(row_part, wide * row, n) / np.bincount(row_part, wide, n)
     r0 = np.minimum.reduceat(np.where(wide, row, widths.size), row0).tolist()
     r1 = (np.maximum.reduceat(np.where(wide, row, -1), row0) + 1).tolist()
-    # Column counts of each whole part and of its widest band.
-    sums = [cv2.reduce(m, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S) for m in masks]
-    sums += [
-        cv2.reduce(m[a:b], 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S)
-        for m, a, b in zip(masks, r0, r1, strict=True)
-    ]
-    cols = np.concatenate(sums, axis=1).ravel()
-    span = np.array([m.shape[1] for m in masks] * 2)
-    col_part = np.repeat(np.arange(2 * n), span)
+    # Column counts of each part's widest band.
+    cols = np.concatenate(
+        [
+            cv2.reduce(m[a:b], 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S)
+            for m, a, b in zip(masks, r0, r1, strict=True)
+        ],
+        axis=1,
+    ).ravel()
+    span = np.array([m.shape[1] for m in masks])
+    col_part = np.repeat(np.arange(n), span)
     col = np.arange(cols.size) - (np.cumsum(span) - span)[col_part]
-    count = np.bincount(col_part, cols, 2 * n)
-    moment = np.bincount(col_part, cols * col, 2 * n)
-    area = np.bincount(row_part, widths, n)
-    center_u = moment[n:] / np.maximum(1, count[n:])
-    cx = np.array([p.x0 for p in parts]) + moment[:n] / area
-    cy = np.array([p.y0 for p in parts]) + np.bincount(row_part, widths * row, n) / area
-    return (
-        list(zip(center_u.tolist(), center_v.tolist(), strict=True)),
-        list(zip(cx.tolist(), cy.tolist(), strict=True)),
-    )
+    center_u = np.bincount(col_part, cols * col, n) / np.maximum(1, np.bincount(col_part, cols, n))
+    return list(zip(center_u.tolist(), center_v.tolist(), strict=True))
 
 
 _CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))

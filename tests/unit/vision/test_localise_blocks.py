@@ -35,7 +35,7 @@ def _sphere(depth: np.ndarray, centre: Vec3, radius: float) -> Blob:
     x0, x1 = int(xs[inside].min()), int(xs[inside].max()) + 1
     mask = inside[y0:y1, x0:x1]
     return Blob(
-        bbox_px=(x0, y0, x1, y1), mask=mask, area_px=int(mask.sum()), centroid_px=(u, v),
+        bbox_px=(x0, y0, x1, y1), mask=mask, area_px=int(mask.sum()),
         center_px=(u, v), diameter_px=2 * r_px, height_px=2 * r_px, ripeness=1.0, score=1.0,
     )  # fmt: skip
 
