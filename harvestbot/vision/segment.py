@@ -392,10 +392,11 @@ def _split_by_depth(
     depth = depth_mm[y0 : y0 + h, x0 : x0 + w]
     assert whole.interior is not None
     n_valid = ordered.size
-    gaps = np.flatnonzero(np.diff(ordered) > DEPTH_STEP_MM)
+    gaps = ((ordered[1:] - ordered[:-1]) > DEPTH_STEP_MM).nonzero()[0].tolist()
     edges = [int(ordered[0]) - 1] + [int(ordered[g] + ordered[g + 1]) // 2 for g in gaps]
     edges.append(int(ordered[-1]) + 1)
-    sizes = np.diff([0, *(gaps + 1).tolist(), n_valid]).tolist()
+    bounds = [0, *(g + 1 for g in gaps), n_valid]
+    sizes = [b - a for a, b in itertools.pairwise(bounds)]
     area = cv2.countNonZero(component.view(np.uint8))
     # Each layer big enough: its interior pixels with depth in (lo, hi] (the edges are the
     # midpoints of the gaps, so for integer depths that is [floor(lo) + 1, floor(hi)]).
@@ -406,7 +407,10 @@ def _split_by_depth(
     ]
     # Each pixel joins the nearest layer (the first on ties, as argmin picks).
     dists = [cv2.distanceTransform(1 - layer, cv2.DIST_L2, 3) for layer in layers]
-    owner = np.argmin(np.stack(dists), axis=0).astype(np.uint8) + 1
+    if len(dists) == 2:  # the usual case, without stacking
+        owner = (dists[1] < dists[0]).view(np.uint8) + np.uint8(1)
+    else:
+        owner = np.argmin(np.stack(dists), axis=0).astype(np.uint8) + 1
     owner *= component
     pieces: list[tuple[BoolArray, tuple[int, int], bool]] = []
     for k in range(1, len(layers) + 1):
@@ -424,25 +428,20 @@ def _split_by_depth(
     return pieces or [(component, (x0, y0), False)]
 
 
-def _pieces(
-    ys: npt.NDArray[np.intp],
-    xs: npt.NDArray[np.intp],
-    owner: npt.NDArray[np.int64],
-    count: int,
-    origin: tuple[int, int],
-    area: int,
+def _owned_pieces(
+    owner: U8, count: int, origin: tuple[int, int], area: int
 ) -> list[tuple[BoolArray, tuple[int, int], bool]]:
-    """Cropped masks of the pixels owned by each of ``count`` pieces."""
+    """Cropped masks of the pixels each of ``count`` pieces owns (``owner``: 1..count over the
+    blob's box, 0 outside it); pieces under ``MIN_PART_SHARE`` of the blob are dropped."""
     parts: list[tuple[BoolArray, tuple[int, int], bool]] = []
-    for k in range(count):
-        sel = owner == k
-        if np.count_nonzero(sel) < MIN_PART_SHARE * area:
+    for k in range(1, count + 1):
+        piece = (owner == k).view(np.uint8)
+        if cv2.countNonZero(piece) < MIN_PART_SHARE * area:
             continue
-        py, px = ys[sel], xs[sel]
-        y0, y1, x0, x1 = int(py.min()), int(py.max()) + 1, int(px.min()), int(px.max()) + 1
-        part = np.zeros((y1 - y0, x1 - x0), dtype=bool)
-        part[py - y0, px - x0] = True
-        parts.append((part, (origin[0] + x0, origin[1] + y0), True))
+        x, y, w, h = cv2.boundingRect(piece)
+        parts.append(
+            (piece[y : y + h, x : x + w].view(bool).copy(), (origin[0] + x, origin[1] + y), True)
+        )
     return parts
 
 
@@ -470,11 +469,17 @@ def _split(
     peaks = _peaks(dist, r_max)
     if len(peaks) < 2:
         return [(component, origin, False)]
-    ys, xs = np.nonzero(component)
-    # Each pixel goes to the peak whose inscribed circle it is "deepest" in (a power diagram).
-    cost = np.stack([np.hypot(xs - px, ys - py) - r for px, py, r in peaks])
-    owner = np.argmin(cost, axis=0).astype(np.int64)
-    parts = _pieces(ys, xs, owner, len(peaks), origin, area)
+    # Each pixel goes to the peak whose inscribed circle it is "deepest" in (a power diagram;
+    # the first peak on ties).
+    h, w = component.shape
+    cols, rows = np.arange(w), np.arange(h)[:, None]
+    costs = [np.hypot(cols - px, rows - py) - r for px, py, r in peaks]
+    if len(costs) == 2:  # the usual case, without stacking
+        owner = (costs[1] < costs[0]).view(np.uint8) + np.uint8(1)
+    else:
+        owner = np.argmin(np.stack(costs), axis=0).astype(np.uint8) + 1
+    owner *= component
+    parts = _owned_pieces(owner, len(peaks), origin, area)
     return parts or [(component, origin, False)]
 
 
