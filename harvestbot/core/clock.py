@@ -16,7 +16,7 @@ import heapq
 import itertools
 import logging
 import time
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Generator
 from typing import Protocol
 
 
@@ -213,10 +213,23 @@ async def _settle(loop: asyncio.AbstractEventLoop) -> bool:
         await _let_loop_run(BLIND_ROUNDS)
         return True
     for _ in range(MAX_SETTLE_ROUNDS):
-        await asyncio.sleep(0)
+        await _YIELD
         if not ready and not (timers and timers[0].when() <= loop.time()):
             return True
     return False
+
+
+class _Yield:
+    """``await _YIELD``: give the loop one iteration, as ``asyncio.sleep(0)`` does without a
+    coroutine of its own (run_free does this once or twice per time jump)."""
+
+    __slots__ = ()
+
+    def __await__(self) -> Generator[None, None, None]:
+        yield
+
+
+_YIELD = _Yield()
 
 
 async def run_free(clock: VirtualClock) -> None:
