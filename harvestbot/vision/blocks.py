@@ -137,8 +137,8 @@ def obstacle_blocks_many(
     ws = np.maximum([t.diameter_mm for t, _ in targets], 1.0)
     hs = np.maximum([t.height_mm for t, _ in targets], 1.0)
     # The image region that can hold block points: project the corners of each whole ROI.
-    lo = centers + np.stack([-1.5 * ws, -1.5 * ws, -hs / 2 - 3 * hs], axis=1)
-    hi = centers + np.stack([1.5 * ws, 1.5 * ws, hs / 2], axis=1)
+    lo = centers + np.array([-1.5 * ws, -1.5 * ws, -hs / 2 - 3 * hs]).T
+    hi = centers + np.array([1.5 * ws, 1.5 * ws, hs / 2]).T
     corners = np.where(_CORNER_PICK[None], hi[:, None, :], lo[:, None, :])  # (T, 8, 3)
     cam = corners @ camera_from_arm.rotation.T + camera_from_arm.translation
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -149,7 +149,7 @@ def obstacle_blocks_many(
         first = np.minimum(np.maximum(np.trunc(uv.min(axis=1)), 0), size)
         end = np.minimum(np.maximum(np.trunc(uv.max(axis=1)) + 2, 0), size)
     usable = ~(cam[..., 2] <= 1.0).any(axis=1) & (first < end).all(axis=1)
-    boxes = np.stack([first[:, 0], end[:, 0], first[:, 1], end[:, 1]], axis=1)
+    boxes = np.concatenate([first, end], axis=1)[:, [0, 2, 1, 3]]  # u0, u1, v0, v1
     boxes[~usable] = 0
     if rays is not None and rays[0].shape != depth_mm.shape:
         rays = None  # maps for another image size
@@ -184,19 +184,21 @@ def obstacle_blocks_many(
     counts = np.zeros((n_t, 13))
     if zs:
         raw = np.concatenate(zs)
-        ok = (raw >= near) & (raw <= np.repeat(np.array(far, dtype=np.int32), sizes))
+        ok = (raw >= near) & (raw <= np.array(far, dtype=np.int32).repeat(sizes))
         # Only a few percent of the region's points survive (most lie far behind, beyond the
         # table screen): back-project those alone.
-        sel = np.flatnonzero(ok)
-        tid = np.searchsorted(np.cumsum(sizes), sel, side="right")
-        local = sel - (np.cumsum(sizes) - sizes)[tid]
+        # (Array methods: numpy's module-level wrappers cost a few microseconds each.)
+        sel = ok.nonzero()[0]
+        ends = sizes.cumsum()
+        tid = ends.searchsorted(sel, side="right")
+        local = sel - (ends - sizes)[tid]
         box_arr = boxes.astype(np.intp)
         v = box_arr[tid, 2] + stride * (local // cols[tid])
         u = box_arr[tid, 0] + stride * (local % cols[tid])
         ray = _point_rays(intrinsics, arm_from_camera, u, v, rays)
         # Arm-frame offsets from each target's centre, x and y in units of its width, z of its
         # height: p = (z * ray + (t - c)) * scale, float32 like the cloud.
-        scale = np.stack([1.0 / ws, 1.0 / ws, 1.0 / hs]).astype(np.float32)  # (3, T)
+        scale = np.array([1.0 / ws, 1.0 / ws, 1.0 / hs], dtype=np.float32)  # (3, T)
         off = (arm_from_camera.translation[None, :] - centers).T.astype(np.float32)  # (3, T)
         p = (raw[sel].astype(np.float32) * ray + off[:, tid]) * scale[:, tid]
         code = _block_codes(p[0], p[1], p[2]).astype(np.intp) + 13 * tid

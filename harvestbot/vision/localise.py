@@ -102,7 +102,7 @@ def depth_stats(
         """Where each blob's ``depth`` (one per blob, or one for all; clipped to uint16) falls
         in its sorted run."""
         value = min(max(depth, 0), 0xFFFF) if isinstance(depth, int) else _u16(depth)
-        return np.searchsorted(core, blob | value, side=side)
+        return core.searchsorted(blob | value, side=side)
 
     # The surface: the in-range depths' median, outliers dropped, the median again. Integer
     # depths and a (half-)integer median: the bounds as integers are exact.
@@ -119,7 +119,7 @@ def depth_stats(
     ]
     # The central spread of the valid depths ignores a stem or leaf edge in front.
     valid = at(1, "left")
-    count = np.cumsum(total) - valid
+    count = total.cumsum() - valid
     spread = np.full(n, math.inf)
     enough = count >= 2 * MIN_DEPTH_SAMPLES
     depth = core & 0xFFFF
@@ -134,13 +134,13 @@ def _sorted_by_blob(
 ) -> tuple[npt.NDArray[np.uint32], npt.NDArray[np.intp]]:
     """``(blob << 16) | depth`` of the pixels at ``index`` (``counts`` per blob), sorted: each
     blob's depths ascending in one run; and the run lengths."""
-    ids = np.repeat(np.arange(len(counts), dtype=np.uint32), counts)
+    ids = np.arange(len(counts), dtype=np.uint32).repeat(counts)
     return np.sort((ids << 16) | depth_mm.reshape(-1).take(index)), np.array(counts)
 
 
 def _u16(depth: npt.NDArray[np.float64]) -> npt.NDArray[np.uint32]:
     """Depths clipped to the uint16 range, as uint32 (to combine with a blob's key)."""
-    return np.clip(depth, 0, 0xFFFF).astype(np.uint32)
+    return np.minimum(np.maximum(depth, 0), 0xFFFF).astype(np.uint32)
 
 
 def _flat(mask: npt.NDArray[Any], blob: Blob) -> FlatPixels:

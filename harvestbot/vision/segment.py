@@ -218,7 +218,7 @@ def segment(
     # the image), grown by more than the morphology can reach: the result is identical to the
     # whole-image one, as everything outside stays 0. (Finding the rows is a cheap row-wise
     # maximum; a column bound would cost a slow column-wise pass.)
-    rows = np.flatnonzero(cv2.reduce(raw, 1, cv2.REDUCE_MAX).ravel())
+    rows = cv2.reduce(raw, 1, cv2.REDUCE_MAX).ravel().nonzero()[0]
     cy0, band = 0, raw[:0]
     contours: Sequence[U8] = ()
     if rows.size:
@@ -354,28 +354,28 @@ def _layered_depths(
     picked = [p.mask.size >= min_area for p, _ in wholes]
     if not any(picked):
         return out
-    ids = np.repeat(np.arange(n, dtype=np.uint32), counts)
+    ids = np.arange(n, dtype=np.uint32).repeat(counts)
     values = depth_mm.reshape(-1).take(index)
     # Valid depths: 1 .. 65527 mm (0 is no depth; the top few values are treated as none too,
     # so that consecutive keys of two blobs always differ by more than a depth step).
     valid = values - np.uint16(1) < np.uint16(0xFFF7)
     if not all(picked):
-        valid &= np.repeat(picked, counts)
+        valid &= np.array(picked).repeat(counts)
     # One sort over (blob, depth): each blob's valid depths, ascending, in one run. Runs of
     # depths: cut wherever consecutive keys differ by more than a depth step (a gap, or the
     # next blob).
     key = np.sort((ids[valid] << 16) | values[valid])
     if not key.size:
         return out
-    bounds = np.concatenate([[0], np.flatnonzero(np.diff(key) > DEPTH_STEP_MM) + 1])
-    run = np.diff(bounds, append=key.size)
+    bounds = np.concatenate([[0], ((key[1:] - key[:-1]) > DEPTH_STEP_MM).nonzero()[0] + 1])
+    run = np.append(bounds[1:], key.size) - bounds
     run_blob = key[bounds] >> 16
     n_valid = np.bincount(run_blob, run, n)
     # Layers: the runs big enough; a blob with two of them is layered.
     n_big = np.bincount(run_blob[run >= MIN_PART_SHARE * n_valid[run_blob]], minlength=n)
-    layered = np.flatnonzero((n_big >= 2) & (n_valid >= 8)).tolist()
+    layered = ((n_big >= 2) & (n_valid >= 8)).nonzero()[0].tolist()
     if layered:
-        starts = (np.cumsum(n_valid) - n_valid).astype(np.intp).tolist()
+        starts = (n_valid.cumsum() - n_valid).astype(np.intp).tolist()
         for i in layered:
             run_i = key[starts[i] : starts[i] + int(n_valid[i])]
             out[i] = (run_i & 0xFFFF).astype(np.int32)
@@ -487,9 +487,9 @@ def _peaks(dist: U8, r_max: float) -> list[tuple[float, float, float]]:
     """Centres (x, y, radius) of inscribed circles that are separate lobes of the blob."""
     k = _odd(max(3.0, r_max * 0.6))
     local_max = (dist >= cv2.dilate(dist, _square(k))) & (dist >= 0.45 * r_max)
-    ys, xs = np.nonzero(local_max)
+    ys, xs = local_max.nonzero()
     values = dist[ys, xs]
-    order = np.argsort(-values).tolist()
+    order = (-values).argsort().tolist()
     # Python lists: the loop reads a handful of candidates, numpy scalars cost more than lists.
     xl, yl, vl = xs.tolist(), ys.tolist(), values.tolist()
     accepted: list[tuple[float, float, float]] = []
@@ -635,7 +635,7 @@ def pixel_index(parts: Sequence[FlatPixels], width: int) -> tuple[npt.NDArray[np
     counts = [p[0].size for p in parts]
     if not parts:
         return np.zeros(0, dtype=np.intp), counts
-    ids = np.repeat(np.arange(len(parts)), counts)
+    ids = np.arange(len(parts)).repeat(counts)
     rows, cols = np.divmod(
         np.concatenate([p[0] for p in parts]), np.array([p[1] for p in parts])[ids]
     )
@@ -679,12 +679,12 @@ def _shading_ranges(parts: Sequence[_Part], hsv: U8) -> npt.NDArray[np.float64]:
     known = [p.interior_index for p in parts if p.interior_index is not None]
     counts = [own.size for own in known]
     index = np.concatenate(known)
-    ids = np.repeat(np.arange(len(parts), dtype=np.uint32), counts)
+    ids = np.arange(len(parts), dtype=np.uint32).repeat(counts)
     v = hsv.reshape(-1).take(3 * index + 2)
     # Sorted by (part, V): each part's values in one ascending run.
     ordered = np.sort((ids << 8) | v) & 0xFF
     n = np.array(counts)
-    start = np.cumsum(n) - n
+    start = n.cumsum() - n
     out = np.full(len(parts), math.inf)
     ok = n >= SHADING_MIN_PIXELS
     k_lo = start[ok] + (0.2 * (n[ok] - 1)).astype(np.intp)
@@ -705,12 +705,12 @@ def _centres(parts: Sequence[_Part]) -> list[tuple[float, float]]:
     widths = np.concatenate([cv2.reduce(m, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S) for m in masks])
     widths = widths.ravel().astype(np.float64)
     heights = np.array([m.shape[0] for m in masks])
-    row0 = np.cumsum(heights) - heights  # each part's first row in the stacked rows
+    row0 = heights.cumsum() - heights  # each part's first row in the stacked rows
     smooth = widths.copy()
     smooth[1:-1] = 0.5 * widths[1:-1] + 0.25 * (widths[:-2] + widths[2:])
     last = row0 + heights - 1
     smooth[row0], smooth[last] = widths[row0], widths[last]
-    row_part = np.repeat(np.arange(n), heights)
+    row_part = np.arange(n).repeat(heights)
     row = np.arange(widths.size) - row0[row_part]
     cut = (np.float32(0.92) * np.maximum.reduceat(smooth, row0).astype(np.float32)).astype(float)
     wide = smooth >= cut[row_part]
@@ -726,8 +726,8 @@ def _centres(parts: Sequence[_Part]) -> list[tuple[float, float]]:
         axis=1,
     ).ravel()
     span = np.array([m.shape[1] for m in masks])
-    col_part = np.repeat(np.arange(n), span)
-    col = np.arange(cols.size) - (np.cumsum(span) - span)[col_part]
+    col_part = np.arange(n).repeat(span)
+    col = np.arange(cols.size) - (span.cumsum() - span)[col_part]
     center_u = np.bincount(col_part, cols * col, n) / np.maximum(1, np.bincount(col_part, cols, n))
     return list(zip(center_u.tolist(), center_v.tolist(), strict=True))
 
