@@ -141,13 +141,15 @@ def obstacle_blocks_many(
     hi = centers + np.array([1.5 * ws, 1.5 * ws, hs / 2]).T
     corners = np.where(_CORNER_PICK[None], hi[:, None, :], lo[:, None, :])  # (T, 8, 3)
     cam = corners @ camera_from_arm.rotation.T + camera_from_arm.translation
-    with np.errstate(divide="ignore", invalid="ignore"):
-        focal = np.array([intrinsics.fx, intrinsics.fy])
-        uv = cam[..., :2] * focal / cam[..., 2:] + np.array([intrinsics.cx, intrinsics.cy])
-        # int() of each bound as before (truncation), clipped to the image.
-        size = np.array([width, height], dtype=np.float64)
-        first = np.minimum(np.maximum(np.trunc(uv.min(axis=1)), 0), size)
-        end = np.minimum(np.maximum(np.trunc(uv.max(axis=1)) + 2, 0), size)
+    # Corners at or behind the camera make the target unusable (below); a positive depth keeps
+    # their arithmetic finite (cheaper than silencing numpy's warnings).
+    focal = np.array([intrinsics.fx, intrinsics.fy])
+    uv = cam[..., :2] * focal / np.maximum(cam[..., 2:], 1e-6)
+    uv += np.array([intrinsics.cx, intrinsics.cy])
+    # int() of each bound as before (truncation), clipped to the image.
+    size = np.array([width, height], dtype=np.float64)
+    first = np.minimum(np.maximum(np.trunc(uv.min(axis=1)), 0), size)
+    end = np.minimum(np.maximum(np.trunc(uv.max(axis=1)) + 2, 0), size)
     usable = ~(cam[..., 2] <= 1.0).any(axis=1) & (first < end).all(axis=1)
     boxes = np.concatenate([first, end], axis=1)[:, [0, 2, 1, 3]]  # u0, u1, v0, v1
     boxes[~usable] = 0

@@ -12,7 +12,7 @@ import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import cv2
 import numpy as np
@@ -135,7 +135,9 @@ def _sorted_by_blob(
     """``(blob << 16) | depth`` of the pixels at ``index`` (``counts`` per blob), sorted: each
     blob's depths ascending in one run; and the run lengths."""
     ids = np.arange(len(counts), dtype=np.uint32).repeat(counts)
-    return np.sort((ids << 16) | depth_mm.reshape(-1).take(index)), np.array(counts)
+    key = cast(npt.NDArray[np.uint32], (ids << 16) | depth_mm.reshape(-1).take(index))
+    key.sort()  # in place: it is a temporary
+    return key, np.array(counts)
 
 
 def _u16(depth: npt.NDArray[np.float64]) -> npt.NDArray[np.uint32]:

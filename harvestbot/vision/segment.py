@@ -364,11 +364,12 @@ def _layered_depths(
     # One sort over (blob, depth): each blob's valid depths, ascending, in one run. Runs of
     # depths: cut wherever consecutive keys differ by more than a depth step (a gap, or the
     # next blob).
-    key = np.sort((ids[valid] << 16) | values[valid])
+    key = (ids[valid] << 16) | values[valid]
+    key.sort()  # in place: it is a temporary
     if not key.size:
         return out
     bounds = np.concatenate([[0], ((key[1:] - key[:-1]) > DEPTH_STEP_MM).nonzero()[0] + 1])
-    run = np.append(bounds[1:], key.size) - bounds
+    run = np.concatenate([bounds[1:], [key.size]]) - bounds
     run_blob = key[bounds] >> 16
     n_valid = np.bincount(run_blob, run, n)
     # Layers: the runs big enough; a blob with two of them is layered.
@@ -682,7 +683,9 @@ def _shading_ranges(parts: Sequence[_Part], hsv: U8) -> npt.NDArray[np.float64]:
     ids = np.arange(len(parts), dtype=np.uint32).repeat(counts)
     v = hsv.reshape(-1).take(3 * index + 2)
     # Sorted by (part, V): each part's values in one ascending run.
-    ordered = np.sort((ids << 8) | v) & 0xFF
+    ordered = (ids << 8) | v
+    ordered.sort()  # in place: it is a temporary
+    ordered &= 0xFF
     n = np.array(counts)
     start = n.cumsum() - n
     out = np.full(len(parts), math.inf)
