@@ -117,7 +117,9 @@ class Perception:
         depth = frame.depth_mm
         # A sparse look (every 16th row: contiguous memory, cheap) is enough to tell a depth image
         # from an all-zero placeholder.
-        has_depth = depth.shape == color.shape[:2] and bool(depth[::16].any() or depth.any())
+        has_depth = depth.shape == color.shape[:2] and (
+            cv2.countNonZero(depth[::16]) > 0 or bool(depth.any())
+        )
         t2 = cv2.getTickCount()
         seg = segment(
             hsv,
