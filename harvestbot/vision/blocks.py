@@ -162,8 +162,8 @@ def obstacle_blocks_many(
         np.minimum(depth_max_mm, [t.center_camera_mm.z + table_screen_mm for t, _ in targets])
     ).tolist()
     zs: list[npt.NDArray[np.uint16]] = []
-    sizes = np.zeros(n_t, dtype=np.intp)
-    cols = np.zeros(n_t, dtype=np.intp)  # sampled columns of each target's region
+    size_list = [0] * n_t
+    col_list = [1] * n_t  # sampled columns of each target's region
     box_list = boxes.astype(np.intp).tolist()
     for i, ((_, blob), (u0, u1, v0, v1)) in enumerate(zip(targets, box_list, strict=True)):
         if u0 >= u1:
@@ -181,10 +181,10 @@ def obstacle_blocks_many(
                 own = blob.mask[sy0 - by0 : oy1 - by0 : stride, sx0 - bx0 : ox1 - bx0 : stride]
                 roi[ky0 : ky0 + own.shape[0], kx0 : kx0 + own.shape[1]][own] = 0
         zs.append(roi.ravel())
-        sizes[i] = roi.size
-        cols[i] = roi.shape[1]
+        size_list[i], col_list[i] = roi.size, roi.shape[1]
     counts = np.zeros((n_t, 13))
     if zs:
+        sizes, cols = np.array(size_list), np.array(col_list)
         raw = np.concatenate(zs)
         ok = (raw >= near) & (raw <= np.array(far, dtype=np.int32).repeat(sizes))
         # Only a few percent of the region's points survive (most lie far behind, beyond the
@@ -195,14 +195,19 @@ def obstacle_blocks_many(
         tid = ends.searchsorted(sel, side="right")
         local = sel - (ends - sizes)[tid]
         box_arr = boxes.astype(np.intp)
-        v = box_arr[tid, 2] + stride * (local // cols[tid])
-        u = box_arr[tid, 0] + stride * (local % cols[tid])
+        row, col = np.divmod(local, cols[tid])
+        v = box_arr[tid, 2] + stride * row
+        u = box_arr[tid, 0] + stride * col
         ray = _point_rays(intrinsics, arm_from_camera, u, v, rays)
         # Arm-frame offsets from each target's centre, x and y in units of its width, z of its
         # height: p = (z * ray + (t - c)) * scale, float32 like the cloud.
-        scale = np.array([1.0 / ws, 1.0 / ws, 1.0 / hs], dtype=np.float32)  # (3, T)
-        off = (arm_from_camera.translation[None, :] - centers).T.astype(np.float32)  # (3, T)
-        p = (raw[sel].astype(np.float32) * ray + off[:, tid]) * scale[:, tid]
+        per_target = np.empty((6, n_t), dtype=np.float32)  # offsets t - c, then scales
+        per_target[:3] = (arm_from_camera.translation[None, :] - centers).T
+        per_target[3] = 1.0 / ws
+        per_target[4] = per_target[3]
+        per_target[5] = 1.0 / hs
+        each = per_target[:, tid]
+        p = (raw[sel].astype(np.float32) * ray + each[:3]) * each[3:]
         code = _block_codes(p[0], p[1], p[2]).astype(np.intp) + 13 * tid
         counts = np.bincount(code, minlength=13 * n_t).reshape(n_t, 13) * weight
     out = []

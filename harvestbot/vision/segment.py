@@ -488,15 +488,16 @@ def _peaks(dist: U8, r_max: float) -> list[tuple[float, float, float]]:
     """Centres (x, y, radius) of inscribed circles that are separate lobes of the blob."""
     k = _odd(max(3.0, r_max * 0.6))
     local_max = (dist >= cv2.dilate(dist, _square(k))) & (dist >= 0.45 * r_max)
-    ys, xs = local_max.nonzero()
-    values = dist[ys, xs]
+    flat = local_max.ravel().nonzero()[0]
+    values = dist[local_max]  # the same raster order
     order = (-values).argsort().tolist()
     # Python lists: the loop reads a handful of candidates, numpy scalars cost more than lists.
-    xl, yl, vl = xs.tolist(), ys.tolist(), values.tolist()
+    fl, vl, width = flat.tolist(), values.tolist(), dist.shape[1]
     accepted: list[tuple[float, float, float]] = []
     ridge_checks = 0
     for j in order:
-        x, y, r = float(xl[j]), float(yl[j]), vl[j]
+        row, col = divmod(fl[j], width)
+        x, y, r = float(col), float(row), vl[j]
         # Plateaus give many maxima inside one lobe: skip those inside an accepted circle
         # (a plain loop: cheaper than any() over a generator for a handful of circles).
         inside = False
