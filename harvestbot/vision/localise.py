@@ -234,14 +234,16 @@ def flat_and_flush(
     height, width = depth_mm.shape
     rx0, ry0 = max(0, x0 - pad), max(0, y0 - pad)
     rx1, ry1 = min(width, x1 + pad), min(height, y1 + pad)
-    ring = np.ones((ry1 - ry0, rx1 - rx0), dtype=bool)
-    ring[y0 - ry0 : y1 - ry0, x0 - rx0 : x1 - rx0] &= ~blob.mask
-    around = depth_mm[ry0:ry1, rx0:rx1][ring]
-    around = around[around > 0].astype(np.float32)
-    if around.size < MIN_DEPTH_SAMPLES:
+    region = depth_mm[ry0:ry1, rx0:rx1]
+    ring = np.ones(region.shape, np.uint8)  # the pixels around the blob: 1
+    ring[y0 - ry0 : y1 - ry0, x0 - rx0 : x1 - rx0] = ~blob.mask
+    valid = cv2.countNonZero(cv2.bitwise_and(cv2.inRange(region, 1, 0xFFFF), ring))
+    if valid < MIN_DEPTH_SAMPLES:
         return False
-    flush = int(np.count_nonzero(np.abs(around - surface_mm) <= FLUSH_MM)) / around.size
-    return flush >= FLUSH_SHARE
+    # Integer depths and a (half-)integer surface: |d - s| <= FLUSH_MM as integer bounds.
+    lo, hi = math.ceil(surface_mm - FLUSH_MM), math.floor(surface_mm + FLUSH_MM)
+    flush = cv2.countNonZero(cv2.bitwise_and(cv2.inRange(region, max(1, lo), hi), ring))
+    return bool(flush / valid >= FLUSH_SHARE)
 
 
 def surroundings_depth(blob: Blob, depth_mm: npt.NDArray[np.uint16]) -> float | None:
