@@ -793,14 +793,17 @@ def _ripeness(
     # pixels connected to the red part belong to this fruit.
     away = cv2.distanceTransform(red ^ 1, cv2.DIST_L2, cv2.DIST_MASK_5)
     fruit = cv2.bitwise_or(cv2.bitwise_and(pale, (away <= reach).view(np.uint8)), red)
-    n_labels, labels, stats, _ = cv2.connectedComponentsWithStats(fruit, connectivity=8)
-    lab_lo, lab_hi, _, _ = cv2.minMaxLoc(labels, mask=red)
-    if lab_lo == lab_hi != 0:
-        # The red part lies in one component (the usual case): its pale pixels are the rest.
-        pale_count = int(stats[int(lab_lo), cv2.CC_STAT_AREA]) - cv2.countNonZero(red)
+    # Flood the fruit (8-connected) from the blob's first top-row pixel, in place (1 -> 2).
+    seed = (ox + int(m8[0].argmax()), oy)
+    reached = cv2.floodFill(fruit, None, seed, 2, flags=8)[0]
+    if cv2.minMaxLoc(fruit, mask=red)[0] == 2:
+        # Every red pixel was reached (the usual case): the pale pixels reached are its own.
+        pale_count = reached - cv2.countNonZero(red)
     else:
+        n_labels, labels = cv2.connectedComponents(fruit, connectivity=8)
         own = np.zeros(n_labels, bool)
         own[labels[red.view(bool)]] = True
         own[0] = False
-        pale_count = int(np.count_nonzero(own[labels[cv2.subtract(fruit, red).view(bool)]]))
+        pale_px = (fruit != 0) & ~red.view(bool)
+        pale_count = int(np.count_nonzero(own[labels[pale_px]]))
     return round(area / (area + pale_count), 3)
