@@ -563,11 +563,12 @@ def _describe(
             m8 = part.mask.view(np.uint8)
             contours, _ = cv2.findContours(m8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
             outline = max(contours, key=cv2.contourArea)
-        (_, _), (rw, rh), _ = cv2.minAreaRect(outline)
+        # The minimum-area rectangle of a point set is that of its convex hull: hull first.
+        hull = cv2.convexHull(outline)
+        (_, _), (rw, rh), _ = cv2.minAreaRect(hull)
         short, long_ = max(1.0, min(rw, rh) + 1), max(1.0, max(rw, rh) + 1)
         rectangularity = area / (short * long_)
         elongation = long_ / short
-        hull = cv2.convexHull(outline)
         # Contour areas run through pixel centres: add half the perimeter to compare with pixels.
         hull_area = cv2.contourArea(hull) + 0.5 * cv2.arcLength(hull, True) + 1.0
         solidity = min(1.0, area / hull_area)
