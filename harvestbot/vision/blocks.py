@@ -130,12 +130,17 @@ def obstacle_blocks_many(
     stride = max(1, round(BLOCK_STRIDE_AT_640 * width / REFERENCE_WIDTH_PX))
     weight = stride * stride * (REFERENCE_WIDTH_PX / width) ** 2
     n_t = len(targets)
-    centers = np.array(
-        [(t.center_arm_mm.x, t.center_arm_mm.y, t.center_arm_mm.z) for t, _ in targets],
-        dtype=np.float64,
+    # Per target: arm-frame centre, diameter, height, camera-frame depth of the centre.
+    per = np.array(
+        [
+            (c.x, c.y, c.z, t.diameter_mm, t.height_mm, t.center_camera_mm.z)
+            for t, _ in targets
+            for c in (t.center_arm_mm,)
+        ]
     )
-    ws = np.maximum([t.diameter_mm for t, _ in targets], 1.0)
-    hs = np.maximum([t.height_mm for t, _ in targets], 1.0)
+    centers = per[:, :3]
+    ws = np.maximum(per[:, 3], 1.0)
+    hs = np.maximum(per[:, 4], 1.0)
     # The image region that can hold block points: project the corners of each whole ROI.
     lo = centers + np.array([-1.5 * ws, -1.5 * ws, -hs / 2 - 3 * hs]).T
     hi = centers + np.array([1.5 * ws, 1.5 * ws, hs / 2]).T
@@ -158,9 +163,7 @@ def obstacle_blocks_many(
     # Integer depths: compare with integer bounds (the table screen is per target); depth 0
     # is no depth.
     near = max(1, math.ceil(depth_min_mm))
-    far = np.floor(
-        np.minimum(depth_max_mm, [t.center_camera_mm.z + table_screen_mm for t, _ in targets])
-    ).tolist()
+    far = np.floor(np.minimum(depth_max_mm, per[:, 5] + table_screen_mm)).astype(np.int32)
     zs: list[npt.NDArray[np.uint16]] = []
     size_list = [0] * n_t
     col_list = [1] * n_t  # sampled columns of each target's region
@@ -186,7 +189,7 @@ def obstacle_blocks_many(
     if zs:
         sizes, cols = np.array(size_list), np.array(col_list)
         raw = np.concatenate(zs)
-        ok = (raw >= near) & (raw <= np.array(far, dtype=np.int32).repeat(sizes))
+        ok = (raw >= near) & (raw <= far.repeat(sizes))
         # Only a few percent of the region's points survive (most lie far behind, beyond the
         # table screen): back-project those alone.
         # (Array methods: numpy's module-level wrappers cost a few microseconds each.)
@@ -198,7 +201,8 @@ def obstacle_blocks_many(
         row, col = np.divmod(local, cols[tid])
         v = box_arr[tid, 2] + stride * row
         u = box_arr[tid, 0] + stride * col
-        ray = _point_rays(intrinsics, arm_from_camera, u, v, rays)
+        pixel = v * width + u
+        ray = _point_rays(intrinsics, arm_from_camera, u, v, rays, pixel)
         # Arm-frame offsets from each target's centre, x and y in units of its width, z of its
         # height: p = (z * ray + (t - c)) * scale, float32 like the cloud.
         per_target = np.empty((6, n_t), dtype=np.float32)  # offsets t - c, then scales
@@ -214,8 +218,7 @@ def obstacle_blocks_many(
     # np.rint rounds half to even, as round() did.
     for n in np.rint(counts[:, :12]).astype(np.int64).tolist():
         # BlockCounts' fields are in _TOP order.
-        top, bottom = BlockCounts(*n[:6]), BlockCounts(*n[6:])
-        out.append(ObstacleBlocks(top=top, bottom=bottom, threshold=threshold))
+        out.append(ObstacleBlocks(BlockCounts(*n[:6]), BlockCounts(*n[6:]), threshold))
     return out
 
 
@@ -251,12 +254,16 @@ def _point_rays(
     u: npt.NDArray[np.intp],
     v: npt.NDArray[np.intp],
     rays: RayMaps | RayStack | None,
+    pixel: npt.NDArray[np.intp] | None = None,
 ) -> npt.NDArray[np.float32]:
-    """Arm-frame ray directions ``(3, N)`` of the pixels ``(u, v)``: read from precomputed maps
-    when given, else computed with the same float32 arithmetic as :func:`_rays`."""
+    """Arm-frame ray directions ``(3, N)`` of the pixels ``(u, v)`` (image index ``pixel`` =
+    ``v * width + u`` if known): read from precomputed maps when given, else computed with the
+    same float32 arithmetic as :func:`_rays`."""
     if isinstance(rays, tuple):
         return np.stack([r[v, u] for r in rays])
     if rays is not None:
+        if pixel is not None:
+            return np.asarray(rays.reshape(3, -1).take(pixel, axis=1))
         return np.asarray(rays[:, v, u])
     rx = (u.astype(np.float32) - intrinsics.cx) / intrinsics.fx
     ry = (v.astype(np.float32) - intrinsics.cy) / intrinsics.fy

@@ -183,15 +183,19 @@ def _morph_kernel_size(mode: SegmentationMode, morph_kernel_px: int, scale: floa
     return _odd(morph_kernel_px * scale) if mode == "paper" else _odd(3 * scale)
 
 
-def clean_mask(mask: U8, mode: SegmentationMode, morph_kernel_px: int, scale: float) -> U8:
-    """Morphology: erosion then dilation (paper) or closing then opening (improved)."""
+def clean_mask(
+    mask: U8, mode: SegmentationMode, morph_kernel_px: int, scale: float, out: U8 | None = None
+) -> U8:
+    """Morphology: erosion then dilation (paper) or closing then opening (improved).
+
+    ``out``: an array of the mask's shape (uint8) to write the result into."""
     k = _morph_kernel_size(mode, morph_kernel_px, scale)
     kernel = _disc(k)
     if mode == "paper":
-        out: U8 = cv2.dilate(cv2.erode(mask, kernel), kernel)
-        return out
+        cleaned: U8 = cv2.dilate(cv2.erode(mask, kernel), kernel, dst=out)
+        return cleaned
     closed = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, kernel)
-    opened: U8 = cv2.morphologyEx(closed, cv2.MORPH_OPEN, kernel)
+    opened: U8 = cv2.morphologyEx(closed, cv2.MORPH_OPEN, kernel, dst=out)
     return opened
 
 
@@ -214,22 +218,39 @@ def segment(
     scale = scale_of(width)
     raw = threshold(hsv, window)
     t1 = cv2.getTickCount()
-    # Morphology and contours only on the rows holding thresholded pixels (usually a band of
-    # the image), grown by more than the morphology can reach: the result is identical to the
-    # whole-image one, as everything outside stays 0. (Finding the rows is a cheap row-wise
-    # maximum; a column bound would cost a slow column-wise pass.)
+    # Morphology and contours only on the runs of rows holding thresholded pixels, each grown
+    # by more than the morphology can reach: the result is identical to the whole-image one, as
+    # everything outside stays 0. Runs closer than twice that margin are merged, so the runs'
+    # results never overlap. (Finding the rows is a cheap row-wise maximum; a column bound
+    # would cost a slow column-wise pass.)
     rows = cv2.reduce(raw, 1, cv2.REDUCE_MAX).ravel().nonzero()[0]
     cy0, band = 0, raw[:0]
-    contours: Sequence[U8] = ()
+    runs: list[tuple[int, int]] = []
     if rows.size:
         margin = _morph_kernel_size(mode, morph_kernel_px, scale) + 2
-        cy0, cy1 = max(0, int(rows[0]) - margin), min(height, int(rows[-1]) + 1 + margin)
-        band = clean_mask(raw[cy0:cy1], mode, morph_kernel_px, scale)
+        cuts = ((rows[1:] - rows[:-1]) > 2 * margin).nonzero()[0]
+        firsts = [int(rows[0]), *(rows[cuts + 1].tolist())]
+        lasts = [*(rows[cuts].tolist()), int(rows[-1])]
+        runs = [
+            (max(0, a - margin), min(height, b + 1 + margin))
+            for a, b in zip(firsts, lasts, strict=True)
+        ]
+        cy0 = runs[0][0]
+        if len(runs) == 1:
+            band = clean_mask(raw[cy0 : runs[0][1]], mode, morph_kernel_px, scale)
+        else:
+            band = np.zeros((runs[-1][1] - cy0, width), np.uint8)
+            for a, b in runs:
+                clean_mask(raw[a:b], mode, morph_kernel_px, scale, out=band[a - cy0 : b - cy0])
     t2 = cv2.getTickCount()
-    if rows.size:
-        contours, _ = cv2.findContours(
-            band, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE, offset=(0, cy0)
+    # findContours lists external contours in reverse raster order of their first pixel: the
+    # runs' lists, last run first, are the whole band's list.
+    contours: list[U8] = []
+    for a, b in reversed(runs):
+        found, _ = cv2.findContours(
+            band[a - cy0 : b - cy0], cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE, offset=(0, a)
         )
+        contours.extend(found)
     t3 = cv2.getTickCount()
     rejected: list[tuple[int, Rejected]] = []
     parts = _candidates(
@@ -398,11 +419,12 @@ def _split_by_depth(
     edges.append(int(ordered[-1]) + 1)
     bounds = [0, *(g + 1 for g in gaps), n_valid]
     sizes = [b - a for a, b in itertools.pairwise(bounds)]
-    area = cv2.countNonZero(component.view(np.uint8))
+    share = MIN_PART_SHARE * (whole.area or cv2.countNonZero(component.view(np.uint8)))
     # Each layer big enough: its interior pixels with depth in (lo, hi] (the edges are the
     # midpoints of the gaps, so for integer depths that is [floor(lo) + 1, floor(hi)]).
+    # (numpy operators: cheaper than OpenCV calls on arrays this small)
     layers = [
-        cv2.bitwise_and(cv2.inRange(depth, lo + 1, hi), whole.interior)
+        cv2.inRange(depth, lo + 1, hi) & whole.interior
         for lo, hi, size in zip(edges[:-1], edges[1:], sizes, strict=True)
         if size >= MIN_PART_SHARE * n_valid
     ]
@@ -416,16 +438,13 @@ def _split_by_depth(
     pieces: list[tuple[BoolArray, tuple[int, int], bool]] = []
     for k in range(1, len(layers) + 1):
         piece = (owner == k).view(np.uint8)
-        if cv2.countNonZero(piece) < MIN_PART_SHARE * area:
+        if cv2.countNonZero(piece) < share:
             continue
         # A layer may be several objects at one depth: keep its connected parts apart.
-        n, labels, stats, _ = cv2.connectedComponentsWithStats(piece, connectivity=8)
-        for i in range(1, n):
-            if stats[i, cv2.CC_STAT_AREA] < MIN_PART_SHARE * area:
-                continue
-            x, y, pw, ph = (int(v) for v in stats[i, :4])
-            sub = labels[y : y + ph, x : x + pw] == i
-            pieces.append((sub, (x0 + x, y0 + y), True))
+        _, labels, stats, _ = cv2.connectedComponentsWithStats(piece, connectivity=8)
+        for i, (x, y, pw, ph, size) in enumerate(stats.tolist()):
+            if i and size >= share:
+                pieces.append((labels[y : y + ph, x : x + pw] == i, (x0 + x, y0 + y), True))
     return pieces or [(component, (x0, y0), False)]
 
 
@@ -472,16 +491,39 @@ def _split(
         return [(component, origin, False)]
     # Each pixel goes to the peak whose inscribed circle it is "deepest" in (a power diagram;
     # the first peak on ties).
-    h, w = component.shape
-    cols, rows = np.arange(w), np.arange(h)[:, None]
-    costs = [np.hypot(cols - px, rows - py) - r for px, py, r in peaks]
-    if len(costs) == 2:  # the usual case, without stacking
-        owner = (costs[1] < costs[0]).view(np.uint8) + np.uint8(1)
-    else:
-        owner = np.argmin(np.stack(costs), axis=0).astype(np.uint8) + 1
+    owner = _power_owner(component.shape, peaks)
     owner *= component
     parts = _owned_pieces(owner, len(peaks), origin, area)
     return parts or [(component, origin, False)]
+
+
+#: Costs of two peaks closer than this are compared again with np.hypot (see _power_owner).
+_COST_TIE_TOL = 1e-9
+
+
+def _power_owner(shape: tuple[int, ...], peaks: list[tuple[float, float, float]]) -> U8:
+    """For each pixel of a box of ``shape``: 1 + the index of the peak ``(x, y, r)`` that
+    minimises ``hypot(x' - x, y' - y) - r`` (the first on ties).
+
+    The distances are taken as ``sqrt(dx^2 + dy^2)`` (exact squares of integers and a correctly
+    rounded root: several times cheaper than ``np.hypot``, and within an ulp of it); the pixels
+    where the best two costs come within ``_COST_TIE_TOL`` are decided with ``np.hypot``, so
+    the answer is exactly the ``np.hypot`` one."""
+    h, w = shape[0], shape[1]
+    cols, rows = np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64)[:, None]
+    costs = [np.sqrt((cols - px) ** 2 + (rows - py) ** 2) - r for px, py, r in peaks]
+    if len(costs) == 2:  # the usual case, without stacking
+        owner = (costs[1] < costs[0]).view(np.uint8) + np.uint8(1)
+        close = np.abs(costs[1] - costs[0]) <= _COST_TIE_TOL
+    else:
+        stack = np.stack(costs)
+        owner = stack.argmin(axis=0).astype(np.uint8) + np.uint8(1)
+        close = (stack <= stack.min(axis=0) + _COST_TIE_TOL).sum(axis=0) >= 2
+    if close.any():
+        ys, xs = close.nonzero()
+        exact = np.stack([np.hypot(xs - px, ys - py) - r for px, py, r in peaks])
+        owner[ys, xs] = exact.argmin(axis=0) + 1
+    return owner
 
 
 def _peaks(dist: U8, r_max: float) -> list[tuple[float, float, float]]:
@@ -704,12 +746,18 @@ def _centres(parts: Sequence[_Part]) -> list[tuple[float, float]]:
 
     The widest section: the rows whose width, smoothed [1/4, 1/2, 1/4] (the first and last row
     as they are), reaches 0.92 of the widest (in float32); its column centre is the mean column
-    of its pixels. Row and column counts per part, the rest for all parts at once."""
+    of its pixels in the rows from the section's first to its last. All parts at once: their
+    masks stacked (left-aligned) give every row's width and column sum in two reductions."""
     n = len(parts)
     masks = [p.mask.view(np.uint8) for p in parts]
-    widths = np.concatenate([cv2.reduce(m, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S) for m in masks])
-    widths = widths.ravel().astype(np.float64)
-    heights = np.array([m.shape[0] for m in masks])
+    shapes = [m.shape for m in masks]
+    heights = np.array([s[0] for s in shapes])
+    stack = np.zeros((int(heights.sum()), max(s[1] for s in shapes)), np.uint8)
+    r = 0
+    for m, (h, w) in zip(masks, shapes, strict=True):
+        stack[r : r + h, :w] = m
+        r += h
+    widths = cv2.reduce(stack, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel().astype(np.float64)
     row0 = heights.cumsum() - heights  # each part's first row in the stacked rows
     smooth = widths.copy()
     smooth[1:-1] = 0.5 * widths[1:-1] + 0.25 * (widths[:-2] + widths[2:])
@@ -720,20 +768,14 @@ def _centres(parts: Sequence[_Part]) -> list[tuple[float, float]]:
     cut = (np.float32(0.92) * np.maximum.reduceat(smooth, row0).astype(np.float32)).astype(float)
     wide = smooth >= cut[row_part]
     center_v = np.bincount(row_part, wide * row, n) / np.bincount(row_part, wide, n)
-    r0 = np.minimum.reduceat(np.where(wide, row, widths.size), row0).tolist()
-    r1 = (np.maximum.reduceat(np.where(wide, row, -1), row0) + 1).tolist()
-    # Column counts of each part's widest band.
-    cols = np.concatenate(
-        [
-            cv2.reduce(m[a:b], 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S)
-            for m, a, b in zip(masks, r0, r1, strict=True)
-        ],
-        axis=1,
-    ).ravel()
-    span = np.array([m.shape[1] for m in masks])
-    col_part = np.arange(n).repeat(span)
-    col = np.arange(cols.size) - (span.cumsum() - span)[col_part]
-    center_u = np.bincount(col_part, cols * col, n) / np.maximum(1, np.bincount(col_part, cols, n))
+    r0 = np.minimum.reduceat(np.where(wide, row, widths.size), row0)
+    r1 = np.maximum.reduceat(np.where(wide, row, -1), row0) + 1
+    band = (row >= r0[row_part]) & (row < r1[row_part])
+    # Each row's sum of the column indices of its pixels (integers, exact in float32 here).
+    col_sum = cv2.reduce(stack * np.arange(stack.shape[1], dtype=np.float32), 1, cv2.REDUCE_SUM)
+    center_u = np.bincount(row_part, col_sum.ravel() * band, n) / np.maximum(
+        1, np.bincount(row_part, widths * band, n)
+    )
     return list(zip(center_u.tolist(), center_v.tolist(), strict=True))
 
 
@@ -793,10 +835,11 @@ def _ripeness(
     # with the reach, as a disc-shaped dilation's would), and the red part: 0/1. Only pale
     # pixels connected to the red part belong to this fruit.
     away = cv2.distanceTransform(red ^ 1, cv2.DIST_L2, cv2.DIST_MASK_5)
-    fruit = cv2.bitwise_or(cv2.bitwise_and(pale, (away <= reach).view(np.uint8)), red)
+    # (numpy operators: cheaper than OpenCV calls on arrays this small)
+    fruit = (pale & (away <= reach).view(np.uint8)) | red
     # Flood the fruit (8-connected) from the blob's first top-row pixel, in place (1 -> 2).
     seed = (ox + int(m8[0].argmax()), oy)
-    reached = cv2.floodFill(fruit, None, seed, 2, flags=8)[0]
+    reached = int(cv2.floodFill(fruit, None, seed, 2, flags=8)[0])
     if cv2.minMaxLoc(fruit, mask=red)[0] == 2:
         # Every red pixel was reached (the usual case): the pale pixels reached are its own.
         pale_count = reached - cv2.countNonZero(red)
