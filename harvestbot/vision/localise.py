@@ -20,7 +20,7 @@ import numpy.typing as npt
 
 from harvestbot.core.geometry import RigidTransform, Vec3
 from harvestbot.core.types import CameraIntrinsics
-from harvestbot.vision.segment import Blob, FlatPixels, pixel_index
+from harvestbot.vision.segment import Blob, PlacedMask, pixel_index
 
 #: Median visible-surface depth lies this many radii in front of a round berry's centre.
 SURFACE_TO_CENTRE = 0.707
@@ -82,16 +82,16 @@ def depth_stats(
         return [], []
     # The samples: the blob's interior (its mask eroded with a 3x3 cross: edge pixels mix berry
     # and background depths), or its whole mask when the interior is thin or nearly empty.
-    width = depth_mm.shape[1]
+    shape = depth_mm.shape
     todo = [b for b in blobs if b.interior is None]
-    found = iter(_runs(*pixel_index([_interior(b) for b in todo], width)))
+    found = iter(_runs(*pixel_index([_interior(b) for b in todo], shape)))
     samples = [b.interior if b.interior is not None else next(found) for b in blobs]
     thin = [
         i
         for i, (b, own) in enumerate(zip(blobs, samples, strict=True))
         if own.size < MIN_DEPTH_SAMPLES or min(b.mask.shape) < 5
     ]
-    whole = iter(_runs(*pixel_index([_flat(blobs[i].mask, blobs[i]) for i in thin], width)))
+    whole = iter(_runs(*pixel_index([_placed(blobs[i].mask, blobs[i]) for i in thin], shape)))
     for i in thin:
         samples[i] = next(whole)
     counts = [own.size for own in samples]
@@ -145,9 +145,9 @@ def _u16(depth: npt.NDArray[np.float64]) -> npt.NDArray[np.uint32]:
     return np.minimum(np.maximum(depth, 0), 0xFFFF).astype(np.uint32)
 
 
-def _flat(mask: npt.NDArray[Any], blob: Blob) -> FlatPixels:
-    """A 0/1 mask over the blob's box as :data:`FlatPixels`."""
-    return mask.ravel().nonzero()[0], mask.shape[1], blob.bbox_px[0], blob.bbox_px[1]
+def _placed(mask: npt.NDArray[Any], blob: Blob) -> PlacedMask:
+    """A 0/1 or boolean mask over the blob's box, placed in the image."""
+    return mask, blob.bbox_px[0], blob.bbox_px[1]
 
 
 def _runs(values: npt.NDArray[np.intp], counts: list[int]) -> list[npt.NDArray[np.intp]]:
@@ -156,9 +156,9 @@ def _runs(values: npt.NDArray[np.intp], counts: list[int]) -> list[npt.NDArray[n
     return [values[e - c : e] for e, c in zip(ends, counts, strict=True)]
 
 
-def _interior(blob: Blob) -> FlatPixels:
-    """A blob's interior (its mask eroded with a 3x3 cross) as :data:`FlatPixels`."""
-    return _flat(cv2.erode(np.ascontiguousarray(blob.mask).view(np.uint8), _CROSS), blob)
+def _interior(blob: Blob) -> PlacedMask:
+    """A blob's interior (its mask eroded with a 3x3 cross), placed in the image."""
+    return _placed(cv2.erode(np.ascontiguousarray(blob.mask).view(np.uint8), _CROSS), blob)
 
 
 def _median(values: npt.NDArray[np.uint16]) -> float:
@@ -182,13 +182,26 @@ def _run_medians(
     return np.where(count > 0, 0.5 * (value[hi] + value[lo]), 0.0)
 
 
+ArmRows = tuple[list[list[float]], list[float]]
+"""A transform's rotation rows and translation as Python floats (see :func:`arm_rows`)."""
+
+
+def arm_rows(transform: RigidTransform) -> ArmRows:
+    """``transform`` as Python floats, for :func:`localise` (convert once per camera)."""
+    return transform.rotation.tolist(), transform.translation.tolist()
+
+
 def localise(
     blob: Blob,
     surface_mm: float,
     intrinsics: CameraIntrinsics,
     arm_from_camera: RigidTransform,
+    *,
+    rows: ArmRows | None = None,
 ) -> Localised:
-    """Back-project a berry whose visible surface lies at ``surface_mm`` from the camera."""
+    """Back-project a berry whose visible surface lies at ``surface_mm`` from the camera.
+
+    ``rows``: :func:`arm_rows` of ``arm_from_camera``, if already at hand."""
     diameter_mm = blob.diameter_px * surface_mm / intrinsics.fx
     z = surface_mm + SURFACE_TO_CENTRE * diameter_mm / 2
     # The size is measured at the silhouette, which lies at the centre's depth: refine once.
@@ -198,20 +211,17 @@ def localise(
     # OpenCV convention: the centre of pixel index (u, v) is at (u, v).
     x = (u - intrinsics.cx) * z / intrinsics.fx
     y = (v - intrinsics.cy) * z / intrinsics.fy
-    cam = Vec3(x, y, z)
     # R @ cam + t with Python floats (the numpy round trip costs more than the arithmetic).
-    (r0, r1, r2), t = arm_from_camera.rotation.tolist(), arm_from_camera.translation.tolist()
+    (r0, r1, r2), t = rows or arm_rows(arm_from_camera)
     arm = Vec3(
         r0[0] * x + r0[1] * y + r0[2] * z + t[0],
         r1[0] * x + r1[1] * y + r1[2] * z + t[1],
         r2[0] * x + r2[1] * y + r2[2] * z + t[2],
     )
+    # Positional: Localised(center_camera_mm, center_arm_mm, diameter_mm, height_mm,
+    # surface_depth_mm), cheaper than keywords in this per-berry path.
     return Localised(
-        center_camera_mm=cam,
-        center_arm_mm=arm,
-        diameter_mm=diameter_mm,
-        height_mm=blob.height_px * z / intrinsics.fy,
-        surface_depth_mm=surface_mm,
+        Vec3(x, y, z), arm, diameter_mm, blob.height_px * z / intrinsics.fy, surface_mm
     )
 
 

@@ -21,6 +21,7 @@ from harvestbot.vision.blocks import obstacle_blocks_many, ray_stack
 from harvestbot.vision.light import HsvWindow, ThresholdMode, estimate_light, threshold_window
 from harvestbot.vision.localise import (
     Localised,
+    arm_rows,
     depth_stats,
     flat_and_flush,
     localise,
@@ -74,6 +75,7 @@ class Perception:
         self.threshold_mode: ThresholdMode = threshold_mode or vision.threshold_mode
         self.arm_from_camera = camera.extrinsic.arm_from_camera()
         self.camera_from_arm = self.arm_from_camera.inverse()
+        self.arm_rows = arm_rows(self.arm_from_camera)
         # Read-only viewing rays for the configured image size (shared safely by threads).
         self.rays_intrinsics = camera.intrinsics()
         self.ray_stack = ray_stack(self.rays_intrinsics, self.arm_from_camera)
@@ -161,7 +163,7 @@ class Perception:
             if self.segmentation == "improved" and flat_and_flush(blob, depth, surface, spread):
                 rejected.append(Rejected(blob.bbox_px, "flat and flush with a surface (paint)"))
                 continue
-            loc = localise(blob, surface, intr, self.arm_from_camera)
+            loc = localise(blob, surface, intr, self.arm_from_camera, rows=self.arm_rows)
             if loc.center_camera_mm.z > v.max_range_mm:
                 rejected.append(Rejected(blob.bbox_px, "out of reach (too far from the camera)"))
                 continue
@@ -188,17 +190,19 @@ class Perception:
             rays=rays,
         )
         for (slot, loc, blob), blocks in zip(located, all_blocks, strict=True):
+            # Positional (cheaper than keywords, once per berry): bbox_px, centroid_px,
+            # diameter_px, score, ripeness, mask, xyz_mm, diameter_mm, depth_ok, blocks.
             detections[slot] = Detection(
-                bbox_px=blob.bbox_px,
-                centroid_px=blob.center_px,
-                diameter_px=blob.diameter_px,
-                score=blob.score,
-                ripeness=blob.ripeness,
-                mask=blob.mask,
-                xyz_mm=loc.center_arm_mm,
-                diameter_mm=loc.diameter_mm,
-                depth_ok=True,
-                blocks=blocks,
+                blob.bbox_px,
+                blob.center_px,
+                blob.diameter_px,
+                blob.score,
+                blob.ripeness,
+                blob.mask,
+                loc.center_arm_mm,
+                loc.diameter_mm,
+                True,
+                blocks,
             )
         block_ticks = cv2.getTickCount() - tb
         t4 = cv2.getTickCount()

@@ -320,7 +320,7 @@ def _candidates(
     if mode == "paper":
         return parts
     # The interiors' image indices, all at once (the depth layers and shading read them).
-    index, counts = pixel_index([_flat_pixels(w, True) for w, _ in wholes], image_shape[1])
+    index, counts = pixel_index([_placed_interior(w) for w, _ in wholes], image_shape)
     for (whole, _), own in zip(wholes, _runs(index, counts), strict=True):
         whole.interior_index = own
     layered = (
@@ -652,41 +652,49 @@ def _describe(
         if ripeness < min_red_fraction:
             rejected.append((part.key, Rejected(bbox, f"not ripe (red fraction {ripeness:.2f})")))
             continue
+        # Positional (cheaper than keywords, once per blob): bbox_px, mask, area_px,
+        # center_px, diameter_px, height_px, ripeness, score, split, interior.
         blobs.append(
             Blob(
-                bbox_px=bbox,
-                mask=part.mask,
-                area_px=part.area,
-                center_px=(part.x0 + cu, part.y0 + cv),
-                diameter_px=float(part.short),
-                height_px=float(part.long_),
-                ripeness=ripeness,
-                score=round(part.score, 3),
-                split=part.split,
-                interior=part.interior_index,
+                bbox,
+                part.mask,
+                part.area,
+                (part.x0 + cu, part.y0 + cv),
+                float(part.short),
+                float(part.long_),
+                ripeness,
+                round(part.score, 3),
+                part.split,
+                part.interior_index,
             )
         )
     return blobs
 
 
-FlatPixels = tuple[npt.NDArray[np.intp], int, int, int]
-"""Pixels as flat indices into a 2-D array of ``width`` columns whose (0, 0) lies at image
-column ``x0``, row ``y0``: ``(indices, width, x0, y0)``."""
+PlacedMask = tuple[npt.NDArray[Any], int, int]
+"""A 0/1 (or boolean) mask whose (0, 0) lies at image column ``x0``, row ``y0``:
+``(mask, x0, y0)``."""
 
 
-def pixel_index(parts: Sequence[FlatPixels], width: int) -> tuple[npt.NDArray[np.intp], list[int]]:
-    """Image indices (``row * width + column``) of several parts' pixels, concatenated, and the
-    count per part."""
-    counts = [p[0].size for p in parts]
-    if not parts:
-        return np.zeros(0, dtype=np.intp), counts
-    ids = np.arange(len(parts)).repeat(counts)
-    rows, cols = np.divmod(
-        np.concatenate([p[0] for p in parts]), np.array([p[1] for p in parts])[ids]
-    )
-    # (row + y0) * W + col + x0, with the per-part constant y0 * W + x0 added once.
-    base = np.array([p[3] * width + p[2] for p in parts])[ids]
-    return rows * width + cols + base, counts
+def pixel_index(
+    masks: Sequence[PlacedMask], image_shape: tuple[int, ...]
+) -> tuple[npt.NDArray[np.intp], list[int]]:
+    """Image indices (``row * width + column``) of the set pixels of several masks in the
+    image, each mask's in raster order, concatenated; and the count per mask."""
+    if not masks:
+        return np.zeros(0, dtype=np.intp), []
+    # Cut from an image of indices (one boolean selection per mask, no index arithmetic).
+    index = _index_image(image_shape[0], image_shape[1])
+    found = [index[y : y + m.shape[0], x : x + m.shape[1]][m.view(bool)] for m, x, y in masks]
+    return np.concatenate(found), [f.size for f in found]
+
+
+@functools.lru_cache(maxsize=4)
+def _index_image(height: int, width: int) -> npt.NDArray[np.intp]:
+    """``row * width + column`` of every pixel (cached per image size; read-only)."""
+    index = np.arange(height * width, dtype=np.intp).reshape(height, width)
+    index.setflags(write=False)
+    return index
 
 
 def _runs(values: npt.NDArray[np.intp], counts: list[int]) -> list[npt.NDArray[np.intp]]:
@@ -695,24 +703,18 @@ def _runs(values: npt.NDArray[np.intp], counts: list[int]) -> list[npt.NDArray[n
     return [values[e - c : e] for e, c in zip(ends, counts, strict=True)]
 
 
-def _flat_pixels(part: _Part, interior: bool) -> FlatPixels:
-    """A part's pixels (or its interior's, the mask eroded with ``_CROSS``) as flat indices."""
-    w = part.mask.shape[1]
-    if interior:
-        if part.interior is None:
-            part.interior = cv2.erode(part.mask.view(np.uint8), _CROSS)
-        return part.interior.ravel().nonzero()[0], w, part.x0, part.y0
-    if part.canvas is not None:
-        return part.canvas.ravel().nonzero()[0], w + 2, part.x0 - 1, part.y0 - 1
-    flat = np.ascontiguousarray(part.mask.view(np.uint8)).ravel().nonzero()[0]
-    return flat, w, part.x0, part.y0
+def _placed_interior(part: _Part) -> PlacedMask:
+    """A part's interior (its mask eroded with ``_CROSS``, computed if not yet known)."""
+    if part.interior is None:
+        part.interior = cv2.erode(part.mask.view(np.uint8), _CROSS)
+    return part.interior, part.x0, part.y0
 
 
-def _interior_indices(parts: Sequence[_Part], width: int) -> None:
+def _interior_indices(parts: Sequence[_Part], image_shape: tuple[int, ...]) -> None:
     """Set ``interior_index`` on the parts that lack it."""
     todo = [p for p in parts if p.interior_index is None]
     if todo:
-        found = pixel_index([_flat_pixels(p, True) for p in todo], width)
+        found = pixel_index([_placed_interior(p) for p in todo], image_shape)
         for part, own in zip(todo, _runs(*found), strict=True):
             part.interior_index = own
 
@@ -720,7 +722,7 @@ def _interior_indices(parts: Sequence[_Part], width: int) -> None:
 def _shading_ranges(parts: Sequence[_Part], hsv: U8) -> npt.NDArray[np.float64]:
     """Brightness range inside each part's outline: the 95th over the 20th percentile of V over
     its interior (inf with fewer than ``SHADING_MIN_PIXELS`` interior pixels)."""
-    _interior_indices(parts, hsv.shape[1])
+    _interior_indices(parts, hsv.shape)
     known = [p.interior_index for p in parts if p.interior_index is not None]
     counts = [own.size for own in known]
     index = np.concatenate(known)
