@@ -303,12 +303,12 @@ def _candidates(
             continue
         # The filled outline on a canvas with a zero border (the distance transform wants one).
         canvas = np.zeros((h + 2, w + 2), np.uint8)
-        cv2.drawContours(canvas, [contour], -1, 1, thickness=cv2.FILLED, offset=(1 - x, 1 - y))
+        cv2.fillPoly(canvas, (contour,), 1, offset=(1 - x, 1 - y))  # drawContours(FILLED)
         filled = canvas[1:-1, 1:-1]
         if mode == "paper":
             # The paper's blob: the mask's pixels (holes stay holes).
             crop = band[y - band_y0 : y - band_y0 + h, x : x + w]
-            component = cv2.bitwise_and(filled, crop).view(bool)
+            component = (filled & crop).view(bool)
             parts.append(_Part(component, x, y, key, outline=contour))
             continue
         # Holes (highlights) filled. Its 4-connected interior (cv2.erode's border: outside the
@@ -529,7 +529,8 @@ def _power_owner(shape: tuple[int, ...], peaks: list[tuple[float, float, float]]
 def _peaks(dist: U8, r_max: float) -> list[tuple[float, float, float]]:
     """Centres (x, y, radius) of inscribed circles that are separate lobes of the blob."""
     k = _odd(max(3.0, r_max * 0.6))
-    local_max = (dist >= cv2.dilate(dist, _square(k))) & (dist >= 0.45 * r_max)
+    # Local maxima at least 0.45 of the highest (in float32, as the comparisons were).
+    local_max = dist >= np.maximum(cv2.dilate(dist, _square(k)), 0.45 * r_max)
     flat = local_max.ravel().nonzero()[0]
     values = dist[local_max]  # the same raster order
     order = (-values).argsort().tolist()
