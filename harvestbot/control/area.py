@@ -2,9 +2,14 @@
 
 Read sunlight and update the thresholds; perceive; order the targets for the arms; run both arm
 workers concurrently; then perceive again and give every failed target its second (and last)
-attempt. With ``reperceive_each_pick`` (an improvement over the paper's open-loop top level) each
-target's position is refreshed from a new frame just before it is picked, so neighbours that swung
-after a pick are picked where they are now.
+attempt, together with the ripe berries the new frame shows for the first time (revealed by a
+neighbour's pick, or split from a touching partner they were merged with: "the second attempt was
+regarded as a Type A situation", section 11.2). The paper's robot takes that second frame only
+when an attempt failed; with ``sweep_after_pass`` it is taken after every pass that picked
+something, so a berry hidden behind a picked one is not left on the plant. With
+``reperceive_each_pick`` (an improvement over the paper's open-loop top level) each target's
+position is refreshed from a new frame just before it is picked, so neighbours that swung after a
+pick are picked where they are now.
 """
 
 from __future__ import annotations
@@ -39,6 +44,8 @@ class HarvestSettings:
     order: Literal["paper", "optimal"] = "paper"
     separation_rule: Literal["paper", "improved"] = "paper"
     reperceive_each_pick: bool = False
+    sweep_after_pass: bool = False
+    scan_to_target: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -152,16 +159,20 @@ def targets_from(detections: list[Detection], prefix: str) -> list[Target]:
     return out
 
 
-def match(target: Target, candidates: list[Target]) -> Target | None:
-    """The candidate nearest to ``target`` within MATCH_RADIUS_MM, carrying ``target``'s key."""
+def nearest(target: Target, candidates: list[Target]) -> Target | None:
+    """The candidate nearest to ``target`` within MATCH_RADIUS_MM (None: no such candidate)."""
     best, best_d = None, math.inf
     for c in candidates:
         d = c.position.distance_to(target.position)
         if d < best_d:
             best, best_d = c, d
-    if best is None or best_d > MATCH_RADIUS_MM:
-        return None
-    return replace(best, target_id=target.target_id)
+    return best if best_d <= MATCH_RADIUS_MM else None
+
+
+def match(target: Target, candidates: list[Target]) -> Target | None:
+    """The candidate nearest to ``target`` within MATCH_RADIUS_MM, carrying ``target``'s key."""
+    best = nearest(target, candidates)
+    return None if best is None else replace(best, target_id=target.target_id)
 
 
 def key_of(target: Target) -> str:
@@ -223,19 +234,44 @@ class AreaHarvester:
             return area
         await self._pass(area, targets, attempt=1)
         retry = [area.targets[k] for k in area.targets if area.outcome(k) is PickOutcome.FAILED]
-        if retry:
-            again = await self._perceive(area, f"{key}-again")
-            second: list[Target] = []
-            for t in retry:
-                found = match(t, again)
-                if found is None:
-                    await self._report(area, t, self._missing(t))
-                else:
-                    area.targets[t.target_id] = found
-                    second.append(found)
+        picked_some = any(r.outcome is PickOutcome.PICKED for r in area.reports)
+        if retry or (self.settings.sweep_after_pass and picked_some):
+            second = await self._second_targets(area, key, retry)
             if second:
                 await self._pass(area, second, attempt=2)
         return area
+
+    async def _second_targets(
+        self, area: AreaResult, key: str, retry: list[Target]
+    ) -> list[Target]:
+        """The second pass from a new frame: each failed target where it is now (reported as not
+        found when the frame has lost it) and every ripe berry the first frame did not show."""
+        again = await self._perceive(area, f"{key}-again")
+        first = [t for k, t in area.targets.items() if area.outcome(k) is not PickOutcome.PICKED]
+        claimed: set[str] = set()
+        second: list[Target] = []
+        for t in first:
+            found = nearest(t, again)
+            if found is not None:
+                claimed.add(found.target_id)
+            if t not in retry:
+                continue  # skipped as out of reach: it still is
+            if found is None:
+                await self._report(area, t, self._missing(t))
+            else:
+                moved = replace(found, target_id=t.target_id)
+                area.targets[t.target_id] = moved
+                second.append(moved)
+        new = [c for c in again if c.target_id not in claimed]
+        for c in new:
+            area.targets[c.target_id] = c
+        if new:
+            self.events.info(
+                "perception", f"{key}: {len(new)} ripe berries seen for the first time"
+            )
+            if self.on_targets is not None:
+                self.on_targets(dict(area.targets))
+        return second + new
 
     def _missing(self, target: Target) -> PickResult:
         """The second attempt at a target the camera no longer finds."""

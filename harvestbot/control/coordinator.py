@@ -15,7 +15,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 from collections.abc import Awaitable, Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 from harvestbot.config.models import RobotConfig
@@ -122,6 +122,7 @@ class Coordinator:
                 clock,
                 events,
                 separation_rule=settings.separation_rule,
+                scan_to_target=settings.scan_to_target,
             )
             for arm_id, arm in devices.arms.items()
         }
@@ -232,12 +233,7 @@ class Coordinator:
         elif kind is CommandKind.EMERGENCY_STOP:
             await self.emergency_stop(f"emergency stop by {cmd.source}")
         elif kind is CommandKind.SET_ARMS and cmd.arms in (1, 2):
-            self.settings = HarvestSettings(
-                cmd.arms,
-                self.settings.order,
-                self.settings.separation_rule,
-                self.settings.reperceive_each_pick,
-            )
+            self.settings = replace(self.settings, arms=cmd.arms)
             self.area.settings = self.settings
             self.tracker.arms_mode = cmd.arms
         elif kind is CommandKind.RESET:

@@ -28,6 +28,9 @@ from harvestbot.planning.rail import Workspace
 #: Extra height the search lift may go above the berry's box before giving up (mm): perception
 #: may place the berry too low by this much and the gripper still finds it.
 SEARCH_MARGIN_MM = 30.0
+#: With ``scan_to_target`` the scan may end only above the target's centre minus this fraction
+#: of its height (perception places the centre within a few millimetres).
+SCAN_END_FRACTION = 0.25
 
 
 @dataclass(frozen=True, slots=True)
@@ -78,6 +81,7 @@ class ArmWorker:
         events: EventLog,
         *,
         separation_rule: str | None = None,
+        scan_to_target: bool = False,
     ) -> None:
         self.arm = arm
         self.gripper = gripper
@@ -86,6 +90,7 @@ class ArmWorker:
         self.clock = clock
         self.events = events
         self.rule = separation_rule
+        self.scan_to_target = scan_to_target
         self.arm_id = arm.arm_id
         self.workspace = Workspace.from_config(config.arm(self.arm_id))
         self.activity = "idle"
@@ -210,14 +215,23 @@ class ArmWorker:
 
         mark = self.clock.now()
         self.activity = "scan"
+        scan_height = height_mm + SEARCH_MARGIN_MM
+        min_end_z = None
+        if self.scan_to_target:
+            # The sensors lose a berry near its calyx, above its centre: losing what they saw
+            # below the target's lower half means it was a leaf or a lower neighbour.
+            min_end_z = target.position.z - SCAN_END_FRACTION * height_mm
+            top_z = target.position.z + height_mm / 2 + SEARCH_MARGIN_MM
+            scan_height = max(scan_height, top_z - found.detected_at.z)
         scanned = await scan(
             self.arm,
             self.gripper,
             found.detected_at,
-            height_mm + SEARCH_MARGIN_MM,
+            scan_height,
             motion.scan_speed_mm_s,
             max_offset_mm=self.config.planning.scan_correction_mm,
             max_z_mm=self.workspace.z[1],
+            min_end_z_mm=min_end_z,
         )
         phases["scan"] = self.clock.now() - mark
 

@@ -86,6 +86,7 @@ async def scan(
     *,
     max_offset_mm: float | None = None,
     max_z_mm: float | None = None,
+    min_end_z_mm: float | None = None,
 ) -> ScanResult:
     """Scanning control from ``start`` up through ``height_mm`` of berry, centring on the IR
     centroid with a PI loop; returns where it ended and the section estimates.
@@ -95,7 +96,9 @@ async def scan(
     follows a centroid biased by several sections in the mouth, or by a berry its wall pushes,
     would otherwise carry the cluster sideways step after step. At the bound the integral stops
     accumulating (anti-windup). ``max_z_mm`` is the top of the arm's workspace: the scan ends
-    there (a move above it would be refused and fault the run).
+    there (a move above it would be refused and fault the run). Below ``min_end_z_mm`` losing the
+    sensors' view does not end the scan (what they saw there was not the target: a leaf or a lower
+    neighbour); the lift goes on until the berry itself has passed.
     """
     here = start
     result = ScanResult(end=start, path=[start])
@@ -127,7 +130,8 @@ async def scan(
         else:
             dx = dy = 0.0
             lost += 0 if reading.sees_object else 1
-            if lost >= SCAN_LOST_STEPS and result.sections > 0:
+            low = min_end_z_mm is not None and here.z < min_end_z_mm
+            if lost >= SCAN_LOST_STEPS and result.sections > 0 and not low:
                 break
         if max_z_mm is not None and here.z + SCAN_STEP_MM > max_z_mm:
             break

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from harvestbot.control.area import HarvestSettings
 from harvestbot.core.errors import ConfigurationError
@@ -25,8 +25,7 @@ class EvalConfig:
 
     def with_arms(self, arms: int) -> HarvestSettings:
         """The controller settings with ``arms`` arms."""
-        s = self.settings
-        return HarvestSettings(arms, s.order, s.separation_rule, s.reperceive_each_pick)
+        return replace(self.settings, arms=arms)
 
     def as_dict(self) -> dict[str, object]:
         """JSON-ready description."""
@@ -37,6 +36,8 @@ class EvalConfig:
             "order": s.order,
             "separation_rule": s.separation_rule,
             "reperceive_each_pick": s.reperceive_each_pick,
+            "sweep_after_pass": s.sweep_after_pass,
+            "scan_to_target": s.scan_to_target,
             "segmentation": self.segmentation,
             "threshold_mode": self.threshold_mode,
         }
@@ -61,7 +62,14 @@ HARVESTBOT = EvalConfig(
         "rejection, one-sided S/V window), the optimal two-arm order (makespan search), the "
         "improved separation rule, and a fresh frame before every pick"
     ),
-    settings=HarvestSettings(2, "optimal", "improved", True),
+    settings=HarvestSettings(
+        2,
+        "optimal",
+        "improved",
+        reperceive_each_pick=True,
+        sweep_after_pass=True,
+        scan_to_target=True,
+    ),
     segmentation="improved",
     threshold_mode="adaptive",
 )

@@ -15,7 +15,9 @@ The model (docs/simulation.md, every number in :class:`PhysicsParams` with its s
 - The gripper is a kinematic body driven by velocity: a ring of segments whose inner wall is the
   45 mm mouth and whose outer wall pushes what is outside; a disc fills the mouth while the
   fingers are closed. A footprint that grows over the rim is pushed in if its centre is inside
-  the mouth, out if it is outside.
+  the mouth, out if it is outside: a berry outside the mouth meets a second set of capsules
+  centred on the mouth's edge (the fingertips are thin, their outer faces deflect what they meet),
+  so the boundary is the mouth's edge and not the middle of the finger wall.
 - A berry whose section at the rim would be wider than the mouth while its centre is over the
   mouth cannot enter: it rides on the rim (it is lifted with the gripper) and is recorded as too
   big. A leaf lying across the mouth when the rim reaches it (flatter than the friction angle)
@@ -59,14 +61,18 @@ _CAT_DISC = 0b00010
 _CAT_BERRY = 0b00100
 _CAT_HELD = 0b01000
 _CAT_LEAF = 0b10000
+_CAT_OUT = 0b100000
+_CAT_WALL = 0b1000000
 _NONE = pymunk.ShapeFilter(categories=_CAT_BERRY, mask=0)
 _FREE = pymunk.ShapeFilter(categories=_CAT_BERRY, mask=_CAT_RING | _CAT_DISC)
 _HELD = pymunk.ShapeFilter(categories=_CAT_HELD, mask=_CAT_RING)
+_OUTSIDE = pymunk.ShapeFilter(categories=_CAT_OUT, mask=_CAT_WALL)
 _LEAF_ON = pymunk.ShapeFilter(categories=_CAT_LEAF, mask=_CAT_RING | _CAT_DISC)
 _LEAF_OFF = pymunk.ShapeFilter(categories=_CAT_LEAF, mask=0)
 _RING = pymunk.ShapeFilter(categories=_CAT_RING, mask=_CAT_BERRY | _CAT_HELD | _CAT_LEAF)
 _DISC_ON = pymunk.ShapeFilter(categories=_CAT_DISC, mask=_CAT_BERRY | _CAT_LEAF)
 _DISC_OFF = pymunk.ShapeFilter(categories=_CAT_DISC, mask=0)
+_WALL = pymunk.ShapeFilter(categories=_CAT_WALL, mask=_CAT_OUT)
 
 
 @dataclass(frozen=True, slots=True)
@@ -313,7 +319,7 @@ class _Leaf:
 
 
 class _GripperBody:
-    __slots__ = ("body", "closed", "disc", "parked", "ring", "vx", "vy", "x", "y")
+    __slots__ = ("body", "closed", "disc", "parked", "ring", "vx", "vy", "wall", "x", "y")
 
     def __init__(self, space: pymunk.Space, params: PhysicsParams) -> None:
         self.body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
@@ -331,14 +337,29 @@ class _GripperBody:
             pymunk.Segment(self.body, pts[i], pts[(i + 1) % n], params.finger_wall_mm / 2)
             for i in range(n)
         ]
+        # What is outside the mouth meets the fingers' outer surface: capsules centred on the
+        # mouth's edge, so a berry whose centre is outside the mouth is always pushed outwards
+        # (the fingertips are thin; their outer faces deflect what they meet, section 2.4).
+        rim = params.mouth_radius_mm
+        edge = [
+            (rim * math.cos(2 * math.pi * i / n), rim * math.sin(2 * math.pi * i / n))
+            for i in range(n)
+        ]
+        self.wall = [
+            pymunk.Segment(self.body, edge[i], edge[(i + 1) % n], params.finger_wall_mm)
+            for i in range(n)
+        ]
         for seg in self.ring:
             seg.friction = params.friction
             seg.filter = _RING
+        for seg in self.wall:
+            seg.friction = params.friction
+            seg.filter = _WALL
         self.disc = pymunk.Circle(self.body, params.mouth_radius_mm)
         self.disc.friction = params.friction
         self.disc.filter = _DISC_OFF
         self.closed = False
-        space.add(self.body, *self.ring, self.disc)
+        space.add(self.body, *self.ring, *self.wall, self.disc)
 
     def park(self) -> None:
         """Out of the way (the gripper is far from this plant)."""
@@ -727,7 +748,9 @@ class PlantSlice:
                     b.shape.filter = _NONE
                 continue
             contact = True
-            want = _HELD if held is not None else _FREE
+            # Held by closed fingers; free inside the mouth; outside it, only the fingers' faces.
+            inside = _FREE if rho < r_in else _OUTSIDE
+            want = _HELD if held is not None else inside
             if abs(radius - b.shape.radius) > 1e-3:
                 b.shape.unsafe_set_radius(radius)
             if want is not b.filter:

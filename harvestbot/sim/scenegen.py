@@ -7,8 +7,11 @@ assumptions (docs/scenes.md):
 - berry length (calyx to tip) 1.05-1.35 x diameter (conical fruit);
 - unripe berries ~ N(22, 5) mm clipped to [10, 36], ripeness 0-0.75 (green, white, some turning);
 - peduncles ~ N(130, 30) mm clipped to [60, 220] ("Lusa" has long peduncles, section 10);
-- neighbours in clusters touch or nearly touch (gap 0-6 mm); a target's peduncle is tangled with a
-  neighbour with probability 0.15 in types C-E (Table 3, C(3): 2 of 37 targets);
+- neighbours in clusters hang on their own peduncles beside the targets, their widest sections
+  touching or nearly touching (gap 0-6 mm), at the targets' height or lower (the ROI obstacles of
+  section 8.1.1); a target's peduncle is tangled with a
+  neighbour with probability 2.7 % in type C, 5 % in D and 22.5 % in E (Table 3 C(3): 2, 4 and 9
+  failures over two attempts of 37, 40 and 20 targets);
 - sunlight uniformly 0-400 (the IR reading range of Figure 5).
 
 Everything is drawn from ``numpy.random.default_rng(seed)`` so a seed always gives the same scene.
@@ -45,7 +48,14 @@ ROW_TYPE_MIX: dict[GrowthType | None, float] = {
     None: 0.15,
 }
 PLANT_SPACING_MM = (220.0, 320.0)
-TANGLE_PROBABILITY = 0.15
+#: Chance that a cluster target's peduncle is tangled with a neighbour, per growth type: the
+#: paper's Table 3 C(3) failures halved (a tangled target fails both of its attempts) over the
+#: type's targets: C 2 / 2 / 37, D 4 / 2 / 40, E 9 / 2 / 20.
+TANGLE_PROBABILITY: dict[GrowthType, float] = {
+    GrowthType.C: 0.027,
+    GrowthType.D: 0.05,
+    GrowthType.E: 0.225,
+}
 
 
 @dataclass
@@ -151,9 +161,15 @@ def _around(
     dz: float,
     gap: float,
 ) -> tuple[float, float, float]:
-    """A neighbour's centre touching (``gap`` mm away from) a berry at ``center``."""
-    horizontal = math.sqrt(max(0.0, (r_center + r_other + gap) ** 2 - dz * dz))
-    horizontal = max(horizontal, 0.85 * (r_center + r_other) - abs(dz) * 0.5)
+    """A neighbour's centre beside a berry at ``center``: ``gap`` mm between their widest sections.
+
+    Each berry hangs on its own peduncle, so two fruits of a cluster meet at their equators
+    (widest sections), whatever their heights: a lower neighbour hangs beside the target's tip,
+    not under it. The gripper still reaches the target through the cluster's free side, as the
+    paper's types C and D require ("there are spaces through which the gripper can access the
+    ripe berry", section 10).
+    """
+    horizontal = r_center + r_other + gap
     return (
         center[0] + horizontal * math.cos(azimuth_rad),
         center[1] + horizontal * math.sin(azimuth_rad),
@@ -192,9 +208,12 @@ def _clashes(center: tuple[float, float, float], diameter: float, berries: list[
     )
 
 
-def _maybe_tangle(plant: _PlantBuilder, target: BerrySpec, neighbours: list[BerrySpec]) -> None:
-    """With TANGLE_PROBABILITY, tie the target's peduncle to its nearest neighbour."""
-    if not neighbours or plant.rng.random() >= TANGLE_PROBABILITY:
+def _maybe_tangle(
+    plant: _PlantBuilder, growth: GrowthType, target: BerrySpec, neighbours: list[BerrySpec]
+) -> None:
+    """With the growth type's TANGLE_PROBABILITY, tie the target's peduncle to its nearest
+    neighbour."""
+    if not neighbours or plant.rng.random() >= TANGLE_PROBABILITY[growth]:
         return
     nearest = min(neighbours, key=lambda b: math.dist(b.center_mm, target.center_mm))
     i = plant.berries.index(target)
@@ -233,7 +252,7 @@ def place_cluster(plant: _PlantBuilder, growth: GrowthType, x_mm: float) -> list
         count = int(rng.integers(2, 6))
         neighbours = _surround(plant, targets, _entrance_azimuths(rng, count, math.radians(150)))
         for t in targets:
-            _maybe_tangle(plant, t, neighbours)
+            _maybe_tangle(plant, growth, t, neighbours)
     elif growth is GrowthType.E:
         count = int(rng.integers(7, 10))
         azimuths = [2 * math.pi * i / count + float(rng.normal(0, 0.08)) for i in range(count)]
@@ -242,7 +261,7 @@ def place_cluster(plant: _PlantBuilder, growth: GrowthType, x_mm: float) -> list
         front = _around(first.center_mm, first.diameter_mm / 2, 11, -math.pi / 2, -5.0, 1.0)
         if not _clashes(front, 22, plant.berries):
             neighbours.append(plant.add_berry(front, 22.0, unripe_ripeness(rng)))
-        _maybe_tangle(plant, first, neighbours)
+        _maybe_tangle(plant, growth, first, neighbours)
     # Now and then a big leaf hangs under the cluster (Figure 13c).
     if rng.random() < 0.2:
         low = min(t.center_mm[2] - t.length_mm * 0.6 for t in targets)

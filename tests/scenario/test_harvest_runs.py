@@ -49,11 +49,16 @@ async def test_two_arm_run_completes_with_every_attempt_recorded_and_rail_kept(t
     areas = db_rows(db, "SELECT seq, status FROM image_areas ORDER BY seq")
     assert [a["seq"] for a in areas] == list(range(stops))
     assert {a["status"] for a in areas} == {"done"}
-    # No target got more than two attempts; a second attempt only after a failed first one.
+    # No target got more than two attempts; a second attempt only after a failed first one, or
+    # at a berry the second frame showed for the first time (its key says so).
     firsts = {(r.result.target_id): r.outcome.value for r in watch.reports if r.result.attempt == 1}
     for r in watch.reports:
         if r.result.attempt == 2:
-            assert firsts.get(r.result.target_id) == "failed"
+            first_seen_late = "-again-" in r.result.target_id
+            assert first_seen_late != (r.result.target_id in firsts)
+            assert first_seen_late or firsts[r.result.target_id] == "failed"
+    keys = [(r.result.target_id, r.result.attempt) for r in watch.reports]
+    assert len(keys) == len(set(keys))
     store = HarvestStore(db)
     try:
         summary = summarise(store, run_id)

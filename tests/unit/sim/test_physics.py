@@ -78,6 +78,24 @@ def test_an_off_centre_berry_is_pushed_aside_not_swallowed() -> None:
     assert rec.pushed_mm["b1"] > 5.0
 
 
+@pytest.mark.parametrize("offset_mm", [23.5, 26.0, 28.0])
+def test_a_berry_whose_centre_is_just_outside_the_mouth_is_pushed_out(offset_mm: float) -> None:
+    # The centre lies between the mouth's edge (22.5 mm) and the middle of the finger wall
+    # (28.5 mm): the thin fingertips' outer faces deflect it outwards, whatever the wall's width.
+    w = _world(berry("b1", 600.0, diameter=24.0))
+    rec = lift_and_cut(w, A1, 600.0 + offset_mm, 300.0, Z_BELOW, Z_CUT)
+    assert rec.in_mouth == () and rec.severed == ()
+    truth = w.ground_truth_berry("b1")
+    assert not truth.picked
+    assert truth.center_mm.x < 600.0 - 5.0  # away from the gripper (to -x)
+
+
+def test_a_berry_whose_centre_is_just_inside_the_mouth_is_drawn_in() -> None:
+    w = _world(berry("b1", 600.0, diameter=24.0))
+    rec = lift_and_cut(w, A1, 621.0, 300.0, Z_BELOW, Z_CUT)
+    assert rec.in_mouth == ("b1",)
+
+
 def test_a_berry_too_big_for_the_mouth_rides_on_the_rim_and_is_not_cut() -> None:
     w = _world(berry("big", 600.0, diameter=50.0))
     come_under(w, A1, 600.0, 300.0, 270.0)

@@ -1,3 +1,4 @@
+import math
 from pathlib import Path
 
 import pytest
@@ -55,6 +56,29 @@ def test_growth_types_have_their_shape(seed):
 
     d = generate_type_scene("D", seed)
     assert len(d.targets()) == 2
+
+
+@pytest.mark.parametrize("growth", ["C", "E"])
+def test_cluster_neighbours_hang_beside_the_target_not_under_it(growth):
+    # Each berry hangs on its own peduncle: neighbours meet the target at their widest sections,
+    # at its height or lower, so no unripe centre lies closer to its axis than the two radii.
+    for seed in range(40):
+        s = generate_type_scene(growth, seed)
+        (t,) = s.targets()
+        cluster = [b for b in s.plants[0].berries if not b.ripe and b.tangled_with == ()]
+        for b in cluster:
+            horizontal = math.dist(b.center_mm[:2], t.center_mm[:2])
+            assert horizontal >= (b.diameter_mm + t.diameter_mm) / 2 - 0.5, (seed, b.id)
+            assert b.center_mm[2] <= t.center_mm[2] + 0.25 * (t.diameter_mm + b.diameter_mm)
+
+
+def test_tangles_are_as_frequent_as_in_table_3():
+    # Table 3 C(3) halved over the targets: C 2.7 %, D 5 %, E 22.5 % of targets tangled.
+    for growth, n, low, high in (("C", 400, 0.01, 0.06), ("E", 200, 0.15, 0.31)):
+        tangled = sum(
+            bool(t.tangled_with) for k in range(n) for t in generate_type_scene(growth, k).targets()
+        )
+        assert low <= tangled / n <= high, (growth, tangled)
 
 
 def test_size_distribution_is_lusa_like():
