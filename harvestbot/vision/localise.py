@@ -8,7 +8,11 @@ visible surface lies ``SURFACE_TO_CENTRE * radius`` in front of its centre (the 
 
 from __future__ import annotations
 
+import itertools
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any, Literal
 
 import cv2
 import numpy as np
@@ -16,7 +20,7 @@ import numpy.typing as npt
 
 from harvestbot.core.geometry import RigidTransform, Vec3
 from harvestbot.core.types import CameraIntrinsics
-from harvestbot.vision.segment import Blob
+from harvestbot.vision.segment import Blob, FlatPixels, pixel_index
 
 #: Median visible-surface depth lies this many radii in front of a round berry's centre.
 SURFACE_TO_CENTRE = 0.707
@@ -34,8 +38,8 @@ FLAT_SPREAD_MM = 2.5
 #: the surface behind (a berry hangs in front of whatever is behind it).
 FLUSH_SHARE = 0.7
 FLUSH_MM = 12.0
-#: Structuring element of the one-pixel erosion of a berry mask.
-_SQUARE3 = np.ones((3, 3), np.uint8)
+#: Structuring element of the one-pixel erosion of a berry mask (its 4-connected interior).
+_CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,28 +58,100 @@ def berry_depth(
 ) -> float | None:
     """Robust median depth (mm) of the berry's visible surface, or None when unusable.
 
-    The mask is eroded by one pixel first: edge pixels mix berry and background depths.
+    The mask is eroded by one pixel first (its 4-connected interior): edge pixels mix berry
+    and background depths.
     """
-    x0, y0, x1, y1 = blob.bbox_px
-    roi = depth_mm[y0:y1, x0:x1]
-    mask = np.ascontiguousarray(blob.mask)
-    mask_px = None
-    if min(mask.shape) >= 5:
-        # 3x3 square erosion; the masks are 0/1, so views suffice.
-        eroded = cv2.erode(mask.view(np.uint8), _SQUARE3)
-        eroded_px = cv2.countNonZero(eroded)
-        if eroded_px >= MIN_DEPTH_SAMPLES:
-            mask, mask_px = eroded.view(bool), eroded_px
-    if mask_px is None:
-        mask_px = int(np.count_nonzero(mask))
-    values = roi[mask]
-    values = values[(values >= depth_min_mm) & (values <= depth_max_mm)]
-    if values.size < max(MIN_DEPTH_SAMPLES, MIN_VALID_SHARE * mask_px):
-        return None
-    med = _median(values)
-    # Integer depths and a (half-)integer median: the comparisons are exact.
-    near = values[(values >= med - OUTLIER_MM) & (values <= med + OUTLIER_MM)]
-    return _median(near) if near.size >= MIN_DEPTH_SAMPLES else med
+    return depth_stats([blob], depth_mm, depth_min_mm, depth_max_mm)[0][0]
+
+
+def depth_stats(
+    blobs: Sequence[Blob],
+    depth_mm: npt.NDArray[np.uint16],
+    depth_min_mm: float,
+    depth_max_mm: float,
+) -> tuple[list[float | None], list[float]]:
+    """For every blob at once: :func:`berry_depth` and the central spread of the same depth
+    samples (30th to 70th percentile, holes ignored; inf with too few), the flatness half of
+    :func:`painted_on_surface`.
+
+    Segmentation's interiors are reused when the blobs carry them; medians and percentiles are
+    read from one sort of all samples by (blob, depth).
+    """
+    n = len(blobs)
+    if not n:
+        return [], []
+    # The samples: the blob's interior (its mask eroded with a 3x3 cross: edge pixels mix berry
+    # and background depths), or its whole mask when the interior is thin or nearly empty.
+    width = depth_mm.shape[1]
+    todo = [b for b in blobs if b.interior is None]
+    found = iter(_runs(*pixel_index([_interior(b) for b in todo], width)))
+    samples = [b.interior if b.interior is not None else next(found) for b in blobs]
+    thin = [
+        i
+        for i, (b, own) in enumerate(zip(blobs, samples, strict=True))
+        if own.size < MIN_DEPTH_SAMPLES or min(b.mask.shape) < 5
+    ]
+    whole = iter(_runs(*pixel_index([_flat(blobs[i].mask, blobs[i]) for i in thin], width)))
+    for i in thin:
+        samples[i] = next(whole)
+    counts = [own.size for own in samples]
+    core, total = _sorted_by_blob(depth_mm, np.concatenate(samples), counts)
+    # The surface: the in-range depths' median, outliers dropped, the median again. Integer
+    # depths and a (half-)integer median: the bounds as integers are exact.
+    lo = _bound(core, np.full(n, math.ceil(depth_min_mm)), "left")
+    hi = _bound(core, np.full(n, math.floor(depth_max_mm)), "right")
+    med = _run_medians(core, lo, hi - lo)
+    usable = hi - lo >= np.maximum(MIN_DEPTH_SAMPLES, MIN_VALID_SHARE * total)
+    near_lo = np.maximum(lo, _bound(core, np.ceil(med - OUTLIER_MM), "left"))
+    near_hi = np.minimum(hi, _bound(core, np.floor(med + OUTLIER_MM), "right"))
+    near = _run_medians(core, near_lo, near_hi - near_lo)
+    surface = np.where(near_hi - near_lo >= MIN_DEPTH_SAMPLES, near, med)
+    surfaces: list[float | None] = [
+        v if u else None for v, u in zip(surface.tolist(), usable.tolist(), strict=True)
+    ]
+    # The central spread of the valid depths ignores a stem or leaf edge in front.
+    valid = _bound(core, np.ones(n), "left")
+    count = np.cumsum(total) - valid
+    spread = np.full(n, math.inf)
+    enough = count >= 2 * MIN_DEPTH_SAMPLES
+    depth = core & 0xFFFF
+    k30 = valid[enough] + (0.3 * (count[enough] - 1)).astype(np.intp)
+    k70 = valid[enough] + (0.7 * (count[enough] - 1)).astype(np.intp)
+    spread[enough] = depth[k70].astype(np.float64) - depth[k30]
+    return surfaces, spread.tolist()
+
+
+def _sorted_by_blob(
+    depth_mm: npt.NDArray[np.uint16], index: npt.NDArray[np.intp], counts: list[int]
+) -> tuple[npt.NDArray[np.uint32], npt.NDArray[np.intp]]:
+    """``(blob << 16) | depth`` of the pixels at ``index`` (``counts`` per blob), sorted: each
+    blob's depths ascending in one run; and the run lengths."""
+    ids = np.repeat(np.arange(len(counts), dtype=np.uint32), counts)
+    return np.sort((ids << 16) | depth_mm.reshape(-1).take(index)), np.array(counts)
+
+
+def _bound(
+    key: npt.NDArray[np.uint32], depth: npt.NDArray[np.float64], side: Literal["left", "right"]
+) -> npt.NDArray[np.intp]:
+    """Where each blob's ``depth`` (one per blob, clipped to uint16) falls in its sorted run."""
+    blob = np.arange(depth.size, dtype=np.uint32) << 16
+    return np.searchsorted(key, blob | np.clip(depth, 0, 0xFFFF).astype(np.uint32), side=side)
+
+
+def _flat(mask: npt.NDArray[Any], blob: Blob) -> FlatPixels:
+    """A 0/1 mask over the blob's box as :data:`FlatPixels`."""
+    return mask.ravel().nonzero()[0], mask.shape[1], blob.bbox_px[0], blob.bbox_px[1]
+
+
+def _runs(values: npt.NDArray[np.intp], counts: list[int]) -> list[npt.NDArray[np.intp]]:
+    """``values`` cut into consecutive runs of ``counts`` elements (views)."""
+    ends = list(itertools.accumulate(counts))
+    return [values[e - c : e] for e, c in zip(ends, counts, strict=True)]
+
+
+def _interior(blob: Blob) -> FlatPixels:
+    """A blob's interior (its mask eroded with a 3x3 cross) as :data:`FlatPixels`."""
+    return _flat(cv2.erode(np.ascontiguousarray(blob.mask).view(np.uint8), _CROSS), blob)
 
 
 def _median(values: npt.NDArray[np.uint16]) -> float:
@@ -85,6 +161,18 @@ def _median(values: npt.NDArray[np.uint16]) -> float:
     if values.size % 2:
         return float(part[k])
     return 0.5 * (float(part[k]) + float(part[:k].max()))
+
+
+def _run_medians(
+    key: npt.NDArray[np.uint32], start: npt.NDArray[np.intp], count: npt.NDArray[np.intp]
+) -> npt.NDArray[np.float64]:
+    """Median depth of each run ``key[start : start + count]`` (0 for empty runs)."""
+    if not key.size:
+        return np.zeros(start.size)
+    value = (key & 0xFFFF).astype(np.float64)
+    hi = np.minimum(start + count // 2, key.size - 1)
+    lo = np.minimum(start + np.maximum(count - 1, 0) // 2, key.size - 1)
+    return np.where(count > 0, 0.5 * (value[hi] + value[lo]), 0.0)
 
 
 def localise(
@@ -123,17 +211,18 @@ def localise(
 def painted_on_surface(blob: Blob, depth_mm: npt.NDArray[np.uint16], surface_mm: float) -> bool:
     """True when the blob is flat in depth and flush with its surroundings (a label on the
     gutter, a sign on a post): the 3D cue that separates red paint from red fruit."""
+    spread = depth_stats([blob], depth_mm, 0, 0xFFFF)[1][0]
+    return flat_and_flush(blob, depth_mm, surface_mm, spread)
+
+
+def flat_and_flush(
+    blob: Blob, depth_mm: npt.NDArray[np.uint16], surface_mm: float, spread_mm: float
+) -> bool:
+    """:func:`painted_on_surface` given the blob's central depth spread (from
+    :func:`depth_stats`): flat, and most of the pixels around it within ``FLUSH_MM``."""
+    if spread_mm >= FLAT_SPREAD_MM:
+        return False
     x0, y0, x1, y1 = blob.bbox_px
-    values = depth_mm[y0:y1, x0:x1][blob.mask]
-    values = values[values > 0]
-    if values.size < 2 * MIN_DEPTH_SAMPLES:
-        return False
-    # The central spread ignores pixels of a stem or leaf edge in front.
-    k30, k70 = int(0.3 * (values.size - 1)), int(0.7 * (values.size - 1))
-    ordered = np.partition(values, (k30, k70))  # the two order statistics, without a full sort
-    p30, p70 = ordered[k30], ordered[k70]
-    if float(p70 - p30) >= FLAT_SPREAD_MM:
-        return False
     pad = max(2, int(0.3 * blob.diameter_px))
     height, width = depth_mm.shape
     rx0, ry0 = max(0, x0 - pad), max(0, y0 - pad)
@@ -144,7 +233,7 @@ def painted_on_surface(blob: Blob, depth_mm: npt.NDArray[np.uint16], surface_mm:
     around = around[around > 0].astype(np.float32)
     if around.size < MIN_DEPTH_SAMPLES:
         return False
-    flush = float(np.mean(np.abs(around - surface_mm) <= FLUSH_MM))
+    flush = int(np.count_nonzero(np.abs(around - surface_mm) <= FLUSH_MM)) / around.size
     return flush >= FLUSH_SHARE
 
 
