@@ -52,9 +52,11 @@ def _table2(doc: dict[str, Any]) -> str:
         cells = [f"<td class=l>{t.value}</td>"]
         for src in [doc["paper"]["table2"]] + [doc["results"][n]["table2"] for n in names]:
             r = src[t.value]
+            ci = r.get("first_ci95")
+            band = f"<br><span class=muted>{ci[0]:.0f}-{ci[1]:.0f}</span>" if ci else ""
             cells.append(
                 f"<td>{r['targets']}</td><td>{r['first']}</td><td>{r['within_two']}</td>"
-                f"<td>{r['first_rate']:.1f}</td><td>{r['two_rate']:.1f}</td>"
+                f"<td>{r['first_rate']:.1f}{band}</td><td>{r['two_rate']:.1f}</td>"
             )
         rows.append("<tr>" + "".join(cells) + "</tr>")
     return f"<table>{head}{''.join(rows)}</table>"
@@ -268,6 +270,9 @@ def render_report(doc: dict[str, Any]) -> str:
         + _not_better(doc)
         + "<h2>Table 2: success per growth type</h2>"
         + _table2(doc)
+        + "<p class=muted>Under each simulated first-attempt rate: its 95 % Wilson interval. With "
+        "20-44 targets per type a rate is known to about +-15 points; the paper's own figures "
+        "carry the same sampling error.</p>"
         + "<h2>Table 3: failures over both attempts, by cause</h2>"
         + _table3(doc)
         + "<h2>Table 4: manipulation time per picked berry</h2>"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import statistics
 from collections import Counter
 from collections.abc import Sequence
@@ -48,6 +49,8 @@ class ConfigTables:
     aborted: list[str] = field(default_factory=list)
     faulted: list[str] = field(default_factory=list)  # runs that ended faulted or stopped
     cpu_s: float = 0.0
+    # Per target ("C#3/p1-b1"): picked on the first attempt? (pairs the configurations' targets)
+    first_ok: dict[str, bool] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, object]:
         """JSON-ready form."""
@@ -66,6 +69,18 @@ class ConfigTables:
 
 def _rate(n: int, d: int) -> float:
     return round(100.0 * n / d, 1) if d else 0.0
+
+
+def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval of a rate of ``k`` in ``n`` (percent): how far a type's rate
+    over the paper's few dozen targets may lie from the rate its scenes would give in the long
+    run (34-44 targets: about +-15 points)."""
+    if n == 0:
+        return (0.0, 100.0)
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return (round(100 * max(0.0, centre - half), 1), round(100 * min(1.0, centre + half), 1))
 
 
 def tables_for(name: str, results: Sequence[TrialResult]) -> ConfigTables:
@@ -91,7 +106,11 @@ def tables_for(name: str, results: Sequence[TrialResult]) -> ConfigTables:
             "unpicked": len(targets) - two,
             "first_rate": _rate(first, len(targets)),
             "two_rate": _rate(two, len(targets)),
+            "first_ci95": list(wilson_interval(first, len(targets))),
         }
+        for r in trials:
+            for x in r.targets:
+                out.first_ok[f"{t.value}#{r.spec.index}/{x.berry_id}"] = x.first_ok
         causes: Counter[str] = Counter()
         for x in targets:
             for a in x.attempts:
@@ -193,12 +212,14 @@ def checks(tables: dict[str, ConfigTables]) -> list[Check]:
             got = float(paper.table2[t.value]["first_rate"])
             want = PAPER_TABLE2[t].first_rate
             if paper.table2[t.value]["targets"]:
+                lo, hi = paper.table2[t.value]["first_ci95"]  # type: ignore[misc]
                 out.append(
                     Check(
                         f"paper {t.value}: first attempt within {CALIBRATION_POINTS:.0f} points "
                         "of Table 2",
                         abs(got - want) <= CALIBRATION_POINTS,
-                        f"{got:.1f} % vs {want:.1f} % ({got - want:+.1f})",
+                        f"{got:.1f} % vs {want:.1f} % ({got - want:+.1f}; 95 % interval of this "
+                        f"run's rate {lo:.0f}-{hi:.0f} %)",
                     )
                 )
     if paper is not None and bot is not None:
@@ -206,11 +227,13 @@ def checks(tables: dict[str, ConfigTables]) -> list[Check]:
             b = float(bot.table2[t.value]["first_rate"])
             p = float(paper.table2[t.value]["first_rate"])
             if bot.table2[t.value]["targets"]:
+                won, lost = _discordant(bot, paper, t.value)
                 out.append(
                     Check(
                         f"harvestbot beats paper on type {t.value}'s first attempt",
                         b > p,
-                        f"{b:.1f} % vs {p:.1f} %",
+                        f"{b:.1f} % vs {p:.1f} % (on the same targets: {won} picked by harvestbot "
+                        f"only, {lost} by paper only)",
                     )
                 )
         sb, sp = bot.table4.get("speedup"), paper.table4.get("speedup")
@@ -247,3 +270,12 @@ def checks(tables: dict[str, ConfigTables]) -> list[Check]:
             )
         )
     return out
+
+
+def _discordant(a: ConfigTables, b: ConfigTables, growth: str) -> tuple[int, int]:
+    """Targets of one type picked first time by ``a`` but not ``b``, and the other way round
+    (the configurations see the same scenes: their difference is in these targets)."""
+    keys = [k for k in a.first_ok if k.startswith(f"{growth}#") and k in b.first_ok]
+    won = sum(a.first_ok[k] and not b.first_ok[k] for k in keys)
+    lost = sum(b.first_ok[k] and not a.first_ok[k] for k in keys)
+    return won, lost

@@ -1,7 +1,7 @@
 """Tables 2-4 and the checks from hand-made trial results."""
 
 from harvestbot.eval.protocol import TrialSpec
-from harvestbot.eval.tally import checks, tables_for
+from harvestbot.eval.tally import checks, tables_for, wilson_interval
 from harvestbot.eval.trial import Attempt, TargetResult, TrialResult
 
 
@@ -61,3 +61,19 @@ def test_checks_compare_configurations_and_the_paper():
     assert by_name["harvestbot beats paper on type A's first attempt"].ok
     assert "paper B: first attempt within 12 points of Table 2" not in by_name  # no B trials
     assert by_name["paper: no trial stopped as hung"].ok
+
+
+def test_rates_carry_their_sampling_interval_and_the_paired_difference():
+    assert wilson_interval(0, 0) == (0.0, 100.0)
+    lo, hi = wilson_interval(28, 37)  # the paper's type C: 75.7 %
+    assert 59.0 < lo < 61.0 and 86.0 < hi < 88.0
+    assert wilson_interval(37, 37)[1] == 100.0
+    paper = [trial("paper", "C", k, target(("picked", None))) for k in range(3)]
+    paper += [trial("paper", "C", 3, target(("failed", "not_detected"), ("failed", None)))]
+    bot = [trial("harvestbot", "C", 0, target(("failed", "too_big_for_gripper"), ("picked", None)))]
+    bot += [trial("harvestbot", "C", k, target(("picked", None))) for k in (1, 2, 3)]
+    tables = {n: tables_for(n, paper + bot) for n in ("paper", "harvestbot")}
+    assert tables["paper"].table2["C"]["first_ci95"] == list(wilson_interval(3, 4))
+    beats = {c.name: c for c in checks(tables)}["harvestbot beats paper on type C's first attempt"]
+    assert not beats.ok  # 3 of 4 each
+    assert "1 picked by harvestbot only, 1 by paper only" in beats.detail
