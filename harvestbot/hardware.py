@@ -82,11 +82,7 @@ async def run_real(config: RobotConfig, args: argparse.Namespace) -> int:
             store,
             clock,
             events,
-            HarvestSettings(
-                args.arms or config.planning.arms,
-                args.order or config.planning.order,
-                config.planning.separation_rule,
-            ),
+            HarvestSettings.from_config(config, arms=args.arms, order=args.order),
             ObservedJudge(),
             RunOptions(
                 source=tmap.name,

@@ -92,11 +92,7 @@ async def _run_sim(config: RobotConfig, args: argparse.Namespace) -> int:
         )
     farm = load_farm(args.sim, config) if args.sim else paper_farm(config, args.seed)
     db = args.db or config.records.db_path
-    settings = HarvestSettings(
-        arms=args.arms or config.planning.arms,
-        order=args.order or config.planning.order,
-        separation_rule=config.planning.separation_rule,
-    )
+    settings = HarvestSettings.from_config(config, arms=args.arms, order=args.order)
     options = SimOptions(
         seed=args.seed,
         speed=speed,

@@ -306,6 +306,12 @@ class PlanningConfig(Section):
     approach_clearance_mm: Annotated[float, Field(ge=0, le=300)] = 60.0
     exact_order_max_berries: Annotated[int, Field(ge=1, le=16)] = 12
     separation_rule: Literal["paper", "improved"] = "paper"
+    # Closed-loop improvements over the paper's open-loop top level (docs/evaluation.md measures
+    # them): a fresh frame before every pick; a second frame after every pass that picked
+    # something (berries hidden behind picked ones); a scan that does not end below the target.
+    reperceive_each_pick: bool = False
+    sweep_after_pass: bool = False
+    scan_to_target: bool = False
     # Horizontal correction the scanning control may make around the planned lift (about the
     # mouth radius); the rail model reserves it on both sides of the gripper.
     scan_correction_mm: Annotated[float, Field(ge=0, le=100)] = 20.0

@@ -47,6 +47,22 @@ class HarvestSettings:
     sweep_after_pass: bool = False
     scan_to_target: bool = False
 
+    @classmethod
+    def from_config(
+        cls, config: RobotConfig, *, arms: int | None = None, order: str | None = None
+    ) -> HarvestSettings:
+        """The settings the robot's ``[planning]`` section asks for (command-line overrides of
+        the number of arms and the order method win)."""
+        p = config.planning
+        return cls(
+            arms or p.arms,
+            order or p.order,  # type: ignore[arg-type]
+            p.separation_rule,
+            p.reperceive_each_pick,
+            p.sweep_after_pass,
+            p.scan_to_target,
+        )
+
 
 @dataclass(frozen=True, slots=True)
 class Verdict:

@@ -22,12 +22,16 @@ def run(capsys, *argv):
 
 
 def test_separation_command_prints_push_and_path(capsys):
-    code, out, _ = run(capsys, "separation", "--bottom", "F,R", "--start", "60,-120", "--json")
+    argv = ["separation", "--bottom", "F,R", "--start", "60,-120", "--json", "--rule", "paper"]
+    code, out, _ = run(capsys, *argv)
     assert code == 0
     d = json.loads(out)
     assert d["G_push_mm"] == [-50.0, 0.0]  # enters from the right, nearer to S
     assert d["C_as_printed"][0] == 0.0  # the printed eq 5 would push along y
     assert [w["kind"] for w in d["path"]] == ["approach", "push"]
+    # The improved rule (the simulated robot's default) reaches P from below first.
+    code, out, _ = run(capsys, *argv[:-2])
+    assert [w["kind"] for w in json.loads(out)["path"]] == ["approach", "approach", "push"]
     code, out, _ = run(capsys, "separation", "--bottom", "LF,LR,R", "--top", "LF")
     assert code == 0 and "G_push" in out and "swallow lift" in out
 
