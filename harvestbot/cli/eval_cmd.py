@@ -22,9 +22,11 @@ from harvestbot.eval.report import render_report
 from harvestbot.eval.text import summary_text
 from harvestbot.eval.trial import TrialResult
 
-#: The Table 4 test list (4 areas per arm count) is run this many times: single areas are noisy
-#: (one failed pick in a 2-berry area doubles its time per berry), two rounds fit the 5 minutes.
-DEFAULT_CYCLE_REPEATS = 2
+#: The Table 4 test list (4 areas per arm count) is run this many times, each round on new areas:
+#: single areas are noisy (one failed pick in a 2-berry area doubles its time per berry) and with
+#: two rounds (8 areas per arm count) the two-arm speedup of one configuration moved between
+#: 1.45x and 1.55x with unrelated code changes; six rounds (24 areas) still fit the 5 minutes.
+DEFAULT_CYCLE_REPEATS = 6
 #: Progress lines at most this often on long runs (s), and always at the end.
 PROGRESS_EVERY_S = 5.0
 
