@@ -224,18 +224,29 @@ class _Berry:
         "block_dz",
         "body",
         "constraints",
+        "far_mm",
         "filter",
         "footprint_mm",
         "free_x",
         "free_y",
         "held_by",
+        "idle",
         "in_mouth_of",
         "init",
         "length_mm",
+        "length_sq",
         "lift_mm",
         "mass_g",
+        "pos_epoch",
+        "px",
+        "py",
         "radius_mm",
+        "reach_mm",
+        "rise_cap_sq",
         "shape",
+        "shape_radius",
+        "spec",
+        "tip_mm",
         "z_base",
         "z_tip_mm",
     )
@@ -243,13 +254,24 @@ class _Berry:
     def __init__(self, init: BerryInit, params: PhysicsParams) -> None:
         self.init = init
         spec = init.spec
+        self.spec = spec
         self.mass_g = params.berry_density_g_mm3 * berry_volume_mm3(spec)
         self.length_mm = spec.peduncle.length_mm + 0.4 * spec.length_mm
+        self.length_sq = self.length_mm * self.length_mm
+        self.rise_cap_sq = (0.95 * self.length_mm) ** 2
         self.radius_mm = spec.diameter_mm / 2
+        self.tip_mm = 0.6 * spec.length_mm
+        # Constants of the per-step footprint test (see PlantSlice._update_footprints).
+        self.reach_mm = params.outer_radius_mm + 40.0 + self.radius_mm
+        self.far_mm = self.reach_mm + _SWING_BOUND_MM
         self.block_dz = block_height(spec, params.mouth_radius_mm)
         self.body = pymunk.Body(self.mass_g, math.inf)
         self.body.position = (init.x_mm, init.y_mm)
-        self.shape = pymunk.Circle(self.body, 0.01)
+        # The body's position as last read, valid while pos_epoch is its slice's epoch.
+        self.px, self.py = init.x_mm, init.y_mm
+        self.pos_epoch = -1
+        self.shape_radius = 0.01
+        self.shape = pymunk.Circle(self.body, self.shape_radius)
         self.shape.friction = params.friction
         self.shape.elasticity = 0.0
         self.shape.filter = _NONE
@@ -260,6 +282,8 @@ class _Berry:
         self.lift_mm = 0.0
         self.footprint_mm = 0.0
         self.held_by: ArmId | None = None
+        # True while lift, footprint, held_by and filter are at rest (no gripper close).
+        self.idle = True
         self.in_mouth_of: ArmId | None = None
         self.z_base = init.z_mm
         self.z_tip_mm = init.z_mm - 0.6 * init.spec.length_mm - 2.0
@@ -272,8 +296,10 @@ class _Berry:
 
     def rise(self, x: float, y: float) -> float:
         """How much the pendulum rises when its centre is at (x, y)."""
-        d2 = min((x - self.free_x) ** 2 + (y - self.free_y) ** 2, (0.95 * self.length_mm) ** 2)
-        return self.length_mm - math.sqrt(self.length_mm * self.length_mm - d2)
+        d2 = (x - self.free_x) ** 2 + (y - self.free_y) ** 2
+        if self.rise_cap_sq < d2:
+            d2 = self.rise_cap_sq
+        return self.length_mm - math.sqrt(self.length_sq - d2)
 
 
 class _Leaf:
@@ -281,12 +307,14 @@ class _Leaf:
         "body",
         "can_shelter",
         "core_mm",
+        "far_mm",
         "half_mm",
         "init",
         "on",
         "shape",
         "shelters",
         "slipped",
+        "touch_mm",
         "z_low",
     )
 
@@ -295,6 +323,9 @@ class _Leaf:
         pitch = math.radians(init.pitch_deg)
         self.half_mm = init.length_mm / 2 * math.cos(pitch)
         self.core_mm = init.width_mm / 2 * params.leaf_core_fraction
+        # Quick reject on the rest point, and the distance at which the fingers touch it.
+        self.far_mm = self.half_mm + params.outer_radius_mm + _SWING_BOUND_MM
+        self.touch_mm = params.outer_radius_mm + self.core_mm + 5.0
         self.z_low = init.z_mm - init.length_mm / 2 * abs(math.sin(pitch)) - 1.0
         m = params.leaf_mass_g
         moment = pymunk.moment_for_segment(m, (-self.half_mm, 0), (self.half_mm, 0), self.core_mm)
@@ -397,6 +428,8 @@ class PlantSlice:
         self._resting = False
         self._since_check = 0
         self.time_s = 0.0
+        # Counts the pymunk steps: a berry's cached position is valid while its epoch is this.
+        self._epoch = 0
         for init in berries:
             self._berries[init.id] = _Berry(init, params)
         for linit in leaves:
@@ -424,6 +457,10 @@ class PlantSlice:
             if xs
             else (0.0, 0.0, 0.0, 0.0)
         )
+        x0, y0, x1, y1 = self.bbox
+        r = params.reach_mm
+        #: (x min, y min, x max, y max, z min) a gripper must be strictly inside to be in reach.
+        self.reach_box = (x0 - r, y0 - r, x1 + r, y1 + r, self.z_low_mm)
 
     # -- construction ---------------------------------------------------------------------------
 
@@ -547,8 +584,34 @@ class PlantSlice:
     def berry_xyz(self, berry_id: str) -> tuple[float, float, float]:
         """Current centre (row frame, mm) of a hanging berry."""
         b = self._berries[berry_id]
-        x, y = b.body.position
+        x, y = self._position(b)
         return (x, y, self._z_of(b, x, y))
+
+    def berries_near(
+        self, x_mm: float, y_mm: float, reach_mm: float
+    ) -> list[tuple[str, tuple[float, float, float]]]:
+        """(id, centre) of the hanging berries whose centre lies within ``reach_mm`` of (x, y)
+        along both axes, in the slice's order."""
+        out = []
+        epoch = self._epoch
+        for bid, b in self._berries.items():
+            if b.pos_epoch != epoch:  # _position, inline: the IR sensors ask at every reading
+                pos = b.body.position
+                b.px, b.py = pos.x, pos.y
+                b.pos_epoch = epoch
+            x, y = b.px, b.py
+            if abs(x - x_mm) > reach_mm or abs(y - y_mm) > reach_mm:
+                continue
+            out.append((bid, (x, y, b.z_base + b.rise(x, y) + b.lift_mm)))
+        return out
+
+    def _position(self, b: _Berry) -> tuple[float, float]:
+        """A berry body's position, read from pymunk once per physics step."""
+        if b.pos_epoch != self._epoch:
+            pos = b.body.position
+            b.px, b.py = pos.x, pos.y
+            b.pos_epoch = self._epoch
+        return b.px, b.py
 
     def berry_velocity(self, berry_id: str) -> tuple[float, float]:
         """Horizontal velocity (mm/s)."""
@@ -592,12 +655,8 @@ class PlantSlice:
     def in_reach(self, grippers: Iterable[GripperPose]) -> bool:
         """True when some gripper is within reach of this plant: horizontally near it with its
         rim above the plant's lowest point (travelling underneath touches nothing)."""
-        x0, y0, x1, y1 = self.bbox
-        r = self.params.reach_mm
-        zl = self.z_low_mm
-        return any(
-            x0 - r < g.x_mm < x1 + r and y0 - r < g.y_mm < y1 + r and g.z_mm > zl for g in grippers
-        )
+        x0, y0, x1, y1, zl = self.reach_box
+        return any(x0 < g.x_mm < x1 and y0 < g.y_mm < y1 and g.z_mm > zl for g in grippers)
 
     # -- stepping -------------------------------------------------------------------------------
 
@@ -612,21 +671,23 @@ class PlantSlice:
 
         ``near`` (the grippers in reach, if the caller knows them) saves recomputing it.
         """
-        p = self.params
         if near is None:
             near = [g for g in grippers if self.in_reach((g,))]
-        near_arms = {g.arm for g in near}
         self._update_leaves(near, episodes)
         contact = self._update_footprints(near, episodes) or any(
             leaf.on for leaf in self._leaves.values()
         )
         # Nothing touches and nothing moves: the step would change nothing but the grippers.
         glide = not contact and self._resting
+        near_arms = {g.arm for g in near} if near else ()
+        bodies = self._grippers
         for g in grippers:
-            gb = self.gripper_body(g.arm)
+            gb = bodies.get(g.arm)
+            if gb is None:
+                gb = self.gripper_body(g.arm)
             if g.arm in near_arms:
                 vx, vy = (g.x_mm - gb.x) / dt_s, (g.y_mm - gb.y) / dt_s
-                if glide or math.hypot(vx, vy) > p.teleport_speed_mm_s:
+                if glide or math.hypot(vx, vy) > self.params.teleport_speed_mm_s:
                     # Placed directly: nothing in the way, or it jumped (arrived from far away).
                     gb.body.position = (g.x_mm, g.y_mm)
                     vx = vy = 0.0
@@ -645,31 +706,41 @@ class PlantSlice:
                 gb.park()
         if not glide:
             self.space.step(dt_s)
+            self._epoch += 1
         self.time_s += dt_s
         self._after_step(near, episodes, dt_s)
 
     def _update_leaves(
         self, near: Sequence[GripperPose], episodes: Mapping[ArmId, Episode]
     ) -> None:
+        if not near:  # no gripper: no leaf shelters a mouth or touches the fingers
+            for leaf in self._leaves.values():
+                leaf.shelters = None
+                if leaf.on:
+                    leaf.on = False
+                    leaf.shape.filter = _LEAF_OFF
+            return
         r_in = self.params.mouth_radius_mm
+        max_lift = self.params.leaf_max_lift_mm
         for leaf_id, leaf in self._leaves.items():
             on = False
             shelters: ArmId | None = None
             for g in near:
                 if g.z_mm <= leaf.z_low:
-                    leaf.slipped.discard(g.arm)
+                    if leaf.slipped:
+                        leaf.slipped.discard(g.arm)
                     continue
                 if leaf.shelters is g.arm:
-                    if g.z_mm - leaf.z_low <= self.params.leaf_max_lift_mm:
+                    if g.z_mm - leaf.z_low <= max_lift:
                         shelters = g.arm
                         continue
                     # Bent as far as it goes: the leaf slides off the fingers and is pushed aside.
                     leaf.slipped.add(g.arm)
-                far = leaf.half_mm + self.params.outer_radius_mm + _SWING_BOUND_MM
+                far = leaf.far_mm
                 if abs(g.x_mm - leaf.init.x_mm) > far or abs(g.y_mm - leaf.init.y_mm) > far:
                     continue  # nowhere near (quick reject on the leaf's rest point)
                 d = leaf.distance_to(g.x_mm, g.y_mm)
-                if d > self.params.outer_radius_mm + leaf.core_mm + 5.0:
+                if d > leaf.touch_mm:
                     continue
                 if (
                     leaf.can_shelter
@@ -693,49 +764,64 @@ class PlantSlice:
     ) -> bool:
         """Size each berry's shape to its footprint at the nearest gripper's rim (lifting what
         cannot enter); True when some berry has a footprint (contact is possible)."""
-        p = self.params
-        r_in = p.mouth_radius_mm
-        reach = p.outer_radius_mm + 40.0
-        shelter = {g.arm: self.sheltering_leaf(g.arm) for g in near} if self._leaves else {}
+        r_in = self.params.mouth_radius_mm
+        r_max = r_in - 0.5
+        # Which leaf shelters each arm's mouth, looked up when a berry over a mouth needs it.
+        shelter: dict[ArmId, str | None] = {}
+        epoch = self._epoch
         contact = False
         for bid, b in self._berries.items():
+            # Quick reject on the free point: a berry swings at most ``_SWING_BOUND_MM`` from it.
+            far = b.far_mm
+            low = b.z_tip_mm
+            fx, fy = b.free_x, b.free_y
+            for g in near:
+                if g.z_mm > low and abs(g.x_mm - fx) < far and abs(g.y_mm - fy) < far:
+                    break
+            else:  # no gripper close: no footprint
+                if not b.idle:
+                    b.lift_mm = 0.0
+                    b.footprint_mm = 0.0
+                    b.held_by = None
+                    if b.filter is not _NONE:
+                        b.filter = _NONE
+                        b.shape.filter = _NONE
+                    b.idle = True
+                continue
+            b.idle = False
+            if b.pos_epoch != epoch:
+                pos = b.body.position
+                b.px, b.py = x, y = pos.x, pos.y
+                b.pos_epoch = epoch
+            else:
+                x, y = b.px, b.py
             best: GripperPose | None = None
             rho = math.inf
-            x = y = 0.0
-            # Quick reject on the free point: a berry swings at most ``_SWING_BOUND_MM`` from it.
-            far = reach + b.radius_mm + _SWING_BOUND_MM
-            low = b.z_tip_mm
-            close = False
             for g in near:
-                if g.z_mm > low and abs(g.x_mm - b.free_x) < far and abs(g.y_mm - b.free_y) < far:
-                    close = True
-                    break
-            if close:
-                pos = b.body.position
-                x, y = pos.x, pos.y
-                for g in near:
-                    d = math.hypot(x - g.x_mm, y - g.y_mm)
-                    if d < rho:
-                        best, rho = g, d
+                d = math.hypot(x - g.x_mm, y - g.y_mm)
+                if d < rho:
+                    best, rho = g, d
             radius = 0.0
             lift = 0.0
             held: ArmId | None = None
-            if best is not None and rho < reach + b.radius_mm:
+            if best is not None and rho < b.reach_mm:
                 dz = best.z_mm - (b.z_base + b.rise(x, y))
-                r_f = footprint_radius(b.init.spec, dz)
+                r_f = b.radius_mm if dz >= 0.0 else berry_radius_at(b.spec, dz)
                 if r_f > 0.0 and rho < r_in:
                     ep = episodes[best.arm]
-                    if shelter.get(best.arm) is not None:
+                    if best.arm not in shelter:
+                        shelter[best.arm] = self.sheltering_leaf(best.arm)
+                    if shelter[best.arm] is not None:
                         # Resting on the leaf that covers the mouth: lifted from the tip up.
-                        lift = max(0.0, dz + 0.6 * b.init.spec.length_mm)
-                        r_f = min(r_f, r_in - 0.5)
+                        lift = max(0.0, dz + b.tip_mm)
+                        r_f = min(r_f, r_max)
                         ep.leaf_blocked.add(bid)
                     elif b.block_dz is not None and dz > b.block_dz:
                         lift = dz - b.block_dz  # too wide for the mouth: rides on the rim
-                        r_f = r_in - 0.5
+                        r_f = r_max
                         ep.too_big.add(bid)
                     else:
-                        r_f = min(r_f, r_in - 0.5)
+                        r_f = min(r_f, r_max)
                     if not best.fingers_open or b.held_by is best.arm:
                         held = best.arm  # inside when the fingers closed: the disc spares it
                 radius = r_f
@@ -751,8 +837,9 @@ class PlantSlice:
             # Held by closed fingers; free inside the mouth; outside it, only the fingers' faces.
             inside = _FREE if rho < r_in else _OUTSIDE
             want = _HELD if held is not None else inside
-            if abs(radius - b.shape.radius) > 1e-3:
+            if abs(radius - b.shape_radius) > 1e-3:
                 b.shape.unsafe_set_radius(radius)
+                b.shape_radius = radius
             if want is not b.filter:
                 b.filter = want
                 b.shape.filter = want
@@ -762,14 +849,19 @@ class PlantSlice:
         self, near: Sequence[GripperPose], episodes: Mapping[ArmId, Episode], dt_s: float
     ) -> None:
         p = self.params
-        r_in = p.mouth_radius_mm
         if near:
+            r_in = p.mouth_radius_mm
+            epoch = self._epoch
             for bid, b in self._berries.items():
                 b.in_mouth_of = None
                 if b.footprint_mm < 0.2:
                     continue
-                pos = b.body.position
-                x, y = pos.x, pos.y
+                if b.pos_epoch != epoch:
+                    pos = b.body.position
+                    b.px, b.py = x, y = pos.x, pos.y
+                    b.pos_epoch = epoch
+                else:
+                    x, y = b.px, b.py
                 disp = math.hypot(x - b.init.x_mm, y - b.init.y_mm)
                 for g in near:
                     ep = episodes[g.arm]
@@ -791,10 +883,19 @@ class PlantSlice:
             return
         self._since_check = 0
         limit = p.settle_speed_mm_s**2
-        moving = any(b.body.velocity.length_squared > limit for b in self._berries.values())
-        moving = moving or any(
-            leaf.body.velocity.length_squared > limit for leaf in self._leaves.values()
-        )
+        # Vec2d.length_squared, without the property call.
+        moving = False
+        for b in self._berries.values():
+            vx, vy = b.body.velocity
+            if vx**2 + vy**2 > limit:
+                moving = True
+                break
+        if not moving:
+            for leaf in self._leaves.values():
+                vx, vy = leaf.body.velocity
+                if vx**2 + vy**2 > limit:
+                    moving = True
+                    break
         if moving:
             self._quiet_s = 0.0
             self._resting = False

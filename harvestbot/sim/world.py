@@ -495,16 +495,23 @@ class World:
                     sampled = n > 1 and g.source(t_start + dt * (n // 2)) == end
                 g.target = end
                 self._interpolate[g.arm] = sampled
+        # A gripper that stays put during this advance has the same pose at every step.
+        fixed = [
+            g.target if g.source is None and g.position is g.target else None for g in grippers
+        ]
         for _ in range(n):
             t_k = self._t0 + (self._steps + 1) * dt
             near: dict[int, list[GripperPose]] = {}
-            for g, pose in zip(grippers, poses, strict=True):
-                p = self._pose_arm(g, t_k, t_start, t_end)
+            for g, pose, p in zip(grippers, poses, fixed, strict=True):
+                if p is None:
+                    p = self._pose_arm(g, t_k, t_start, t_end)
                 pose.x_mm = x = p.x + offset
-                pose.y_mm = p.y
-                pose.z_mm = p.z
+                pose.y_mm = y = p.y
+                pose.z_mm = z = p.z
                 for si in buckets.get(math.floor(x / _BUCKET_MM), ()):
-                    if slices[si].in_reach((pose,)):
+                    # PlantSlice.in_reach, inline (it runs for every gripper at every step).
+                    x0, y0, x1, y1, zl = slices[si].reach_box
+                    if x0 < x < x1 and y0 < y < y1 and z > zl:
                         near.setdefault(si, []).append(pose)
             if near or awake:
                 for si in sorted(near.keys() | awake):
@@ -700,7 +707,7 @@ class World:
     # -- sensing ----------------------------------------------------------------------------------
 
     def _near_slices(self, arm: ArmId) -> list[PlantSlice]:
-        key = (self._steps, self.row_index, self.base_offset_mm, ArmId(arm))
+        key = (self._steps, self.row_index, self.base_offset_mm, arm)
         cached = self._near_cache.get(arm)
         if cached is not None and cached[0] == key:
             return cached[1]
@@ -723,10 +730,7 @@ class World:
         reach = self.mouth.radius_mm + 60.0  # no section lies farther than its fruit's radius
         out = []
         for sl in self._near_slices(arm):
-            for bid in sl.berry_ids():
-                c = sl.berry_xyz(bid)
-                if abs(c[0] - p.x) > reach or abs(c[1] - p.y) > reach:
-                    continue
+            for bid, c in sl.berries_near(p.x, p.y, reach):
                 spec = self._berries[bid].spec
                 sec = berry_section(spec, c, p.z)
                 if sec is None:
