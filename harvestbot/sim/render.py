@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 import threading
 import zlib
+from collections import OrderedDict
 from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 
@@ -183,15 +184,13 @@ def render_frame(
     ``light`` is the light model the colours follow (default: the paper's equations).
     """
     intr = camera.intrinsics()
-    illum = Illumination(light or LightModelConfig(), scene.sunlight)
+    light = light or LightModelConfig()
+    illum = Illumination(light, scene.sunlight)
     arm_from_row = RigidTransform(np.eye(3), np.array([-base_x_mm, 0.0, 0.0]))
     camera_from_arm = camera.extrinsic.arm_from_camera().inverse()
     camera_from_row = camera_from_arm @ arm_from_row
     key = _scene_key(scene)
     canvas = _Canvas(intr)
-    bg = background(scene, key, base_x_mm, intr, camera_from_row, illum)
-    canvas.hue, canvas.sat, canvas.val = bg.hue.copy(), bg.sat.copy(), bg.val.copy()
-    canvas.depth = bg.depth.copy()
     sun_cam = (camera_from_row.rotation @ SUN_DIRECTION_ROW).astype(np.float32)
     positions = dict(berry_positions or {})
     hidden_set = set(hidden)
@@ -200,11 +199,9 @@ def render_frame(
     half_view = camera.view_width_mm(1600.0) / 2 + 150.0
     view_x = (cam_x - half_view, cam_x + half_view)
 
-    _draw_gutter(canvas, scene, key, camera_from_row, illum)
-    _draw_labels(canvas, scene, key, camera_from_row, illum, view_x)
-    for leaf in scene.leaves():
-        if view_x[0] - 200 <= leaf.center_mm[0] <= view_x[1] + 200:
-            _draw_leaf(canvas, leaf, key, camera_from_row, illum, sun_cam)
+    layer = _static_layer(scene, camera, light, base_x_mm, canvas, key, camera_from_row, illum,
+                          sun_cam, view_x)  # fmt: skip
+    canvas.hue, canvas.sat, canvas.val, canvas.depth = (a.copy() for a in layer)
     berries = [b for b in scene.berries() if b.id not in hidden_set]
     centres = {b.id: positions.get(b.id, b.center) for b in berries}
     in_view = [b for b in berries if view_x[0] - 100 <= centres[b.id].x <= view_x[1] + 100]
@@ -238,6 +235,57 @@ def render_frame(
         color_bgr=color, depth_mm=depth, intrinsics=intr, timestamp_s=timestamp_s, frame_id=frame_id
     )
     return RenderedFrame(frame=frame, truth=truth)
+
+
+#: Static layers kept (the frames of one image area share one; two cover a change of area).
+_LAYER_CACHE_SIZE = 2
+_layer_lock = threading.Lock()
+_layers: OrderedDict[tuple[object, ...], tuple[Scene, tuple[F32, F32, F32, F32]]] = OrderedDict()
+
+
+def _static_layer(
+    scene: Scene,
+    camera: CameraConfig,
+    light: LightModelConfig,
+    base_x_mm: float,
+    canvas: _Canvas,
+    key: int,
+    camera_from_row: RigidTransform,
+    illum: Illumination,
+    sun_cam: F32,
+    view_x: tuple[float, float],
+) -> tuple[F32, F32, F32, F32]:
+    """HSV planes and depth of what does not move while the base stands still: the background,
+    the gutter, the labels and the leaves (scene leaves are drawn where the scene puts them).
+
+    Drawn into a fresh canvas exactly as ``render_frame`` would draw them first, so a frame drawn
+    on a copy of it is the frame drawn from scratch; cached per scene object, base offset, camera
+    and light (the arrays are read-only: copy them before drawing).
+    """
+    cache_key = (id(scene), key, scene.name, base_x_mm, camera, light, scene.sunlight)
+    with _layer_lock:
+        hit = _layers.get(cache_key)
+        if hit is not None:
+            _layers.move_to_end(cache_key)
+            return hit[1]
+    layer = _Canvas(canvas.intr)
+    bg = background(scene, key, base_x_mm, canvas.intr, camera_from_row, illum)
+    layer.hue, layer.sat, layer.val = bg.hue.copy(), bg.sat.copy(), bg.val.copy()
+    layer.depth = bg.depth.copy()
+    _draw_gutter(layer, scene, key, camera_from_row, illum)
+    _draw_labels(layer, scene, key, camera_from_row, illum, view_x)
+    for leaf in scene.leaves():
+        if view_x[0] - 200 <= leaf.center_mm[0] <= view_x[1] + 200:
+            _draw_leaf(layer, leaf, key, camera_from_row, illum, sun_cam)
+    planes = (layer.hue, layer.sat, layer.val, layer.depth)
+    for a in planes:
+        a.setflags(write=False)
+    with _layer_lock:
+        # The scene is kept with its layer so that its id cannot be reused while cached.
+        _layers[cache_key] = (scene, planes)
+        while len(_layers) > _LAYER_CACHE_SIZE:
+            _layers.popitem(last=False)
+    return planes
 
 
 def _project(cam: F64, intr: CameraIntrinsics) -> tuple[float, float]:
@@ -668,7 +716,8 @@ def _finish_colour(
     tile = _noise_tile(canvas.h, canvas.w)
     oy, ox = (int(v) for v in rng.integers(0, _NOISE_MARGIN, size=2))
     sd = NOISE_SD_DARK + (NOISE_SD_SUN - NOISE_SD_DARK) * illum.sun
-    noise = np.ascontiguousarray(tile[oy : oy + canvas.h, ox : ox + canvas.w])
+    # A crop of the tile is a view with a row stride, which OpenCV takes without a copy.
+    noise = tile[oy : oy + canvas.h, ox : ox + canvas.w]
     bgr = cv2.scaleAdd(noise, sd / 255.0, bgr)
     out: npt.NDArray[np.uint8] = cv2.convertScaleAbs(bgr, alpha=255.0)
     return out

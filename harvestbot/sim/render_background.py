@@ -103,15 +103,25 @@ def _draw(
     cam_origin = camera_from_row.inverse().translation
     far_y = table.front_y_mm + NEXT_ROW_OFFSET_MM
 
+    # One mask for every polygon; each fill clears what it drew.
+    m = np.zeros((h, w), np.uint8)
+
     def fill(poly: npt.NDArray[np.float64], colour: tuple[float, float, float], z: float) -> None:
         uv, zs = _project(poly, camera_from_row, intr)
         if np.all(zs <= 1.0):
             return
-        m = np.zeros((h, w), np.uint8)
-        cv2.fillPoly(m, [np.round(uv).astype(np.int32)], 1)
-        sel = m.astype(bool) & (z < depth)
-        hue[sel], sat[sel], val[sel] = colour
-        depth[sel] = z
+        pts = np.round(uv).astype(np.int32)
+        # fillPoly sets no pixel outside the vertices' bounding box: work only inside it.
+        x0, y0 = max(0, int(pts[:, 0].min())), max(0, int(pts[:, 1].min()))
+        x1, y1 = min(w, int(pts[:, 0].max()) + 1), min(h, int(pts[:, 1].max()) + 1)
+        if x0 >= x1 or y0 >= y1:
+            return
+        cv2.fillPoly(m, [pts], 1)
+        win = np.s_[y0:y1, x0:x1]
+        sel = m[win].astype(bool) & (z < depth[win])
+        m[win] = 0
+        hue[win][sel], sat[win][sel], val[win][sel] = colour
+        depth[win][sel] = z
 
     # Tunnel plastic: bright, nearly colourless, with folds; no depth return (too far).
     cols = np.arange(w, dtype=np.float32)
