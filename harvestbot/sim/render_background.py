@@ -63,6 +63,7 @@ def background(
         intr,
         tuple(np.round(camera_from_row.as_matrix().ravel(), 4)),
         round(illum.sunlight, 2),
+        illum.light,  # the light model's colours, not only the sunlight level
     )
     with _lock:
         hit = _cache.get(key)

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from collections import OrderedDict
+
 import cv2
 import numpy as np
 import pytest
 
 from harvestbot.config import load_config
 from harvestbot.core.geometry import Vec3
+from harvestbot.sim import render, render_background
 from harvestbot.sim.render import Box, render_frame
 from harvestbot.sim.render_eval import perception_scene
 from harvestbot.sim.scene import load_scene
@@ -32,6 +35,35 @@ def test_same_arguments_same_frame_and_noise_follows_the_seed(scene):
     # Only the noise differs: the scene content is the same.
     assert np.array_equal(a.truth.id_image, c.truth.id_image)
     assert a.frame.color_bgr.shape == (480, 640, 3) and a.frame.depth_mm.dtype == np.uint16
+
+
+def test_a_frame_on_the_cached_static_layer_is_the_frame_drawn_from_scratch(scene, monkeypatch):
+    """Background, gutter, labels and leaves are cached per scene, base offset, camera and light:
+    a frame drawn on a cached layer is the frame drawn with every cache empty, and a layer drawn
+    under another light model is not reused."""
+    monkeypatch.setattr(render, "_layers", OrderedDict())
+    monkeypatch.setattr(render_background, "_cache", OrderedDict())
+    first, last = scene.targets()[0], scene.targets()[-1]
+    kwargs = {
+        "base_x_mm": 40.0,
+        "seed": 5,
+        "frame_id": 2,
+        "berry_positions": {first.id: first.center + Vec3(20.0, 0.0, 10.0)},
+        "hidden": [last.id],
+    }
+    dim = CONFIG.vision.light.model_copy(update={"v0": 90.0})
+    render_frame(scene, CAMERA, base_x_mm=40.0, light=dim)  # fills the caches for this base
+    render_frame(scene, CAMERA, base_x_mm=40.0)
+    cached = render_frame(scene, CAMERA, **kwargs)
+    assert len(render._layers) == 2
+    monkeypatch.setattr(render, "_layers", OrderedDict())
+    monkeypatch.setattr(render_background, "_cache", OrderedDict())
+    fresh = render_frame(scene, CAMERA, **kwargs)
+    assert np.array_equal(cached.frame.color_bgr, fresh.frame.color_bgr)
+    assert np.array_equal(cached.frame.depth_mm, fresh.frame.depth_mm)
+    assert np.array_equal(cached.truth.id_image, fresh.truth.id_image)
+    assert cached.truth.full_pixels == fresh.truth.full_pixels
+    assert cached.truth.visible_pixels == fresh.truth.visible_pixels
 
 
 def test_truth_ids_and_visible_fractions(scene):
