@@ -294,6 +294,16 @@ class _Berry:
         self.z_base = self.init.z_mm - self.rise(self.init.x_mm, self.init.y_mm)
         self.z_tip_mm = self.z_base - 0.6 * self.init.spec.length_mm - 2.0
 
+    def release(self) -> None:
+        """No gripper close: no lift, no footprint, not held, and the shape touches nothing."""
+        self.lift_mm = 0.0
+        self.footprint_mm = 0.0
+        self.held_by = None
+        if self.filter is not _NONE:
+            self.filter = _NONE
+            self.shape.filter = _NONE
+        self.idle = True
+
     def rise(self, x: float, y: float) -> float:
         """How much the pendulum rises when its centre is at (x, y)."""
         d2 = (x - self.free_x) ** 2 + (y - self.free_y) ** 2
@@ -430,6 +440,8 @@ class PlantSlice:
         self.time_s = 0.0
         # Counts the pymunk steps: a berry's cached position is valid while its epoch is this.
         self._epoch = 0
+        # True while no gripper has been in reach since every berry and leaf was released.
+        self._released = True
         for init in berries:
             self._berries[init.id] = _Berry(init, params)
         for linit in leaves:
@@ -673,10 +685,15 @@ class PlantSlice:
         """
         if near is None:
             near = [g for g in grippers if self.in_reach((g,))]
-        self._update_leaves(near, episodes)
-        contact = self._update_footprints(near, episodes) or any(
-            leaf.on for leaf in self._leaves.values()
-        )
+        if near:
+            self._released = False
+            self._update_leaves(near, episodes)
+            contact = self._update_footprints(near, episodes) or any(
+                leaf.on for leaf in self._leaves.values()
+            )
+        else:
+            self._release()
+            contact = False
         # Nothing touches and nothing moves: the step would change nothing but the grippers.
         glide = not contact and self._resting
         near_arms = {g.arm for g in near} if near else ()
@@ -710,16 +727,24 @@ class PlantSlice:
         self.time_s += dt_s
         self._after_step(near, episodes, dt_s)
 
+    def _release(self) -> None:
+        """No gripper in reach: no leaf shelters a mouth or touches the fingers and no berry has
+        a footprint (what ``_update_leaves`` and ``_update_footprints`` give for no gripper)."""
+        if self._released:
+            return
+        for leaf in self._leaves.values():
+            leaf.shelters = None
+            if leaf.on:
+                leaf.on = False
+                leaf.shape.filter = _LEAF_OFF
+        for b in self._berries.values():
+            if not b.idle:
+                b.release()
+        self._released = True
+
     def _update_leaves(
         self, near: Sequence[GripperPose], episodes: Mapping[ArmId, Episode]
     ) -> None:
-        if not near:  # no gripper: no leaf shelters a mouth or touches the fingers
-            for leaf in self._leaves.values():
-                leaf.shelters = None
-                if leaf.on:
-                    leaf.on = False
-                    leaf.shape.filter = _LEAF_OFF
-            return
         r_in = self.params.mouth_radius_mm
         max_lift = self.params.leaf_max_lift_mm
         for leaf_id, leaf in self._leaves.items():
@@ -780,13 +805,7 @@ class PlantSlice:
                     break
             else:  # no gripper close: no footprint
                 if not b.idle:
-                    b.lift_mm = 0.0
-                    b.footprint_mm = 0.0
-                    b.held_by = None
-                    if b.filter is not _NONE:
-                        b.filter = _NONE
-                        b.shape.filter = _NONE
-                    b.idle = True
+                    b.release()
                 continue
             b.idle = False
             if b.pos_epoch != epoch:

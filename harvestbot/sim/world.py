@@ -78,6 +78,10 @@ GRIPPER_BODY_HEIGHT_MM = 150.0
 ARM_BEAM_HALF_MM = 30.0
 
 
+#: A cached IR view of one arm: (validity key, sections (x, y, radius), leaf capsules).
+_IrView = tuple[object, list[tuple[float, float, float]], list[Capsule]]
+
+
 class WorldError(HarvestbotError):
     """A request the world cannot honour (unknown berry, arm or row)."""
 
@@ -272,6 +276,10 @@ class World:
         self.slice_steps = 0
         self.physics_cpu_s = 0.0
         self._near_cache: dict[ArmId, tuple[object, list[PlantSlice]]] = {}
+        # What the IR sensors see (sections, leaves) per arm, valid while the world neither
+        # stepped nor lost a berry (the sensors are read several times per step).
+        self._ir_cache: dict[ArmId, _IrView] = {}
+        self._removals = 0
 
     @classmethod
     def from_scene(cls, scene: Scene, **kwargs: object) -> World:
@@ -495,19 +503,34 @@ class World:
                     sampled = n > 1 and g.source(t_start + dt * (n // 2)) == end
                 g.target = end
                 self._interpolate[g.arm] = sampled
-        # A gripper that stays put during this advance has the same pose at every step.
-        fixed = [
-            g.target if g.source is None and g.position is g.target else None for g in grippers
-        ]
+        # How each gripper moves during this advance (_pose_arm, decided once): asked of its
+        # source at every step, standing still, or linear from where it was to its target.
+        plans: list[tuple[Callable[[float], Vec3] | None, Vec3 | None]] = []
+        for g in grippers:
+            if g.source is not None and not self._interpolate.get(g.arm, False):
+                plans.append((g.source, None))
+            else:
+                plans.append((None, g.target if g.position is g.target else None))
+        span = t_end - t_start
         for _ in range(n):
             t_k = self._t0 + (self._steps + 1) * dt
             near: dict[int, list[GripperPose]] = {}
-            for g, pose, p in zip(grippers, poses, fixed, strict=True):
-                if p is None:
-                    p = self._pose_arm(g, t_k, t_start, t_end)
-                pose.x_mm = x = p.x + offset
-                pose.y_mm = y = p.y
-                pose.z_mm = z = p.z
+            for g, pose, (source, still) in zip(grippers, poses, plans, strict=True):
+                if still is not None:
+                    x, y, z = still.x, still.y, still.z
+                elif source is not None:
+                    p = source(t_k)
+                    x, y, z = p.x, p.y, p.z
+                elif t_k >= t_end:
+                    p = g.target
+                    x, y, z = p.x, p.y, p.z
+                else:
+                    a, b = g.position, g.target
+                    f = (t_k - t_start) / span
+                    x, y, z = a.x + (b.x - a.x) * f, a.y + (b.y - a.y) * f, a.z + (b.z - a.z) * f
+                pose.x_mm = x = x + offset
+                pose.y_mm = y
+                pose.z_mm = z
                 for si in buckets.get(math.floor(x / _BUCKET_MM), ()):
                     # PlantSlice.in_reach, inline (it runs for every gripper at every step).
                     x0, y0, x1, y1, zl = slices[si].reach_box
@@ -763,10 +786,17 @@ class World:
     def ir_distances_mm(self, arm: ArmId, *, noise: bool = True) -> Distances3:
         """The three internal IR sensors of an arm's gripper."""
         self.sync()
-        sections = [(x, y, r) for _, x, y, r in self.mouth_sections(arm)]
+        key = (self._steps, self._removals, self.row_index, self.base_offset_mm, arm)
+        cached = self._ir_cache.get(arm)
+        if cached is not None and cached[0] == key:
+            sections, leaves = cached[1], cached[2]
+        else:
+            sections = [(x, y, r) for _, x, y, r in self.mouth_sections(arm)]
+            leaves = self._mouth_leaves(arm)
+            self._ir_cache[arm] = (key, sections, leaves)
         return ir_distances(
             sections,
-            self._mouth_leaves(arm),
+            leaves,
             self.mouth,
             self._rng_ir[ArmId(arm)],
             self.sensors.ir_noise_mm if noise else 0.0,
@@ -894,6 +924,7 @@ class World:
             e = self._berries[bid]
             e.final_mm = sl.berry_xyz(bid)
             sl.remove_berry(bid)
+            self._removals += 1
             e.picked = True
             e.swallowed_by = arm
             if g.punnet is not None:

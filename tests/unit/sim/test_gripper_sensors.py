@@ -86,6 +86,29 @@ def test_the_ir_sensors_see_the_berry_only_while_the_mouth_passes_it() -> None:
     assert w.ir_distances_mm(A1) == (None, None, None)  # above the calyx: only the stalk
 
 
+def test_repeated_ir_readings_between_steps_are_what_the_geometry_says() -> None:
+    """The world keeps what the IR sensors see until it steps or loses a berry: a first reading
+    and a repeat at the same instant are both the reading of the mouth's current sections."""
+    w = _quiet_world(berry("b1", 600.0, diameter=32.0))
+
+    def from_sections() -> tuple[float | None, float | None, float | None]:
+        sections = [(x, y, r) for _, x, y, r in w.mouth_sections(A1)]
+        rng = np.random.default_rng(0)
+        return ir_distances(sections, [], w.mouth, rng, 0.0, w.sensors.ir_min_radius_mm)
+
+    come_under(w, A1, 603.0, 300.0, 300.0)
+    seen = []
+    for z in range(300, 352, 3):
+        move(w, A1, Vec3(603.0, 300.0, float(z)), 60.0)
+        first = w.ir_distances_mm(A1)
+        assert w.ir_distances_mm(A1) == first == from_sections()
+        seen.append(first != (None, None, None))
+    assert any(seen) and not all(seen)  # the sections changed from step to step
+    move(w, A1, Vec3(603.0, 300.0, 361.0), 60.0)
+    assert w.on_cut(A1).severed == ("b1",)
+    assert w.ir_distances_mm(A1) == from_sections() == (None, None, None)
+
+
 def test_fill_sensors_follow_the_punnet() -> None:
     rng = np.random.default_rng(1)
     kw = {"empty_mm": 90.0, "full_mm": 30.0, "capacity_g": 250.0, "rng": rng, "noise_mm": 0.0}
