@@ -118,9 +118,11 @@ class RenderedFrame:
 
 
 class _Canvas:
-    """Z-buffered HSV + depth + berry-id buffers."""
+    """Z-buffered HSV + depth + berry-id buffers, starting from copies of ``planes`` (hue,
+    saturation, value, depth) and no berry anywhere."""
 
-    def __init__(self, intr: CameraIntrinsics) -> None:
+    def __init__(self, intr: CameraIntrinsics, planes: tuple[F32, F32, F32, F32]) -> None:
+        self.hue, self.sat, self.val, self.depth = (a.copy() for a in planes)
         self.w, self.h = intr.width, intr.height
         self.intr = intr
         self.rx = ((np.arange(self.w, dtype=np.float32) - intr.cx) / intr.fx).astype(np.float32)
@@ -190,7 +192,6 @@ def render_frame(
     camera_from_arm = camera.extrinsic.arm_from_camera().inverse()
     camera_from_row = camera_from_arm @ arm_from_row
     key = _scene_key(scene)
-    canvas = _Canvas(intr)
     sun_cam = (camera_from_row.rotation @ SUN_DIRECTION_ROW).astype(np.float32)
     positions = dict(berry_positions or {})
     hidden_set = set(hidden)
@@ -199,9 +200,9 @@ def render_frame(
     half_view = camera.view_width_mm(1600.0) / 2 + 150.0
     view_x = (cam_x - half_view, cam_x + half_view)
 
-    layer = _static_layer(scene, camera, light, base_x_mm, canvas, key, camera_from_row, illum,
+    layer = _static_layer(scene, camera, light, base_x_mm, intr, key, camera_from_row, illum,
                           sun_cam, view_x)  # fmt: skip
-    canvas.hue, canvas.sat, canvas.val, canvas.depth = (a.copy() for a in layer)
+    canvas = _Canvas(intr, layer)
     berries = [b for b in scene.berries() if b.id not in hidden_set]
     centres = {b.id: positions.get(b.id, b.center) for b in berries}
     in_view = [b for b in berries if view_x[0] - 100 <= centres[b.id].x <= view_x[1] + 100]
@@ -248,7 +249,7 @@ def _static_layer(
     camera: CameraConfig,
     light: LightModelConfig,
     base_x_mm: float,
-    canvas: _Canvas,
+    intr: CameraIntrinsics,
     key: int,
     camera_from_row: RigidTransform,
     illum: Illumination,
@@ -268,10 +269,8 @@ def _static_layer(
         if hit is not None:
             _layers.move_to_end(cache_key)
             return hit[1]
-    layer = _Canvas(canvas.intr)
-    bg = background(scene, key, base_x_mm, canvas.intr, camera_from_row, illum)
-    layer.hue, layer.sat, layer.val = bg.hue.copy(), bg.sat.copy(), bg.val.copy()
-    layer.depth = bg.depth.copy()
+    bg = background(scene, key, base_x_mm, intr, camera_from_row, illum)
+    layer = _Canvas(intr, (bg.hue, bg.sat, bg.val, bg.depth))
     _draw_gutter(layer, scene, key, camera_from_row, illum)
     _draw_labels(layer, scene, key, camera_from_row, illum, view_x)
     for leaf in scene.leaves():
