@@ -304,6 +304,14 @@ class _Berry:
             self.shape.filter = _NONE
         self.idle = True
 
+    def xy(self, epoch: int) -> tuple[float, float]:
+        """The body's position, read from pymunk once per physics step (``epoch``)."""
+        if self.pos_epoch != epoch:
+            pos = self.body.position
+            self.px, self.py = pos.x, pos.y
+            self.pos_epoch = epoch
+        return self.px, self.py
+
     def rise(self, x: float, y: float) -> float:
         """How much the pendulum rises when its centre is at (x, y)."""
         d2 = (x - self.free_x) ** 2 + (y - self.free_y) ** 2
@@ -607,11 +615,7 @@ class PlantSlice:
         out = []
         epoch = self._epoch
         for bid, b in self._berries.items():
-            if b.pos_epoch != epoch:  # _position, inline: the IR sensors ask at every reading
-                pos = b.body.position
-                b.px, b.py = pos.x, pos.y
-                b.pos_epoch = epoch
-            x, y = b.px, b.py
+            x, y = b.xy(epoch)
             if abs(x - x_mm) > reach_mm or abs(y - y_mm) > reach_mm:
                 continue
             out.append((bid, (x, y, b.z_base + b.rise(x, y) + b.lift_mm)))
@@ -619,11 +623,7 @@ class PlantSlice:
 
     def _position(self, b: _Berry) -> tuple[float, float]:
         """A berry body's position, read from pymunk once per physics step."""
-        if b.pos_epoch != self._epoch:
-            pos = b.body.position
-            b.px, b.py = pos.x, pos.y
-            b.pos_epoch = self._epoch
-        return b.px, b.py
+        return b.xy(self._epoch)
 
     def berry_velocity(self, berry_id: str) -> tuple[float, float]:
         """Horizontal velocity (mm/s)."""
@@ -808,12 +808,7 @@ class PlantSlice:
                     b.release()
                 continue
             b.idle = False
-            if b.pos_epoch != epoch:
-                pos = b.body.position
-                b.px, b.py = x, y = pos.x, pos.y
-                b.pos_epoch = epoch
-            else:
-                x, y = b.px, b.py
+            x, y = b.xy(epoch)
             best: GripperPose | None = None
             rho = math.inf
             for g in near:
@@ -875,12 +870,7 @@ class PlantSlice:
                 b.in_mouth_of = None
                 if b.footprint_mm < 0.2:
                     continue
-                if b.pos_epoch != epoch:
-                    pos = b.body.position
-                    b.px, b.py = x, y = pos.x, pos.y
-                    b.pos_epoch = epoch
-                else:
-                    x, y = b.px, b.py
+                x, y = b.xy(epoch)
                 disp = math.hypot(x - b.init.x_mm, y - b.init.y_mm)
                 for g in near:
                     ep = episodes[g.arm]
