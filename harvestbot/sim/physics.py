@@ -15,7 +15,9 @@ The model (docs/simulation.md, every number in :class:`PhysicsParams` with its s
 - The gripper is a kinematic body driven by velocity: a ring of segments whose inner wall is the
   45 mm mouth and whose outer wall pushes what is outside; a disc fills the mouth while the
   fingers are closed. A footprint that grows over the rim is pushed in if its centre is inside
-  the mouth, out if it is outside.
+  the mouth, out if it is outside: a berry outside the mouth meets a second set of capsules
+  centred on the mouth's edge (the fingertips are thin, their outer faces deflect what they meet),
+  so the boundary is the mouth's edge and not the middle of the finger wall.
 - A berry whose section at the rim would be wider than the mouth while its centre is over the
   mouth cannot enter: it rides on the rim (it is lifted with the gripper) and is recorded as too
   big. A leaf lying across the mouth when the rim reaches it (flatter than the friction angle)
@@ -59,14 +61,18 @@ _CAT_DISC = 0b00010
 _CAT_BERRY = 0b00100
 _CAT_HELD = 0b01000
 _CAT_LEAF = 0b10000
+_CAT_OUT = 0b100000
+_CAT_WALL = 0b1000000
 _NONE = pymunk.ShapeFilter(categories=_CAT_BERRY, mask=0)
 _FREE = pymunk.ShapeFilter(categories=_CAT_BERRY, mask=_CAT_RING | _CAT_DISC)
 _HELD = pymunk.ShapeFilter(categories=_CAT_HELD, mask=_CAT_RING)
+_OUTSIDE = pymunk.ShapeFilter(categories=_CAT_OUT, mask=_CAT_WALL)
 _LEAF_ON = pymunk.ShapeFilter(categories=_CAT_LEAF, mask=_CAT_RING | _CAT_DISC)
 _LEAF_OFF = pymunk.ShapeFilter(categories=_CAT_LEAF, mask=0)
 _RING = pymunk.ShapeFilter(categories=_CAT_RING, mask=_CAT_BERRY | _CAT_HELD | _CAT_LEAF)
 _DISC_ON = pymunk.ShapeFilter(categories=_CAT_DISC, mask=_CAT_BERRY | _CAT_LEAF)
 _DISC_OFF = pymunk.ShapeFilter(categories=_CAT_DISC, mask=0)
+_WALL = pymunk.ShapeFilter(categories=_CAT_WALL, mask=_CAT_OUT)
 
 
 @dataclass(frozen=True, slots=True)
@@ -218,18 +224,29 @@ class _Berry:
         "block_dz",
         "body",
         "constraints",
+        "far_mm",
         "filter",
         "footprint_mm",
         "free_x",
         "free_y",
         "held_by",
+        "idle",
         "in_mouth_of",
         "init",
         "length_mm",
+        "length_sq",
         "lift_mm",
         "mass_g",
+        "pos_epoch",
+        "px",
+        "py",
         "radius_mm",
+        "reach_mm",
+        "rise_cap_sq",
         "shape",
+        "shape_radius",
+        "spec",
+        "tip_mm",
         "z_base",
         "z_tip_mm",
     )
@@ -237,13 +254,24 @@ class _Berry:
     def __init__(self, init: BerryInit, params: PhysicsParams) -> None:
         self.init = init
         spec = init.spec
+        self.spec = spec
         self.mass_g = params.berry_density_g_mm3 * berry_volume_mm3(spec)
         self.length_mm = spec.peduncle.length_mm + 0.4 * spec.length_mm
+        self.length_sq = self.length_mm * self.length_mm
+        self.rise_cap_sq = (0.95 * self.length_mm) ** 2
         self.radius_mm = spec.diameter_mm / 2
+        self.tip_mm = 0.6 * spec.length_mm
+        # Constants of the per-step footprint test (see PlantSlice._update_footprints).
+        self.reach_mm = params.outer_radius_mm + 40.0 + self.radius_mm
+        self.far_mm = self.reach_mm + _SWING_BOUND_MM
         self.block_dz = block_height(spec, params.mouth_radius_mm)
         self.body = pymunk.Body(self.mass_g, math.inf)
         self.body.position = (init.x_mm, init.y_mm)
-        self.shape = pymunk.Circle(self.body, 0.01)
+        # The body's position as last read, valid while pos_epoch is its slice's epoch.
+        self.px, self.py = init.x_mm, init.y_mm
+        self.pos_epoch = -1
+        self.shape_radius = 0.01
+        self.shape = pymunk.Circle(self.body, self.shape_radius)
         self.shape.friction = params.friction
         self.shape.elasticity = 0.0
         self.shape.filter = _NONE
@@ -254,6 +282,8 @@ class _Berry:
         self.lift_mm = 0.0
         self.footprint_mm = 0.0
         self.held_by: ArmId | None = None
+        # True while lift, footprint, held_by and filter are at rest (no gripper close).
+        self.idle = True
         self.in_mouth_of: ArmId | None = None
         self.z_base = init.z_mm
         self.z_tip_mm = init.z_mm - 0.6 * init.spec.length_mm - 2.0
@@ -264,10 +294,30 @@ class _Berry:
         self.z_base = self.init.z_mm - self.rise(self.init.x_mm, self.init.y_mm)
         self.z_tip_mm = self.z_base - 0.6 * self.init.spec.length_mm - 2.0
 
+    def release(self) -> None:
+        """No gripper close: no lift, no footprint, not held, and the shape touches nothing."""
+        self.lift_mm = 0.0
+        self.footprint_mm = 0.0
+        self.held_by = None
+        if self.filter is not _NONE:
+            self.filter = _NONE
+            self.shape.filter = _NONE
+        self.idle = True
+
+    def xy(self, epoch: int) -> tuple[float, float]:
+        """The body's position, read from pymunk once per physics step (``epoch``)."""
+        if self.pos_epoch != epoch:
+            pos = self.body.position
+            self.px, self.py = pos.x, pos.y
+            self.pos_epoch = epoch
+        return self.px, self.py
+
     def rise(self, x: float, y: float) -> float:
         """How much the pendulum rises when its centre is at (x, y)."""
-        d2 = min((x - self.free_x) ** 2 + (y - self.free_y) ** 2, (0.95 * self.length_mm) ** 2)
-        return self.length_mm - math.sqrt(self.length_mm * self.length_mm - d2)
+        d2 = (x - self.free_x) ** 2 + (y - self.free_y) ** 2
+        if self.rise_cap_sq < d2:
+            d2 = self.rise_cap_sq
+        return self.length_mm - math.sqrt(self.length_sq - d2)
 
 
 class _Leaf:
@@ -275,12 +325,14 @@ class _Leaf:
         "body",
         "can_shelter",
         "core_mm",
+        "far_mm",
         "half_mm",
         "init",
         "on",
         "shape",
         "shelters",
         "slipped",
+        "touch_mm",
         "z_low",
     )
 
@@ -289,6 +341,9 @@ class _Leaf:
         pitch = math.radians(init.pitch_deg)
         self.half_mm = init.length_mm / 2 * math.cos(pitch)
         self.core_mm = init.width_mm / 2 * params.leaf_core_fraction
+        # Quick reject on the rest point, and the distance at which the fingers touch it.
+        self.far_mm = self.half_mm + params.outer_radius_mm + _SWING_BOUND_MM
+        self.touch_mm = params.outer_radius_mm + self.core_mm + 5.0
         self.z_low = init.z_mm - init.length_mm / 2 * abs(math.sin(pitch)) - 1.0
         m = params.leaf_mass_g
         moment = pymunk.moment_for_segment(m, (-self.half_mm, 0), (self.half_mm, 0), self.core_mm)
@@ -313,7 +368,7 @@ class _Leaf:
 
 
 class _GripperBody:
-    __slots__ = ("body", "closed", "disc", "parked", "ring", "vx", "vy", "x", "y")
+    __slots__ = ("body", "closed", "disc", "parked", "ring", "vx", "vy", "wall", "x", "y")
 
     def __init__(self, space: pymunk.Space, params: PhysicsParams) -> None:
         self.body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
@@ -331,14 +386,29 @@ class _GripperBody:
             pymunk.Segment(self.body, pts[i], pts[(i + 1) % n], params.finger_wall_mm / 2)
             for i in range(n)
         ]
+        # What is outside the mouth meets the fingers' outer surface: capsules centred on the
+        # mouth's edge, so a berry whose centre is outside the mouth is always pushed outwards
+        # (the fingertips are thin; their outer faces deflect what they meet, section 2.4).
+        rim = params.mouth_radius_mm
+        edge = [
+            (rim * math.cos(2 * math.pi * i / n), rim * math.sin(2 * math.pi * i / n))
+            for i in range(n)
+        ]
+        self.wall = [
+            pymunk.Segment(self.body, edge[i], edge[(i + 1) % n], params.finger_wall_mm)
+            for i in range(n)
+        ]
         for seg in self.ring:
             seg.friction = params.friction
             seg.filter = _RING
+        for seg in self.wall:
+            seg.friction = params.friction
+            seg.filter = _WALL
         self.disc = pymunk.Circle(self.body, params.mouth_radius_mm)
         self.disc.friction = params.friction
         self.disc.filter = _DISC_OFF
         self.closed = False
-        space.add(self.body, *self.ring, self.disc)
+        space.add(self.body, *self.ring, *self.wall, self.disc)
 
     def park(self) -> None:
         """Out of the way (the gripper is far from this plant)."""
@@ -376,6 +446,10 @@ class PlantSlice:
         self._resting = False
         self._since_check = 0
         self.time_s = 0.0
+        # Counts the pymunk steps: a berry's cached position is valid while its epoch is this.
+        self._epoch = 0
+        # True while no gripper has been in reach since every berry and leaf was released.
+        self._released = True
         for init in berries:
             self._berries[init.id] = _Berry(init, params)
         for linit in leaves:
@@ -403,6 +477,10 @@ class PlantSlice:
             if xs
             else (0.0, 0.0, 0.0, 0.0)
         )
+        x0, y0, x1, y1 = self.bbox
+        r = params.reach_mm
+        #: (x min, y min, x max, y max, z min) a gripper must be strictly inside to be in reach.
+        self.reach_box = (x0 - r, y0 - r, x1 + r, y1 + r, self.z_low_mm)
 
     # -- construction ---------------------------------------------------------------------------
 
@@ -526,8 +604,26 @@ class PlantSlice:
     def berry_xyz(self, berry_id: str) -> tuple[float, float, float]:
         """Current centre (row frame, mm) of a hanging berry."""
         b = self._berries[berry_id]
-        x, y = b.body.position
+        x, y = self._position(b)
         return (x, y, self._z_of(b, x, y))
+
+    def berries_near(
+        self, x_mm: float, y_mm: float, reach_mm: float
+    ) -> list[tuple[str, tuple[float, float, float]]]:
+        """(id, centre) of the hanging berries whose centre lies within ``reach_mm`` of (x, y)
+        along both axes, in the slice's order."""
+        out = []
+        epoch = self._epoch
+        for bid, b in self._berries.items():
+            x, y = b.xy(epoch)
+            if abs(x - x_mm) > reach_mm or abs(y - y_mm) > reach_mm:
+                continue
+            out.append((bid, (x, y, b.z_base + b.rise(x, y) + b.lift_mm)))
+        return out
+
+    def _position(self, b: _Berry) -> tuple[float, float]:
+        """A berry body's position, read from pymunk once per physics step."""
+        return b.xy(self._epoch)
 
     def berry_velocity(self, berry_id: str) -> tuple[float, float]:
         """Horizontal velocity (mm/s)."""
@@ -571,12 +667,8 @@ class PlantSlice:
     def in_reach(self, grippers: Iterable[GripperPose]) -> bool:
         """True when some gripper is within reach of this plant: horizontally near it with its
         rim above the plant's lowest point (travelling underneath touches nothing)."""
-        x0, y0, x1, y1 = self.bbox
-        r = self.params.reach_mm
-        zl = self.z_low_mm
-        return any(
-            x0 - r < g.x_mm < x1 + r and y0 - r < g.y_mm < y1 + r and g.z_mm > zl for g in grippers
-        )
+        x0, y0, x1, y1, zl = self.reach_box
+        return any(x0 < g.x_mm < x1 and y0 < g.y_mm < y1 and g.z_mm > zl for g in grippers)
 
     # -- stepping -------------------------------------------------------------------------------
 
@@ -591,21 +683,28 @@ class PlantSlice:
 
         ``near`` (the grippers in reach, if the caller knows them) saves recomputing it.
         """
-        p = self.params
         if near is None:
             near = [g for g in grippers if self.in_reach((g,))]
-        near_arms = {g.arm for g in near}
-        self._update_leaves(near, episodes)
-        contact = self._update_footprints(near, episodes) or any(
-            leaf.on for leaf in self._leaves.values()
-        )
+        if near:
+            self._released = False
+            self._update_leaves(near, episodes)
+            contact = self._update_footprints(near, episodes) or any(
+                leaf.on for leaf in self._leaves.values()
+            )
+        else:
+            self._release()
+            contact = False
         # Nothing touches and nothing moves: the step would change nothing but the grippers.
         glide = not contact and self._resting
+        near_arms = {g.arm for g in near} if near else ()
+        bodies = self._grippers
         for g in grippers:
-            gb = self.gripper_body(g.arm)
+            gb = bodies.get(g.arm)
+            if gb is None:
+                gb = self.gripper_body(g.arm)
             if g.arm in near_arms:
                 vx, vy = (g.x_mm - gb.x) / dt_s, (g.y_mm - gb.y) / dt_s
-                if glide or math.hypot(vx, vy) > p.teleport_speed_mm_s:
+                if glide or math.hypot(vx, vy) > self.params.teleport_speed_mm_s:
                     # Placed directly: nothing in the way, or it jumped (arrived from far away).
                     gb.body.position = (g.x_mm, g.y_mm)
                     vx = vy = 0.0
@@ -624,31 +723,49 @@ class PlantSlice:
                 gb.park()
         if not glide:
             self.space.step(dt_s)
+            self._epoch += 1
         self.time_s += dt_s
         self._after_step(near, episodes, dt_s)
+
+    def _release(self) -> None:
+        """No gripper in reach: no leaf shelters a mouth or touches the fingers and no berry has
+        a footprint (what ``_update_leaves`` and ``_update_footprints`` give for no gripper)."""
+        if self._released:
+            return
+        for leaf in self._leaves.values():
+            leaf.shelters = None
+            if leaf.on:
+                leaf.on = False
+                leaf.shape.filter = _LEAF_OFF
+        for b in self._berries.values():
+            if not b.idle:
+                b.release()
+        self._released = True
 
     def _update_leaves(
         self, near: Sequence[GripperPose], episodes: Mapping[ArmId, Episode]
     ) -> None:
         r_in = self.params.mouth_radius_mm
+        max_lift = self.params.leaf_max_lift_mm
         for leaf_id, leaf in self._leaves.items():
             on = False
             shelters: ArmId | None = None
             for g in near:
                 if g.z_mm <= leaf.z_low:
-                    leaf.slipped.discard(g.arm)
+                    if leaf.slipped:
+                        leaf.slipped.discard(g.arm)
                     continue
                 if leaf.shelters is g.arm:
-                    if g.z_mm - leaf.z_low <= self.params.leaf_max_lift_mm:
+                    if g.z_mm - leaf.z_low <= max_lift:
                         shelters = g.arm
                         continue
                     # Bent as far as it goes: the leaf slides off the fingers and is pushed aside.
                     leaf.slipped.add(g.arm)
-                far = leaf.half_mm + self.params.outer_radius_mm + _SWING_BOUND_MM
+                far = leaf.far_mm
                 if abs(g.x_mm - leaf.init.x_mm) > far or abs(g.y_mm - leaf.init.y_mm) > far:
                     continue  # nowhere near (quick reject on the leaf's rest point)
                 d = leaf.distance_to(g.x_mm, g.y_mm)
-                if d > self.params.outer_radius_mm + leaf.core_mm + 5.0:
+                if d > leaf.touch_mm:
                     continue
                 if (
                     leaf.can_shelter
@@ -672,49 +789,53 @@ class PlantSlice:
     ) -> bool:
         """Size each berry's shape to its footprint at the nearest gripper's rim (lifting what
         cannot enter); True when some berry has a footprint (contact is possible)."""
-        p = self.params
-        r_in = p.mouth_radius_mm
-        reach = p.outer_radius_mm + 40.0
-        shelter = {g.arm: self.sheltering_leaf(g.arm) for g in near} if self._leaves else {}
+        r_in = self.params.mouth_radius_mm
+        r_max = r_in - 0.5
+        # Which leaf shelters each arm's mouth, looked up when a berry over a mouth needs it.
+        shelter: dict[ArmId, str | None] = {}
+        epoch = self._epoch
         contact = False
         for bid, b in self._berries.items():
+            # Quick reject on the free point: a berry swings at most ``_SWING_BOUND_MM`` from it.
+            far = b.far_mm
+            low = b.z_tip_mm
+            fx, fy = b.free_x, b.free_y
+            for g in near:
+                if g.z_mm > low and abs(g.x_mm - fx) < far and abs(g.y_mm - fy) < far:
+                    break
+            else:  # no gripper close: no footprint
+                if not b.idle:
+                    b.release()
+                continue
+            b.idle = False
+            x, y = b.xy(epoch)
             best: GripperPose | None = None
             rho = math.inf
-            x = y = 0.0
-            # Quick reject on the free point: a berry swings at most ``_SWING_BOUND_MM`` from it.
-            far = reach + b.radius_mm + _SWING_BOUND_MM
-            low = b.z_tip_mm
-            close = False
             for g in near:
-                if g.z_mm > low and abs(g.x_mm - b.free_x) < far and abs(g.y_mm - b.free_y) < far:
-                    close = True
-                    break
-            if close:
-                pos = b.body.position
-                x, y = pos.x, pos.y
-                for g in near:
-                    d = math.hypot(x - g.x_mm, y - g.y_mm)
-                    if d < rho:
-                        best, rho = g, d
+                d = math.hypot(x - g.x_mm, y - g.y_mm)
+                if d < rho:
+                    best, rho = g, d
             radius = 0.0
             lift = 0.0
             held: ArmId | None = None
-            if best is not None and rho < reach + b.radius_mm:
+            if best is not None and rho < b.reach_mm:
                 dz = best.z_mm - (b.z_base + b.rise(x, y))
-                r_f = footprint_radius(b.init.spec, dz)
+                r_f = b.radius_mm if dz >= 0.0 else berry_radius_at(b.spec, dz)
                 if r_f > 0.0 and rho < r_in:
                     ep = episodes[best.arm]
-                    if shelter.get(best.arm) is not None:
+                    if best.arm not in shelter:
+                        shelter[best.arm] = self.sheltering_leaf(best.arm)
+                    if shelter[best.arm] is not None:
                         # Resting on the leaf that covers the mouth: lifted from the tip up.
-                        lift = max(0.0, dz + 0.6 * b.init.spec.length_mm)
-                        r_f = min(r_f, r_in - 0.5)
+                        lift = max(0.0, dz + b.tip_mm)
+                        r_f = min(r_f, r_max)
                         ep.leaf_blocked.add(bid)
                     elif b.block_dz is not None and dz > b.block_dz:
                         lift = dz - b.block_dz  # too wide for the mouth: rides on the rim
-                        r_f = r_in - 0.5
+                        r_f = r_max
                         ep.too_big.add(bid)
                     else:
-                        r_f = min(r_f, r_in - 0.5)
+                        r_f = min(r_f, r_max)
                     if not best.fingers_open or b.held_by is best.arm:
                         held = best.arm  # inside when the fingers closed: the disc spares it
                 radius = r_f
@@ -727,9 +848,12 @@ class PlantSlice:
                     b.shape.filter = _NONE
                 continue
             contact = True
-            want = _HELD if held is not None else _FREE
-            if abs(radius - b.shape.radius) > 1e-3:
+            # Held by closed fingers; free inside the mouth; outside it, only the fingers' faces.
+            inside = _FREE if rho < r_in else _OUTSIDE
+            want = _HELD if held is not None else inside
+            if abs(radius - b.shape_radius) > 1e-3:
                 b.shape.unsafe_set_radius(radius)
+                b.shape_radius = radius
             if want is not b.filter:
                 b.filter = want
                 b.shape.filter = want
@@ -739,14 +863,14 @@ class PlantSlice:
         self, near: Sequence[GripperPose], episodes: Mapping[ArmId, Episode], dt_s: float
     ) -> None:
         p = self.params
-        r_in = p.mouth_radius_mm
         if near:
+            r_in = p.mouth_radius_mm
+            epoch = self._epoch
             for bid, b in self._berries.items():
                 b.in_mouth_of = None
                 if b.footprint_mm < 0.2:
                     continue
-                pos = b.body.position
-                x, y = pos.x, pos.y
+                x, y = b.xy(epoch)
                 disp = math.hypot(x - b.init.x_mm, y - b.init.y_mm)
                 for g in near:
                     ep = episodes[g.arm]
@@ -768,10 +892,19 @@ class PlantSlice:
             return
         self._since_check = 0
         limit = p.settle_speed_mm_s**2
-        moving = any(b.body.velocity.length_squared > limit for b in self._berries.values())
-        moving = moving or any(
-            leaf.body.velocity.length_squared > limit for leaf in self._leaves.values()
-        )
+        # Vec2d.length_squared, without the property call.
+        moving = False
+        for b in self._berries.values():
+            vx, vy = b.body.velocity
+            if vx**2 + vy**2 > limit:
+                moving = True
+                break
+        if not moving:
+            for leaf in self._leaves.values():
+                vx, vy = leaf.body.velocity
+                if vx**2 + vy**2 > limit:
+                    moving = True
+                    break
         if moving:
             self._quiet_s = 0.0
             self._resting = False
