@@ -130,45 +130,50 @@ def obstacle_blocks_many(
     stride = max(1, round(BLOCK_STRIDE_AT_640 * width / REFERENCE_WIDTH_PX))
     weight = stride * stride * (REFERENCE_WIDTH_PX / width) ** 2
     n_t = len(targets)
-    # Per target: arm-frame centre, diameter, height, camera-frame depth of the centre.
-    per = np.array(
-        [
-            (c.x, c.y, c.z, t.diameter_mm, t.height_mm, t.center_camera_mm.z)
-            for t, _ in targets
-            for c in (t.center_arm_mm,)
-        ]
-    )
-    centers = per[:, :3]
-    ws = np.maximum(per[:, 3], 1.0)
-    hs = np.maximum(per[:, 4], 1.0)
+    # Per target, with Python floats (a dozen targets: cheaper than a dozen numpy calls; the
+    # same IEEE operations as the array expressions): the corners of the whole ROI box (lower
+    # and upper per axis), the table screen, and the arm-frame offsets and scales the points
+    # are measured in.
+    tx, ty, tz = arm_from_camera.translation.tolist()
+    bounds = []
+    far = []
+    frame = []
+    for t, _ in targets:
+        c = t.center_arm_mm
+        w, h = max(t.diameter_mm, 1.0), max(t.height_mm, 1.0)
+        bounds.append(
+            (
+                (c.x + -1.5 * w, c.y + -1.5 * w, c.z + (-h / 2 - 3 * h)),
+                (c.x + 1.5 * w, c.y + 1.5 * w, c.z + h / 2),
+            )
+        )
+        far.append(math.floor(min(depth_max_mm, t.center_camera_mm.z + table_screen_mm)))
+        frame.append((tx - c.x, ty - c.y, tz - c.z, 1.0 / w, 1.0 / w, 1.0 / h))
     # The image region that can hold block points: project the corners of each whole ROI.
-    lo = centers + np.array([-1.5 * ws, -1.5 * ws, -hs / 2 - 3 * hs]).T
-    hi = centers + np.array([1.5 * ws, 1.5 * ws, hs / 2]).T
-    corners = np.where(_CORNER_PICK[None], hi[:, None, :], lo[:, None, :])  # (T, 8, 3)
+    corners = np.array(bounds)[:, _CORNER_PICK, _AXES]  # (T, 8, 3)
     cam = corners @ camera_from_arm.rotation.T + camera_from_arm.translation
     # Corners at or behind the camera make the target unusable (below); a positive depth keeps
     # their arithmetic finite (cheaper than silencing numpy's warnings).
-    focal = np.array([intrinsics.fx, intrinsics.fy])
-    uv = cam[..., :2] * focal / np.maximum(cam[..., 2:], 1e-6)
-    uv += np.array([intrinsics.cx, intrinsics.cy])
-    # int() of each bound as before (truncation), clipped to the image.
-    size = np.array([width, height], dtype=np.float64)
-    first = np.minimum(np.maximum(np.trunc(uv.min(axis=1)), 0), size)
-    end = np.minimum(np.maximum(np.trunc(uv.max(axis=1)) + 2, 0), size)
-    usable = ~(cam[..., 2] <= 1.0).any(axis=1) & (first < end).all(axis=1)
-    boxes = np.concatenate([first, end], axis=1)[:, [0, 2, 1, 3]]  # u0, u1, v0, v1
-    boxes[~usable] = 0
+    k = np.array([intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, width, height])
+    uv = cam[..., :2] * k[:2] / np.maximum(cam[..., 2:], 1e-6)
+    uv += k[2:4]
+    # int() of each bound as before (truncation), clipped to the image: u0, v0, u1, v1.
+    ext = np.trunc(np.concatenate([uv.min(axis=1), uv.max(axis=1)], axis=1))
+    ext[:, 2:] += 2
+    np.minimum(np.maximum(ext, 0, out=ext), k[[4, 5, 4, 5]], out=ext)
+    usable = (cam[..., 2] > 1.0).all(axis=1) & (ext[:, :2] < ext[:, 2:]).all(axis=1)
+    ext[~usable] = 0
     if rays is not None and rays[0].shape != depth_mm.shape:
         rays = None  # maps for another image size
     # Integer depths: compare with integer bounds (the table screen is per target); depth 0
     # is no depth.
     near = max(1, math.ceil(depth_min_mm))
-    far = np.floor(np.minimum(depth_max_mm, per[:, 5] + table_screen_mm)).astype(np.int32)
     zs: list[npt.NDArray[np.uint16]] = []
     size_list = [0] * n_t
     col_list = [1] * n_t  # sampled columns of each target's region
-    box_list = boxes.astype(np.intp).tolist()
-    for i, ((_, blob), (u0, u1, v0, v1)) in enumerate(zip(targets, box_list, strict=True)):
+    base_list = [0] * n_t  # image index of its first sampled pixel
+    box_list = ext.astype(np.intp).tolist()
+    for i, ((_, blob), (u0, v0, u1, v1)) in enumerate(zip(targets, box_list, strict=True)):
         if u0 >= u1:
             continue
         roi = depth_mm[v0:v1:stride, u0:u1:stride].copy()
@@ -184,33 +189,25 @@ def obstacle_blocks_many(
                 own = blob.mask[sy0 - by0 : oy1 - by0 : stride, sx0 - bx0 : ox1 - bx0 : stride]
                 roi[ky0 : ky0 + own.shape[0], kx0 : kx0 + own.shape[1]][own] = 0
         zs.append(roi.ravel())
-        size_list[i], col_list[i] = roi.size, roi.shape[1]
+        size_list[i], col_list[i], base_list[i] = roi.size, roi.shape[1], v0 * width + u0
     counts = np.zeros((n_t, 13))
     if zs:
         sizes, cols = np.array(size_list), np.array(col_list)
         raw = np.concatenate(zs)
-        ok = (raw >= near) & (raw <= far.repeat(sizes))
+        ok = (raw >= near) & (raw <= np.array(far, dtype=np.int32).repeat(sizes))
         # Only a few percent of the region's points survive (most lie far behind, beyond the
         # table screen): back-project those alone.
         # (Array methods: numpy's module-level wrappers cost a few microseconds each.)
         sel = ok.nonzero()[0]
         ends = sizes.cumsum()
         tid = ends.searchsorted(sel, side="right")
-        local = sel - (ends - sizes)[tid]
-        box_arr = boxes.astype(np.intp)
-        row, col = np.divmod(local, cols[tid])
-        v = box_arr[tid, 2] + stride * row
-        u = box_arr[tid, 0] + stride * col
-        pixel = v * width + u
-        ray = _point_rays(intrinsics, arm_from_camera, u, v, rays, pixel)
+        row, col = np.divmod(sel - (ends - sizes)[tid], cols[tid])
+        # The image index (v0 + stride * row) * W + u0 + stride * col.
+        pixel = np.array(base_list)[tid] + stride * (row * width + col)
+        ray = _point_rays(intrinsics, arm_from_camera, pixel, width, rays)
         # Arm-frame offsets from each target's centre, x and y in units of its width, z of its
         # height: p = (z * ray + (t - c)) * scale, float32 like the cloud.
-        per_target = np.empty((6, n_t), dtype=np.float32)  # offsets t - c, then scales
-        per_target[:3] = (arm_from_camera.translation[None, :] - centers).T
-        per_target[3] = 1.0 / ws
-        per_target[4] = per_target[3]
-        per_target[5] = 1.0 / hs
-        each = per_target[:, tid]
+        each = np.array(frame, dtype=np.float32).T[:, tid]  # offsets t - c, then scales
         p = (raw[sel].astype(np.float32) * ray + each[:3]) * each[3:]
         code = _block_codes(p[0], p[1], p[2]).astype(np.intp) + 13 * tid
         counts = np.bincount(code, minlength=13 * n_t).reshape(n_t, 13) * weight
@@ -251,20 +248,18 @@ def _rays(
 def _point_rays(
     intrinsics: CameraIntrinsics,
     arm_from_camera: RigidTransform,
-    u: npt.NDArray[np.intp],
-    v: npt.NDArray[np.intp],
+    pixel: npt.NDArray[np.intp],
+    width: int,
     rays: RayMaps | RayStack | None,
-    pixel: npt.NDArray[np.intp] | None = None,
 ) -> npt.NDArray[np.float32]:
-    """Arm-frame ray directions ``(3, N)`` of the pixels ``(u, v)`` (image index ``pixel`` =
-    ``v * width + u`` if known): read from precomputed maps when given, else computed with the
-    same float32 arithmetic as :func:`_rays`."""
+    """Arm-frame ray directions ``(3, N)`` of the pixels with image index ``pixel`` (``v *
+    width + u``): read from precomputed maps when given, else computed with the same float32
+    arithmetic as :func:`_rays`."""
+    if rays is not None and not isinstance(rays, tuple):
+        return np.asarray(rays.reshape(3, -1).take(pixel, axis=1))
+    v, u = np.divmod(pixel, width)
     if isinstance(rays, tuple):
         return np.stack([r[v, u] for r in rays])
-    if rays is not None:
-        if pixel is not None:
-            return np.asarray(rays.reshape(3, -1).take(pixel, axis=1))
-        return np.asarray(rays[:, v, u])
     rx = (u.astype(np.float32) - intrinsics.cx) / intrinsics.fx
     ry = (v.astype(np.float32) - intrinsics.cy) / intrinsics.fy
     rot = arm_from_camera.rotation.tolist()
@@ -285,8 +280,10 @@ def ray_stack(intrinsics: CameraIntrinsics, arm_from_camera: RigidTransform) -> 
     return stack
 
 
-#: Which corners of the ROI box take the upper bound on each axis (all eight combinations).
-_CORNER_PICK = np.array([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)], dtype=bool)
+#: Which corners of the ROI box take the upper bound (1) on each axis (all eight
+#: combinations), and the axis of each coordinate: indices into (lower/upper, axis).
+_CORNER_PICK = np.array([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)], dtype=np.intp)
+_AXES = np.array([[0, 1, 2]] * 8, dtype=np.intp)
 
 
 def _block_codes(
