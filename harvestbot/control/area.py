@@ -263,14 +263,15 @@ class AreaHarvester:
         """The second pass from a new frame: each failed target where it is now (reported as not
         found when the frame has lost it) and every ripe berry the first frame did not show."""
         again = await self._perceive(area, f"{key}-again")
-        first = [t for k, t in area.targets.items() if area.outcome(k) is not PickOutcome.PICKED]
-        claimed: set[str] = set()
+        unpicked = [t for k, t in area.targets.items() if area.outcome(k) is not PickOutcome.PICKED]
+        retry_ids = {t.target_id for t in retry}
+        claimed: set[str] = set()  # candidates that are berries of the first frame
         second: list[Target] = []
-        for t in first:
+        for t in unpicked:
             found = nearest(t, again)
             if found is not None:
                 claimed.add(found.target_id)
-            if t not in retry:
+            if t.target_id not in retry_ids:
                 continue  # skipped as out of reach: it still is
             if found is None:
                 await self._report(area, t, self._missing(t))
