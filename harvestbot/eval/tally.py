@@ -49,8 +49,6 @@ class ConfigTables:
     aborted: list[str] = field(default_factory=list)
     faulted: list[str] = field(default_factory=list)  # runs that ended faulted or stopped
     cpu_s: float = 0.0
-    # Per target ("C#3/p1-b1"): picked on the first attempt? (pairs the configurations' targets)
-    first_ok: dict[str, bool] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, object]:
         """JSON-ready form."""
@@ -108,9 +106,6 @@ def tables_for(name: str, results: Sequence[TrialResult]) -> ConfigTables:
             "two_rate": _rate(two, len(targets)),
             "first_ci95": list(wilson_interval(first, len(targets))),
         }
-        for r in trials:
-            for x in r.targets:
-                out.first_ok[f"{t.value}#{r.spec.index}/{x.berry_id}"] = x.first_ok
         causes: Counter[str] = Counter()
         for x in targets:
             for a in x.attempts:
@@ -125,6 +120,8 @@ def tables_for(name: str, results: Sequence[TrialResult]) -> ConfigTables:
                 out.locations.append(
                     {
                         "type": t.value,
+                        # Scene and berry: the same target in every configuration.
+                        "target": f"{t.value}#{r.spec.index}/{x.berry_id}",
                         "dx_mm": x.dx_mm,
                         "dz_mm": x.dz_mm,
                         "first_ok": x.first_ok,
@@ -275,7 +272,11 @@ def checks(tables: dict[str, ConfigTables]) -> list[Check]:
 def _discordant(a: ConfigTables, b: ConfigTables, growth: str) -> tuple[int, int]:
     """Targets of one type picked first time by ``a`` but not ``b``, and the other way round
     (the configurations see the same scenes: their difference is in these targets)."""
-    keys = [k for k in a.first_ok if k.startswith(f"{growth}#") and k in b.first_ok]
-    won = sum(a.first_ok[k] and not b.first_ok[k] for k in keys)
-    lost = sum(b.first_ok[k] and not a.first_ok[k] for k in keys)
+    mine, theirs = (
+        {loc["target"]: bool(loc["first_ok"]) for loc in t.locations if loc["type"] == growth}
+        for t in (a, b)
+    )
+    both = mine.keys() & theirs.keys()
+    won = sum(mine[k] and not theirs[k] for k in both)
+    lost = sum(theirs[k] and not mine[k] for k in both)
     return won, lost

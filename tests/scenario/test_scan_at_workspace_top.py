@@ -44,10 +44,10 @@ async def test_scan_stops_at_the_top_of_the_workspace():
 class _LeafThenBerry:
     """A leaf across the mouth for the first readings, then nothing, then the berry."""
 
-    def __init__(self, arm: _Arm, berry_from_z: float, berry_to_z: float) -> None:
+    def __init__(self, arm: _Arm, z0: float, berry_from_z: float, berry_to_z: float) -> None:
         self.arm = arm
+        self.z0 = z0  # where the scan starts: the leaf is in the mouth there
         self.berry = (berry_from_z, berry_to_z)
-        self.z0 = 0.0
 
     async def read_ir(self) -> IrReading:
         z = self.arm.moves[-1].z if self.arm.moves else self.z0
@@ -62,13 +62,11 @@ async def test_a_scan_that_loses_a_leaf_below_the_target_goes_on_to_the_berry():
     start = Vec3(300.0, 400.0, 200.0)
     # Without a floor the scan ends once the leaf is lost, 30 mm below the berry.
     arm = _Arm()
-    sensors = _LeafThenBerry(arm, 260.0, 290.0)
-    sensors.z0 = start.z
+    sensors = _LeafThenBerry(arm, start.z, 260.0, 290.0)
     short = await scan(arm, sensors, start, 120.0, 40.0)  # type: ignore[arg-type]
     assert short.end.z < 240.0
     # With the floor at the target's lower half it lifts through the berry and ends above it.
     arm = _Arm()
-    sensors = _LeafThenBerry(arm, 260.0, 290.0)
-    sensors.z0 = start.z
+    sensors = _LeafThenBerry(arm, start.z, 260.0, 290.0)
     full = await scan(arm, sensors, start, 120.0, 40.0, min_end_z_mm=265.0)  # type: ignore[arg-type]
     assert 290.0 < full.end.z < 290.0 + 3 * SCAN_STEP_MM

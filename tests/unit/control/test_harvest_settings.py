@@ -1,12 +1,10 @@
 """The controller's knobs come from the robot's [planning] section; the command line's number of
 arms and order win."""
 
-from pathlib import Path
-
-from harvestbot.config import load_config
+from harvestbot.config import DEFAULT_CONFIG, load_config
 from harvestbot.control.area import HarvestSettings
 
-FIXTURES = Path(__file__).resolve().parents[3] / "fixtures" / "config"
+FIXTURES = DEFAULT_CONFIG.parent
 
 
 def test_the_simulated_robot_runs_with_every_improvement():
