@@ -1,11 +1,12 @@
 """``harvestbot bench physics``: what the simulated world's pushing physics costs.
 
-Scripted grippers pick in the world the way section 7.2 describes (fast approach under the
-target, slow search lift until the IR sensors see it, a scanning lift that centres the mouth on the
-IR centroid, the peduncle compensation, the cut, the retreat), first one arm on the paper's five
-growth types, then both arms at once along a generated row with the base moving between image
-areas. It reports the physics' CPU time per simulated second and the resulting speed-up over real
-time (the harvest must run at least 100 times faster than real time with direct devices).
+Scripted grippers (:mod:`harvestbot.sim.scripted`) pick in the world the way section 7.2
+describes (fast approach under the target, slow search lift until the IR sensors see it, a
+scanning lift that centres the mouth on the IR centroid, the peduncle compensation, the cut, the
+retreat), first one arm on the paper's five growth types, then both arms at once along a
+generated row with the base moving between image areas. It reports the physics' CPU time per
+simulated second and the resulting speed-up over real time (the harvest must run at least 100
+times faster than real time with direct devices).
 """
 
 from __future__ import annotations
@@ -15,25 +16,12 @@ import time
 from collections.abc import Iterator
 from typing import Any
 
-from harvestbot.core.geometry import Vec3
-from harvestbot.core.ir_section import estimate_section
 from harvestbot.core.types import ArmId, GrowthType
 from harvestbot.sim.scenegen import generate_row, generate_type_scene
+from harvestbot.sim.scripted import pick_script
 from harvestbot.sim.world import World
 
 HELP = "physics cost of the simulated world per simulated second (scripted picks)"
-
-#: Travel height under the plants and the scripted speeds (mm, mm/s; config defaults).
-_LOW_Z_MM = 120.0
-_FAST_MM_S = 600.0
-_SEARCH_MM_S = 60.0
-_SCAN_MM_S = 40.0
-_COMPENSATION_MM = 15.0
-#: Proportional gain of the scripted scanning control (1/s) and its speed limit.
-_SCAN_GAIN_PER_S = 6.0
-_SCAN_LIMIT_MM_S = 60.0
-#: How far the search lift goes above the expected centre before giving up.
-_SEARCH_SPAN_MM = 70.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -42,48 +30,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--row-mm", type=float, default=12_000.0, help="row length for the two-arm run"
     )
-
-
-def _line(world: World, arm: ArmId, to: Vec3, speed_mm_s: float) -> Iterator[None]:
-    dt = world.physics.dt_s
-    start = world.gripper_position(arm)
-    n = max(1, round(start.distance_to(to) / speed_mm_s / dt))
-    for i in range(1, n + 1):
-        world.set_gripper(arm, start + (to - start) * (i / n))
-        yield
-
-
-def pick_script(world: World, arm: ArmId, target: Vec3) -> Iterator[None]:
-    """A gripper's moves for one pick (arm frame), one physics step per ``next``."""
-    dt = world.physics.dt_s
-    yield from _line(world, arm, Vec3(target.x, 100.0, _LOW_Z_MM), _FAST_MM_S)
-    yield from _line(world, arm, Vec3(target.x, target.y, _LOW_Z_MM), _FAST_MM_S)
-    yield from _line(world, arm, Vec3(target.x, target.y, target.z - 60.0), _FAST_MM_S)
-    p = world.gripper_position(arm)
-    while p.z < target.z + _SEARCH_SPAN_MM and not any(
-        d is not None for d in world.ir_distances_mm(arm)
-    ):
-        p = Vec3(p.x, p.y, p.z + _SEARCH_MM_S * dt)
-        world.set_gripper(arm, p)
-        yield
-    seen = True
-    while seen and p.z < target.z + _SEARCH_SPAN_MM:
-        ir = world.ir_distances_mm(arm)
-        est = estimate_section(ir, world.mouth)
-        seen = any(d is not None for d in ir)
-        dx = dy = 0.0
-        if est is not None:
-            lim = _SCAN_LIMIT_MM_S * dt
-            dx = max(-lim, min(lim, _SCAN_GAIN_PER_S * dt * est.centroid_mm[0]))
-            dy = max(-lim, min(lim, _SCAN_GAIN_PER_S * dt * est.centroid_mm[1]))
-        p = Vec3(p.x + dx, p.y + dy, p.z + _SCAN_MM_S * dt)
-        world.set_gripper(arm, p)
-        yield
-    yield from _line(world, arm, p.with_z(p.z + _COMPENSATION_MM), 100.0)
-    world.on_cut(arm)
-    p = world.gripper_position(arm)
-    yield from _line(world, arm, p.with_z(_LOW_Z_MM), 300.0)
-    yield from _line(world, arm, Vec3(p.x, 100.0, _LOW_Z_MM), _FAST_MM_S)
 
 
 def _types(seeds: int) -> dict[str, Any]:
