@@ -2,7 +2,9 @@
 
 Prints the three tables beside the paper's figures and the checks of issue 9; ``--json OUT``
 writes the same numbers, ``--report OUT.html`` a self-contained page with the plots. Progress goes
-to stderr. docs/evaluation.md explains the protocol and the two configurations.
+to stderr. ``--world-baseline`` runs the calibration baseline instead
+(:mod:`harvestbot.eval.baseline`). docs/evaluation.md explains the protocol and the two
+configurations.
 """
 
 from __future__ import annotations
@@ -10,11 +12,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 from typing import Any
 
 from harvestbot.cli._common import output_path
 from harvestbot.config import load_config
+from harvestbot.config.models import RobotConfig
 from harvestbot.core.errors import ConfigurationError
+from harvestbot.eval.baseline import baseline_text, world_baseline
 from harvestbot.eval.configs import configs_named
 from harvestbot.eval.evaluate import EvalOptions, evaluate
 from harvestbot.eval.protocol import paper_targets
@@ -71,6 +76,14 @@ def register(sub: Any) -> None:
         help=f"runs of the Table 4 test list (default {DEFAULT_CYCLE_REPEATS}; 0: skip)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument(
+        "--world-baseline",
+        action="store_true",
+        help=(
+            "instead of the protocol: pick every target of the seed's scenes by a scripted "
+            "straight lift under its true centre and count what the world alone allows"
+        ),
+    )
     p.set_defaults(handler=_eval)
 
 
@@ -83,6 +96,8 @@ def _eval(args: argparse.Namespace) -> int:
     configs = [c.name for c in configs_named(args.config)]
     json_out = output_path(args.json, "JSON result") if args.json else None
     report_out = output_path(args.report, "HTML report") if args.report else None
+    if args.world_baseline:
+        return _world_baseline(args, robot, json_out)
     options = EvalOptions(
         configs=configs,
         seed=args.seed,
@@ -94,12 +109,24 @@ def _eval(args: argparse.Namespace) -> int:
     doc = evaluate(robot, options, progress)
     print(summary_text(doc))
     if json_out is not None:
-        json_out.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
-        print(f"wrote {json_out}", file=sys.stderr)
+        _write_json(json_out, doc)
     if report_out is not None:
         report_out.write_text(render_report(doc), encoding="utf-8")
         print(f"wrote {report_out}", file=sys.stderr)
     return 0
+
+
+def _world_baseline(args: argparse.Namespace, robot: RobotConfig, json_out: Path | None) -> int:
+    doc = world_baseline(robot, args.seed, paper_targets(args.scale))
+    print(baseline_text(doc))
+    if json_out is not None:
+        _write_json(json_out, doc)
+    return 0
+
+
+def _write_json(path: Path, doc: dict[str, Any]) -> None:
+    path.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
+    print(f"wrote {path}", file=sys.stderr)
 
 
 class _Progress:
