@@ -23,8 +23,7 @@ from typing import Any
 
 from harvestbot.config.models import RobotConfig
 from harvestbot.core.types import ArmId, FailureCause, GrowthType
-from harvestbot.eval.protocol import SEED_STRIDE, TARGETS_PER_SCENE, TYPES, paper_targets
-from harvestbot.sim.scenegen import generate_type_scene
+from harvestbot.eval.protocol import TYPES, scene_for, type_trials
 from harvestbot.sim.scripted import scripted_pick
 from harvestbot.sim.world import CutRecord, World
 
@@ -64,34 +63,28 @@ def world_baseline(
     robot: RobotConfig, seed: int, targets: dict[GrowthType, int] | None = None
 ) -> dict[str, Any]:
     """Per growth type, the scripted picks' outcome counts on the seed's protocol scenes."""
-    wanted = targets or paper_targets()
+    counts: dict[str, Counter[str]] = {t.value: Counter() for t in TYPES}
+    for spec in type_trials(["scripted"], seed, targets):  # the scenes every configuration sees
+        world = World.from_scene(scene_for(spec), config=robot, seed=spec.scene_seed)
+        world.give_punnet(ArmId.ARM1)
+        for tid in world.target_ids():
+            first_cut = len(world.cuts)
+            scripted_pick(world, ArmId.ARM1, world.ground_truth_berry(tid).center_arm_mm)
+            counts[str(spec.growth)][classify(world, tid, world.cuts[first_cut:])] += 1
     per_type: dict[str, Any] = {}
-    for growth in TYPES:
-        counts: Counter[str] = Counter()
-        scenes = -(-wanted.get(growth, 0) // TARGETS_PER_SCENE[growth])
-        for k in range(scenes):
-            scene_seed = seed * SEED_STRIDE + k
-            world = World.from_scene(
-                generate_type_scene(growth, scene_seed), config=robot, seed=scene_seed
-            )
-            world.give_punnet(ArmId.ARM1)
-            for tid in world.target_ids():
-                first_cut = len(world.cuts)
-                scripted_pick(world, ArmId.ARM1, world.ground_truth_berry(tid).center_arm_mm)
-                counts[classify(world, tid, world.cuts[first_cut:])] += 1
-        total = sum(counts.values())
-        per_type[growth.value] = {
+    for growth, outcomes in counts.items():
+        total = sum(outcomes.values())
+        per_type[growth] = {
             "targets": total,
-            **{o: counts[o] for o in OUTCOMES},
-            "clean_rate": round(100.0 * counts["clean"] / total, 1) if total else None,
+            **{o: outcomes[o] for o in OUTCOMES},
+            "clean_rate": round(100.0 * outcomes["clean"] / total, 1) if total else None,
         }
     return {"format": "harvestbot-world-baseline/1", "seed": seed, "types": per_type}
 
 
 def baseline_text(doc: dict[str, Any]) -> str:
     """The baseline as a table, one row per growth type."""
-    names = " ".join(f"{o:>{len(o)}}" for o in OUTCOMES)
-    head = f"{'type':4} {'targets':>7} {names}  clean %"
+    head = f"{'type':4} {'targets':>7} {' '.join(OUTCOMES)}  clean %"
     lines = [
         f"World baseline, seed {doc['seed']}: a scripted straight lift under each target's true "
         "centre (no perception, no separation)",

@@ -16,11 +16,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from harvestbot.core.types import GrowthType
+from harvestbot.sim.scene import Scene
+from harvestbot.sim.scenegen import generate_row, generate_type_scene
 
 #: Scene seeds of one evaluation seed are ``seed * SEED_STRIDE + k`` (k < SEED_STRIDE).
 SEED_STRIDE = 10_000
 #: Cycle-time test areas search row seeds from here upwards (apart from the type scenes).
 CYCLE_SEED_OFFSET = 5_000
+#: Length of a Table 4 test area: one image area of the rail.
+CYCLE_ROW_MM = 1200.0
 #: Give up looking for a row segment with the wanted ripe count after this many seeds.
 CYCLE_SEARCH_LIMIT = 4_000
 
@@ -166,6 +170,19 @@ class TrialSpec:
         return f"{self.config} {self.arms} arm(s) {self.ripe} berries #{self.index}"
 
 
+def scene_seed(seed: int, k: int) -> int:
+    """The generator's seed of scene ``k`` of evaluation seed ``seed``."""
+    return seed * SEED_STRIDE + k
+
+
+def scene_for(spec: TrialSpec) -> Scene:
+    """The scene a trial runs on."""
+    if spec.kind == "type":
+        assert spec.growth is not None
+        return generate_type_scene(spec.growth, spec.scene_seed)
+    return generate_row(CYCLE_ROW_MM, spec.scene_seed)
+
+
 def scenes_per_type(targets: dict[GrowthType, int]) -> dict[GrowthType, int]:
     """Scenes needed per type for the wanted number of targets (pairs in B and D)."""
     return {t: -(-n // TARGETS_PER_SCENE[t]) for t, n in targets.items()}
@@ -185,7 +202,7 @@ def type_trials(
     for config in configs:
         for t in TYPES:
             for k in range(counts.get(t, 0)):
-                out.append(TrialSpec(config, "type", t.value, k, seed * SEED_STRIDE + k, 2))
+                out.append(TrialSpec(config, "type", t.value, k, scene_seed(seed, k), 2))
     return out
 
 

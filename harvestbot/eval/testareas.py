@@ -6,13 +6,13 @@ from __future__ import annotations
 from harvestbot.config.models import RobotConfig
 from harvestbot.core.errors import ConfigurationError
 from harvestbot.eval.protocol import (
+    CYCLE_ROW_MM,
     CYCLE_SEARCH_LIMIT,
     CYCLE_SEED_OFFSET,
-    SEED_STRIDE,
     TrialSpec,
     cycle_tests,
+    scene_seed,
 )
-from harvestbot.eval.trial import CYCLE_ROW_MM
 from harvestbot.sim.scenegen import generate_row
 
 #: Ripe berries closer than this to the end of an arm's x range are left out of test areas (mm):
@@ -32,15 +32,27 @@ def reach_x_mm(robot: RobotConfig, arms: int) -> tuple[float, float]:
     return lo + REACH_MARGIN_MM, hi - REACH_MARGIN_MM
 
 
-def find_area(robot: RobotConfig, arms: int, ripe: int, start_seed: int, used: set[int]) -> int:
+def find_area(
+    robot: RobotConfig,
+    arms: int,
+    ripe: int,
+    start_seed: int,
+    used: set[int],
+    ripe_xs: dict[int, list[float]] | None = None,
+) -> int:
     """The first row seed from ``start_seed`` whose segment holds exactly ``ripe`` ripe berries,
-    all inside the reach band of ``arms`` arms (ConfigurationError if none within the limit)."""
+    all inside the reach band of ``arms`` arms (ConfigurationError if none within the limit).
+    ``ripe_xs`` caches each searched seed's ripe-berry x positions across searches: every test
+    searches from the same start, so without it the same rows are generated again and again."""
     lo, hi = reach_x_mm(robot, arms)
+    cache = {} if ripe_xs is None else ripe_xs
     for seed in range(start_seed, start_seed + CYCLE_SEARCH_LIMIT):
         if seed in used:
             continue
-        scene = generate_row(CYCLE_ROW_MM, seed)
-        xs = [b.center_mm[0] for p in scene.plants for b in p.berries if b.ripe]
+        xs = cache.get(seed)
+        if xs is None:
+            scene = generate_row(CYCLE_ROW_MM, seed)
+            xs = cache[seed] = [b.center_mm[0] for p in scene.plants for b in p.berries if b.ripe]
         if len(xs) == ripe and all(lo <= x <= hi for x in xs):
             return seed
     raise ConfigurationError(
@@ -60,10 +72,11 @@ def cycle_trials(
     """The Table 4 trials: the same test areas for every configuration, in a fixed order.
     ``tests`` overrides the paper's list of (arms, ripe berries) (quick runs, tests)."""
     used: set[int] = set()
+    ripe_xs: dict[int, list[float]] = {}
     areas: list[tuple[int, int, int]] = []
-    start = seed * SEED_STRIDE + CYCLE_SEED_OFFSET
+    start = scene_seed(seed, CYCLE_SEED_OFFSET)
     for arms, ripe in tests if tests is not None else cycle_tests(repeats):
-        found = find_area(robot, arms, ripe, start, used)
+        found = find_area(robot, arms, ripe, start, used, ripe_xs)
         used.add(found)
         areas.append((arms, ripe, found))
     return [

@@ -30,11 +30,10 @@ from harvestbot.config.models import RobotConfig
 from harvestbot.control.area import AttemptReport
 from harvestbot.core.types import FailureCause, PickOutcome
 from harvestbot.eval.configs import CONFIGS
-from harvestbot.eval.protocol import TrialSpec
+from harvestbot.eval.protocol import TrialSpec, scene_for
 from harvestbot.sim.farm import scene_farm
-from harvestbot.sim.referee import MERGE_MARGIN_MM
+from harvestbot.sim.referee import merged_pair
 from harvestbot.sim.scene import BerrySpec, Scene
-from harvestbot.sim.scenegen import generate_row, generate_type_scene
 from harvestbot.sim.world import CutRecord
 
 #: A trial whose simulated time passes this is stopped as hung (s; a type scene takes ~60 s,
@@ -42,13 +41,6 @@ from harvestbot.sim.world import CutRecord
 TRIAL_SIM_LIMIT_S = 1800.0
 #: A trial whose real time passes this is stopped (s; one trial takes about 1 s of CPU).
 TRIAL_WALL_LIMIT_S = 240.0
-#: Two ripe berries this much beyond touching still count as a touching pair (mm, as the referee).
-MERGE_TOUCH_MM = 6.0
-#: A detection this much wider than either berry of a touching pair covered both (the referee's
-#: merge rule: one blob for two fruits, Table 3 B(2)).
-MERGE_WIDTH_RATIO = 1.15
-#: Length of a Table 4 test area: one image area of the rail.
-CYCLE_ROW_MM = 1200.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -118,14 +110,6 @@ class TrialResult:
         return d
 
 
-def scene_for(spec: TrialSpec) -> Scene:
-    """The scene a trial runs on."""
-    if spec.kind == "type":
-        assert spec.growth is not None
-        return generate_type_scene(spec.growth, spec.scene_seed)
-    return generate_row(CYCLE_ROW_MM, spec.scene_seed)
-
-
 @contextlib.contextmanager
 def _quiet() -> Iterator[None]:
     """The controller logs every warning; a bulk evaluation keeps its output for the tables."""
@@ -143,24 +127,7 @@ def run_trial(spec: TrialSpec, robot: RobotConfig) -> TrialResult:
     t0 = time.process_time()
     with _quiet():
         result = asyncio.run(_run(spec, robot))
-    return _with_cpu(result, time.process_time() - t0)
-
-
-def _with_cpu(r: TrialResult, cpu_s: float) -> TrialResult:
-    return TrialResult(
-        r.spec,
-        r.run_state,
-        r.message,
-        r.targets,
-        r.pick_times_s,
-        r.fail_times_s,
-        r.ripe_in_view,
-        r.picked,
-        r.manipulation_s,
-        r.attempts_made,
-        r.sim_time_s,
-        cpu_s,
-    )
+    return replace(result, cpu_s=time.process_time() - t0)
 
 
 async def _run(spec: TrialSpec, robot: RobotConfig) -> TrialResult:
@@ -266,17 +233,15 @@ def _merged_into_other(
         partner = others.get(r.berry_id or "")
         if partner is None or r.result.attempt != 1:
             continue
-        gap = math.dist(berry.center_mm, partner.center_mm)
-        touching = gap < (berry.diameter_mm + partner.diameter_mm) / 2 + MERGE_TOUCH_MM
         p = r.target.position
         centre = (p.x + offset_mm, p.y, p.z)
-        reach = math.dist(centre, berry.center_mm) < (
-            berry.diameter_mm / 2 + MERGE_MARGIN_MM + r.target.diameter_mm / 2
-        )
-        wide = r.target.diameter_mm > MERGE_WIDTH_RATIO * max(
-            berry.diameter_mm, partner.diameter_mm
-        )
-        if touching and reach and wide:
+        if merged_pair(
+            math.dist(berry.center_mm, partner.center_mm),
+            math.dist(centre, berry.center_mm),
+            partner.diameter_mm,
+            berry.diameter_mm,
+            r.target.diameter_mm,
+        ):
             return True
     return False
 

@@ -34,6 +34,21 @@ MATCH_MM = 40.0
 SWING_MM = 12.0
 #: Two ripe berries this close to one detection (beyond touching) were merged by segmentation.
 MERGE_MARGIN_MM = 8.0
+#: Two ripe berries this much beyond touching still count as a touching pair (mm).
+MERGE_TOUCH_MM = 6.0
+#: A detection this much wider than either berry of a touching pair covered both.
+MERGE_WIDTH_RATIO = 1.15
+
+
+def merged_pair(
+    gap_mm: float, reach_mm: float, aimed_mm: float, other_mm: float, detected_mm: float
+) -> bool:
+    """True when one detection (diameter ``detected_mm``) covered two touching ripe berries: the
+    one it was aimed at and another, of diameters ``aimed_mm`` and ``other_mm``, whose centres are
+    ``gap_mm`` apart, the other's centre ``reach_mm`` from the detection's (Table 3 B(2))."""
+    touching = gap_mm < (aimed_mm + other_mm) / 2 + MERGE_TOUCH_MM
+    within = reach_mm < other_mm / 2 + MERGE_MARGIN_MM + detected_mm / 2
+    return touching and within and detected_mm > MERGE_WIDTH_RATIO * max(aimed_mm, other_mm)
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,11 +80,13 @@ class SimReferee:
             if len(near) > 1:
                 other, opos = near[1]
                 a, b = self.world.ground_truth_berry(bid), self.world.ground_truth_berry(other)
-                touching = pos.distance_to(opos) < (a.diameter_mm + b.diameter_mm) / 2 + 6.0
-                reach = (
-                    opos.distance_to(p) < b.diameter_mm / 2 + MERGE_MARGIN_MM + t.diameter_mm / 2
-                )
-                if touching and reach and t.diameter_mm > 1.15 * max(a.diameter_mm, b.diameter_mm):
+                if merged_pair(
+                    pos.distance_to(opos),
+                    opos.distance_to(p),
+                    a.diameter_mm,
+                    b.diameter_mm,
+                    t.diameter_mm,
+                ):
                     merged = other
             # The first sighting of a target is the one its first attempt was planned from.
             if t.target_id not in self._seen or self._seen[t.target_id].berry_id is None:

@@ -11,11 +11,11 @@ from harvestbot.eval.protocol import (
     PAPER_TABLE3,
     SEED_STRIDE,
     paper_targets,
+    scene_for,
     scenes_per_type,
     type_trials,
 )
 from harvestbot.eval.testareas import cycle_trials, reach_x_mm
-from harvestbot.eval.trial import scene_for
 
 
 def test_the_paper_protocol_has_its_targets_and_pairs():
