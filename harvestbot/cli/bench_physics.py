@@ -18,7 +18,7 @@ from typing import Any
 
 from harvestbot.core.types import ArmId, GrowthType
 from harvestbot.sim.scenegen import generate_row, generate_type_scene
-from harvestbot.sim.scripted import pick_script
+from harvestbot.sim.scripted import pick_script, scripted_pick
 from harvestbot.sim.world import World
 
 HELP = "physics cost of the simulated world per simulated second (scripted picks)"
@@ -42,9 +42,7 @@ def _types(seeds: int) -> dict[str, Any]:
             world.give_punnet(ArmId.ARM1)
             for tid in world.target_ids():
                 targets += 1
-                c = world.ground_truth_berry(tid).center_arm_mm
-                for _ in pick_script(world, ArmId.ARM1, c):
-                    world.step(world.physics.dt_s)
+                scripted_pick(world, ArmId.ARM1, world.ground_truth_berry(tid).center_arm_mm)
                 picked += world.ground_truth_berry(tid).picked
             world.step(1.0)
             st = world.stats()

@@ -92,6 +92,8 @@ def _eval(args: argparse.Namespace) -> int:
         raise ConfigurationError("must be in (0, 10]", key="--scale")
     if args.cycle_repeats < 0:
         raise ConfigurationError("must be 0 or more", key="--cycle-repeats")
+    if args.workers < 1:
+        raise ConfigurationError(f"must be at least 1, got {args.workers}", key="--workers")
     robot = load_config(args.robot)
     configs = [c.name for c in configs_named(args.config)]
     json_out = output_path(args.json, "JSON result") if args.json else None

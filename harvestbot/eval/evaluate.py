@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import platform
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 from harvestbot.config.models import RobotConfig
 from harvestbot.core.types import GrowthType
@@ -62,7 +62,7 @@ def evaluate(
         },
         "results": {name: t.as_dict() for name, t in tables.items()},
         "paper": paper_tables(),
-        "checks": [{"name": c.name, "ok": c.ok, "detail": c.detail} for c in checks(tables)],
+        "checks": [asdict(c) for c in checks(tables)],
         "trial_list": [
             {
                 "label": r.spec.label,

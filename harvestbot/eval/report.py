@@ -9,6 +9,7 @@ from typing import Any
 
 from harvestbot.eval.protocol import CAUSE_LABELS, CAUSES, TYPES
 from harvestbot.eval.svg import grouped_bars, histograms, scatter
+from harvestbot.eval.text import or_dash
 
 #: Series colours: the paper's field figures, then one per configuration.
 PAPER_COLOR = "#555555"
@@ -99,24 +100,22 @@ def _table4(doc: dict[str, Any]) -> str:
         for n in names:
             r = doc["results"][n]["table4"].get(arms) or {"tests": [], "mean_per_berry_s": None}
             tests = ", ".join(
-                f"{'-' if t['per_berry_s'] is None else format(t['per_berry_s'], '.1f')} s "
-                f"({t['picked']}/{t['ripe']})"
-                for t in r["tests"]
+                f"{or_dash(t['per_berry_s'])} s ({t['picked']}/{t['ripe']})" for t in r["tests"]
             )
             mean = r["mean_per_berry_s"]
             per_attempt = r.get("per_attempt_s")
             rows.append(
                 f"<tr><td class=l>{arms}</td><td class=l>{escape(n)}</td><td class=l>{tests}</td>"
-                f"<td>{'-' if mean is None else format(mean, '.2f')}</td>"
-                f"<td>{'-' if per_attempt is None else format(per_attempt, '.2f')}</td></tr>"
+                f"<td>{or_dash(mean, '{:.2f}')}</td>"
+                f"<td>{or_dash(per_attempt, '{:.2f}')}</td></tr>"
             )
     speed = [f"paper (field) {doc['paper']['table4']['speedup']:.2f}x"]
     per_attempt = []
     for n in names:
         s = doc["results"][n]["table4"].get("speedup")
-        speed.append(f"{escape(n)} {'-' if s is None else format(s, '.2f') + 'x'}")
+        speed.append(f"{escape(n)} {or_dash(s, '{:.2f}x')}")
         a = doc["results"][n]["table4"].get("speedup_per_attempt")
-        per_attempt.append(f"{escape(n)} {'-' if a is None else format(a, '.2f') + 'x'}")
+        per_attempt.append(f"{escape(n)} {or_dash(a, '{:.2f}x')}")
     return (
         "<table><tr><th class=l>arms</th><th class=l>source</th>"
         "<th class=l>tests: time per picked berry (picked / ripe in the area)</th>"
@@ -224,7 +223,7 @@ def _not_better(doc: dict[str, Any]) -> str:
     items = []
     for c in misses:
         why = ""
-        growth = _type_of(c["name"])
+        growth = c.get("growth")
         if growth is not None:
             parts = [
                 f"{escape(n)}: {escape(first_failures(doc, n, growth))}" for n in doc["results"]
@@ -235,14 +234,6 @@ def _not_better(doc: dict[str, Any]) -> str:
         "<p>Where this run does <b>not</b> meet a target (docs/evaluation.md explains the "
         f"mechanisms behind each):</p><ul>{''.join(items)}</ul>"
     )
-
-
-def _type_of(check_name: str) -> str | None:
-    """The growth type a check is about (``... type C's ...`` or ``paper C: ...``), if any."""
-    for t in TYPES:
-        if f"type {t.value}" in check_name or check_name.startswith(f"paper {t.value}:"):
-            return t.value
-    return None
 
 
 def render_report(doc: dict[str, Any]) -> str:

@@ -33,6 +33,7 @@ class Check:
     name: str
     ok: bool
     detail: str
+    growth: str | None = None  # the growth type the check is about, if one
 
 
 @dataclass
@@ -217,6 +218,7 @@ def checks(tables: dict[str, ConfigTables]) -> list[Check]:
                         abs(got - want) <= CALIBRATION_POINTS,
                         f"{got:.1f} % vs {want:.1f} % ({got - want:+.1f}; 95 % interval of this "
                         f"run's rate {lo:.0f}-{hi:.0f} %)",
+                        t.value,
                     )
                 )
     if paper is not None and bot is not None:
@@ -231,6 +233,7 @@ def checks(tables: dict[str, ConfigTables]) -> list[Check]:
                         b > p,
                         f"{b:.1f} % vs {p:.1f} % (on the same targets: {won} picked by harvestbot "
                         f"only, {lost} by paper only)",
+                        t.value,
                     )
                 )
         sb, sp = bot.table4.get("speedup"), paper.table4.get("speedup")
@@ -249,6 +252,7 @@ def checks(tables: dict[str, ConfigTables]) -> list[Check]:
                 f"harvestbot type E first attempt >= {TYPE_E_TARGET_PCT:.0f} %",
                 e >= TYPE_E_TARGET_PCT,
                 f"{e:.1f} %",
+                "E",
             )
         )
     for tab in tables.values():

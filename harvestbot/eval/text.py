@@ -7,7 +7,8 @@ from typing import Any
 from harvestbot.eval.protocol import CAUSE_LABELS, CAUSES, TYPES
 
 
-def _f(v: Any, fmt: str = "{:.1f}") -> str:
+def or_dash(v: Any, fmt: str = "{:.1f}") -> str:
+    """``v`` formatted with ``fmt``, or ``-`` when there is no value."""
     return "-" if v is None else fmt.format(v)
 
 
@@ -44,11 +45,13 @@ def table3_text(doc: dict[str, Any]) -> str:
     lines.append(head)
     for c in CAUSES:
         row = []
+        counted = False
         for t in TYPES:
             vals = [doc["paper"]["table3"][t.value].get(c, 0)]
             vals += [doc["results"][n]["table3"][t.value].get(c, 0) for n in names]
             row.append("|".join(str(v) for v in vals))
-        if any(any(ch not in "0|" for ch in cell) for cell in row):
+            counted = counted or any(vals)
+        if counted:
             lines.append(f"{CAUSE_LABELS[c]:<44}" + "".join(f"{cell:>14}" for cell in row))
     return "\n".join(lines)
 
@@ -72,20 +75,20 @@ def table4_text(doc: dict[str, Any]) -> str:
             if not r or not r["tests"]:
                 continue
             tests = ", ".join(
-                f"{_f(t['per_berry_s'])} ({t['picked']}/{t['ripe']})" for t in r["tests"]
+                f"{or_dash(t['per_berry_s'])} ({t['picked']}/{t['ripe']})" for t in r["tests"]
             )
             lines.append(
-                f"  {n:<11}{tests} -> {_f(r['mean_per_berry_s'], '{:.2f}')} per picked berry "
-                f"({r['picked']}/{r['ripe']} picked; {_f(r['per_attempt_s'], '{:.2f}')} s "
+                f"  {n:<11}{tests} -> {or_dash(r['mean_per_berry_s'], '{:.2f}')} per picked berry "
+                f"({r['picked']}/{r['ripe']} picked; {or_dash(r['per_attempt_s'], '{:.2f}')} s "
                 "per attempt)"
             )
     speed = [f"paper (field) {doc['paper']['table4']['speedup']:.2f}x"]
     for n in names:
         s = doc["results"][n]["table4"].get("speedup")
-        speed.append(f"{n} {_f(s, '{:.2f}x')}")
+        speed.append(f"{n} {or_dash(s, '{:.2f}x')}")
     lines.append("two-arm speedup (per picked berry): " + ", ".join(speed))
     per_attempt = [
-        f"{n} {_f(doc['results'][n]['table4'].get('speedup_per_attempt'), '{:.2f}x')}"
+        f"{n} {or_dash(doc['results'][n]['table4'].get('speedup_per_attempt'), '{:.2f}x')}"
         for n in names
     ]
     lines.append("two-arm speedup (per attempt): " + ", ".join(per_attempt))
