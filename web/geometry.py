@@ -1,12 +1,15 @@
 """Geometry the console draws (and the fake link fills in): obstacle blocks and colours.
 
-Block layout follows paper section 8.1.1 in the arm frame (docs/conventions.md): left/right are
--x/+x, front/rear -y/+y. Top blocks are at the target's height, bottom blocks below it; each is
-sized from the target's width ``w`` (depth taken equal to ``w``) and height ``h``.
+Block layout follows paper section 8.1.1 in the arm frame (docs/conventions.md), as
+:mod:`harvestbot.core.blocks` defines it: left/right are -x/+x, front/rear -y/+y. Top blocks are at
+the target's height, bottom blocks below it; each is sized from the target's width ``w`` (depth
+taken equal to ``w``) and height ``h``.
 """
 
 from __future__ import annotations
 
+from harvestbot.core.blocks import block_boxes
+from harvestbot.core.geometry import Vec3
 from harvestbot.core.types import BlockName
 
 #: The order of ``TargetView.blocks_top`` / ``blocks_bottom`` (state.py: BlockName order).
@@ -19,36 +22,13 @@ def block_bounds(
     center_mm: tuple[float, float, float], w_mm: float, h_mm: float
 ) -> dict[tuple[str, BlockName], Bounds]:
     """Axis-aligned bounds ``((x0, x1), (y0, y1), (z0, z1))`` of the twelve blocks, keyed by
-    ``("top" | "bottom", name)``."""
-    cx, cy, cz = center_mm
-    w = d = w_mm
-    cols = {
-        "L": (cx - 1.5 * w, cx - 0.5 * w),
-        "C": (cx - 0.5 * w, cx + 0.5 * w),
-        "R": (cx + 0.5 * w, cx + 1.5 * w),
+    ``("top" | "bottom", name)``: :func:`harvestbot.core.blocks.block_boxes` with size
+    ``(w, w, h)`` (each 1-300 mm, else PlanningError)."""
+    boxes = block_boxes(Vec3(*center_mm), (w_mm, w_mm, h_mm))
+    return {
+        (layer.value, name): ((b.lo.x, b.hi.x), (b.lo.y, b.hi.y), (b.lo.z, b.hi.z))
+        for (layer, name), b in boxes.items()
     }
-    front, rear = (cy - 1.5 * d, cy), (cy, cy + 1.5 * d)
-    top_z = (cz - h_mm / 2, cz + h_mm / 2)
-    bottom_z = (cz - h_mm / 2 - 3 * h_mm, cz - h_mm / 2)
-    out: dict[tuple[str, BlockName], Bounds] = {
-        ("top", BlockName.LF): (cols["L"], front, top_z),
-        ("top", BlockName.LR): (cols["L"], rear, top_z),
-        ("top", BlockName.F): (cols["C"], (cy - 1.5 * d, cy - 0.5 * d), top_z),
-        ("top", BlockName.R): (cols["C"], (cy + 0.5 * d, cy + 1.5 * d), top_z),
-        ("top", BlockName.RF): (cols["R"], front, top_z),
-        ("top", BlockName.RR): (cols["R"], rear, top_z),
-    }
-    rows = {"F": front, "R": rear}
-    for name, col, row in (
-        (BlockName.LF, "L", "F"),
-        (BlockName.LR, "L", "R"),
-        (BlockName.F, "C", "F"),
-        (BlockName.R, "C", "R"),
-        (BlockName.RF, "R", "F"),
-        (BlockName.RR, "R", "R"),
-    ):
-        out[("bottom", name)] = (cols[col], rows[row], bottom_z)
-    return out
 
 
 def inside(point_mm: tuple[float, float, float], bounds: Bounds) -> bool:

@@ -17,6 +17,9 @@ A block is occupied when it holds more than ``threshold`` points (the paper: 50)
 the width) and each point counts ``k^2 * (640 / width)^2``, so the threshold keeps its meaning.
 The target's own pixels are excluded, and points farther than ``table_screen_mm`` behind the
 target's centre (the gutter, the next row) are screened out by distance.
+
+The layout as boxes (for drawing and tests) is :func:`harvestbot.core.blocks.block_boxes` with size
+``(w, w, h)``; the classifier here uses the same span constants.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from collections.abc import Sequence
 import numpy as np
 import numpy.typing as npt
 
+from harvestbot.core.blocks import BOTTOM_HEIGHT, HALF_SPAN, HALF_TARGET
 from harvestbot.core.geometry import RigidTransform
 from harvestbot.core.types import BlockCounts, BlockName, CameraIntrinsics, ObstacleBlocks
 from harvestbot.vision.localise import Localised
@@ -38,38 +42,6 @@ _TOP = (BlockName.LF, BlockName.LR, BlockName.F, BlockName.R, BlockName.RF, Bloc
 #: sampled point counts for stride^2 (640 / width)^2 points, so counts stay 640x480-equivalent
 #: and the paper's 50-point threshold keeps its meaning at a quarter of the work.
 BLOCK_STRIDE_AT_640 = 2
-
-
-def block_bounds(
-    center: npt.NDArray[np.float64], w: float, h: float
-) -> dict[tuple[str, BlockName], tuple[tuple[float, float], ...]]:
-    """Axis-aligned bounds ``((x0, x1), (y0, y1), (z0, z1))`` of each block, keyed by
-    ``("top" | "bottom", name)`` (for drawing and tests)."""
-    cx, cy, cz = (float(v) for v in center)
-    d = w
-    cols = {"L": (cx - 1.5 * w, cx - 0.5 * w), "C": (cx - 0.5 * w, cx + 0.5 * w)}
-    cols["R"] = (cx + 0.5 * w, cx + 1.5 * w)
-    front, rear = (cy - 1.5 * d, cy), (cy, cy + 1.5 * d)
-    top_z = (cz - h / 2, cz + h / 2)
-    bottom_z = (cz - h / 2 - 3 * h, cz - h / 2)
-    out: dict[tuple[str, BlockName], tuple[tuple[float, float], ...]] = {
-        ("top", BlockName.LF): (cols["L"], front, top_z),
-        ("top", BlockName.LR): (cols["L"], rear, top_z),
-        ("top", BlockName.F): (cols["C"], (cy - 1.5 * d, cy - 0.5 * d), top_z),
-        ("top", BlockName.R): (cols["C"], (cy + 0.5 * d, cy + 1.5 * d), top_z),
-        ("top", BlockName.RF): (cols["R"], front, top_z),
-        ("top", BlockName.RR): (cols["R"], rear, top_z),
-    }
-    for name, col, row in (
-        (BlockName.LF, "L", front),
-        (BlockName.LR, "L", rear),
-        (BlockName.F, "C", front),
-        (BlockName.R, "C", rear),
-        (BlockName.RF, "R", front),
-        (BlockName.RR, "R", rear),
-    ):
-        out[("bottom", name)] = (cols[col], row, bottom_z)
-    return out
 
 
 def obstacle_blocks(
@@ -143,8 +115,8 @@ def obstacle_blocks_many(
         w, h = max(t.diameter_mm, 1.0), max(t.height_mm, 1.0)
         bounds.append(
             (
-                (c.x + -1.5 * w, c.y + -1.5 * w, c.z + (-h / 2 - 3 * h)),
-                (c.x + 1.5 * w, c.y + 1.5 * w, c.z + h / 2),
+                (c.x + -HALF_SPAN * w, c.y + -HALF_SPAN * w, c.z + (-h / 2 - BOTTOM_HEIGHT * h)),
+                (c.x + HALF_SPAN * w, c.y + HALF_SPAN * w, c.z + h / 2),
             )
         )
         far.append(math.floor(min(depth_max_mm, t.center_camera_mm.z + table_screen_mm)))
@@ -284,6 +256,8 @@ def ray_stack(intrinsics: CameraIntrinsics, arm_from_camera: RigidTransform) -> 
 #: combinations), and the axis of each coordinate: indices into (lower/upper, axis).
 _CORNER_PICK = np.array([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)], dtype=np.intp)
 _AXES = np.array([[0, 1, 2]] * 8, dtype=np.intp)
+#: Bottom of the bottom blocks below the target's centre, in units of its height (-3.5).
+_FLOOR = -(HALF_TARGET + BOTTOM_HEIGHT)
 
 
 def _block_codes(
@@ -295,12 +269,12 @@ def _block_codes(
     rear 0/1), plus 6 for the bottom layer (``_TOP`` order in each layer); 12 outside every
     block. Coordinates are relative to the target centre, x and y in units of its width
     ``w = d``, z in units of its height ``h``."""
-    col = np.floor(xn + np.float32(1.5))
+    col = np.floor(xn + np.float32(HALF_SPAN))
     ay = np.abs(yn)
-    inside = (col >= 0) & (col <= 2) & (ay < 1.5) & (zn >= -3.5) & (zn <= 0.5)
-    bottom = zn < -0.5
+    inside = (col >= 0) & (col <= 2) & (ay < HALF_SPAN) & (zn >= _FLOOR) & (zn <= HALF_TARGET)
+    bottom = zn < -HALF_TARGET
     # The centre of the top layer is the target's own box, not a block.
-    inside &= bottom | (col != 1) | (ay >= 0.5)
+    inside &= bottom | (col != 1) | (ay >= HALF_TARGET)
     code = 2 * col + (yn >= 0) + 6 * bottom
     out: npt.NDArray[np.float32] = np.where(inside, code, np.float32(12))
     return out

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from harvestbot.config.models import CameraConfig
+from harvestbot.core.blocks import Layer, block_boxes
 from harvestbot.core.geometry import Vec3
 from harvestbot.core.types import BlockName
-from harvestbot.vision.blocks import block_bounds, obstacle_blocks
+from harvestbot.vision.blocks import _block_codes, obstacle_blocks
 from harvestbot.vision.localise import berry_depth, localise, painted_on_surface
 from harvestbot.vision.segment import Blob
 
@@ -85,10 +86,10 @@ def test_blocks_find_an_obstacle_left_front_and_ignore_the_target():
     surface = berry_depth(blob, depth, 200, 3000)
     loc = localise(blob, float(surface), INTR, ARM_FROM_CAMERA)
     w = loc.diameter_mm
-    bounds = block_bounds(loc.center_arm_mm.to_array(), w, loc.height_mm)
-    (x0, x1), (y0, y1), (z0, z1) = bounds[("top", BlockName.LF)]
+    box = block_boxes(loc.center_arm_mm, (w, w, loc.height_mm))[(Layer.TOP, BlockName.LF)]
+    lo, hi = box.lo, box.hi
     # An unripe berry's face inside the top left-front block.
-    _wall_points(depth, Vec3(x0 + 2, (y0 + y1) / 2, z0 + 2), Vec3(x1 - 2, 0, z1 - 2))
+    _wall_points(depth, Vec3(lo.x + 2, (lo.y + hi.y) / 2, lo.z + 2), Vec3(hi.x - 2, 0, hi.z - 2))
     blocks = obstacle_blocks(
         loc, blob, depth, INTR, ARM_FROM_CAMERA, CAMERA_FROM_ARM, threshold=50,
         table_screen_mm=60.0, depth_min_mm=200, depth_max_mm=3000,
@@ -103,14 +104,31 @@ def test_bottom_blocks_and_table_screening():
     centre = Vec3(600.0, 300.0, 350.0)
     blob = _sphere(depth, centre, 17.0)
     loc = localise(blob, float(berry_depth(blob, depth, 200, 3000)), INTR, ARM_FROM_CAMERA)
-    bounds = block_bounds(loc.center_arm_mm.to_array(), loc.diameter_mm, loc.height_mm)
-    (x0, x1), (y0, y1), (z0, z1) = bounds[("bottom", BlockName.RF)]
-    _wall_points(depth, Vec3(x0 + 2, (y0 + y1) / 2, z0 + 5), Vec3(x1 - 2, 0, z1 - 5))
+    w = loc.diameter_mm
+    box = block_boxes(loc.center_arm_mm, (w, w, loc.height_mm))[(Layer.BOTTOM, BlockName.RF)]
+    lo, hi = box.lo, box.hi
+    _wall_points(depth, Vec3(lo.x + 2, (lo.y + hi.y) / 2, lo.z + 5), Vec3(hi.x - 2, 0, hi.z - 5))
     # A wall far behind (the gutter) in front of the camera's view below: screened out.
-    _wall_points(depth, Vec3(x0 - 60, 380.0, z0), Vec3(x0 - 10, 0, z1))
+    _wall_points(depth, Vec3(lo.x - 60, 380.0, lo.z), Vec3(lo.x - 10, 0, hi.z))
     kw = {"threshold": 50, "depth_min_mm": 200, "depth_max_mm": 3000}
     blocks = obstacle_blocks(
         loc, blob, depth, INTR, ARM_FROM_CAMERA, CAMERA_FROM_ARM, table_screen_mm=60.0, **kw
     )
     assert blocks.bottom_occupied == {BlockName.RF}
     assert blocks.top_occupied == frozenset()
+
+
+def test_block_classifier_matches_the_core_layout():
+    # The vectorised classifier and harvestbot.core.blocks describe the same twelve blocks.
+    rng = np.random.default_rng(7)
+    centre, w, h = Vec3(600.0, 300.0, 350.0), 30.0, 36.0
+    boxes = block_boxes(centre, (w, w, h))
+    names = list(BlockName)
+    rel = rng.uniform([-2.0, -2.0, -4.5], [2.0, 2.0, 1.5], size=(3000, 3))
+    codes = _block_codes(*rel.T.astype(np.float32))
+    for (xn, yn, zn), code in zip(rel, codes.astype(int), strict=True):
+        p = Vec3(centre.x + xn * w, centre.y + yn * w, centre.z + zn * h)
+        hits = [k for k, b in boxes.items() if b.contains(p)]
+        want = 12 if not hits else 6 * (hits[0][0] is Layer.BOTTOM) + names.index(hits[0][1])
+        assert len(hits) <= 1
+        assert code == want
