@@ -56,11 +56,11 @@ def obstacle_blocks(
     table_screen_mm: float,
     depth_min_mm: float,
     depth_max_mm: float,
-    rays: RayMaps | None = None,
+    rays: RayStack | None = None,
 ) -> ObstacleBlocks:
     """Count the point cloud in the twelve blocks around ``target``.
 
-    ``rays`` (from :func:`ray_maps` for this image size) saves recomputing the viewing rays.
+    ``rays`` (from :func:`ray_stack` for this image size) saves recomputing the viewing rays.
     """
     return obstacle_blocks_many(
         [(target, blob)],
@@ -87,14 +87,14 @@ def obstacle_blocks_many(
     table_screen_mm: float,
     depth_min_mm: float,
     depth_max_mm: float,
-    rays: RayMaps | RayStack | None = None,
+    rays: RayStack | None = None,
 ) -> list[ObstacleBlocks]:
     """:func:`obstacle_blocks` for every target of one frame in one vectorised pass.
 
     Each target's region of the sampled cloud is cut out and the regions are concatenated, so
     the back-projection and the block assignment run once per frame instead of once per berry
     (per-call overhead, not arithmetic, dominated the per-target version). ``rays``: from
-    :func:`ray_stack` (fastest) or :func:`ray_maps` for this image size, else computed here.
+    :func:`ray_stack` for this image size, else the rays are computed here.
     """
     if not targets:
         return []
@@ -135,8 +135,8 @@ def obstacle_blocks_many(
     np.minimum(np.maximum(ext, 0, out=ext), k[[4, 5, 4, 5]], out=ext)
     usable = (cam[..., 2] > 1.0).all(axis=1) & (ext[:, :2] < ext[:, 2:]).all(axis=1)
     ext[~usable] = 0
-    if rays is not None and rays[0].shape != depth_mm.shape:
-        rays = None  # maps for another image size
+    if rays is not None and rays.shape[1:] != depth_mm.shape:
+        rays = None  # rays for another image size
     # Integer depths: compare with integer bounds (the table screen is per target); depth 0
     # is no depth.
     near = max(1, math.ceil(depth_min_mm))
@@ -191,30 +191,24 @@ def obstacle_blocks_many(
     return out
 
 
-RayMaps = tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], npt.NDArray[np.float32]]
-#: The three ray maps stacked: shape (3, height, width).
+#: Arm-frame viewing-ray directions (per unit camera depth) of every pixel: shape (3, height,
+#: width), the x, y, z components.
 RayStack = npt.NDArray[np.float32]
 
 
-def _rays(
+def _ray_directions(
     intrinsics: CameraIntrinsics,
     arm_from_camera: RigidTransform,
-    box: tuple[int, int, int, int],
-    stride: int = 1,
-) -> RayMaps:
-    """Arm-frame direction (per unit camera depth) of every pixel's ray in ``box``."""
-    u0, u1, v0, v1 = box
-    rx = ((np.arange(u0, u1, stride, dtype=np.float32) - intrinsics.cx) / intrinsics.fx)[None, :]
-    ry = ((np.arange(v0, v1, stride, dtype=np.float32) - intrinsics.cy) / intrinsics.fy)[:, None]
+    u: npt.NDArray[np.intp],
+    v: npt.NDArray[np.intp],
+) -> list[npt.NDArray[np.float32]]:
+    """Arm-frame direction (per unit camera depth) of the rays through pixels ``(u, v)``
+    (broadcast against each other): x, y, z components, in float32. The one formula behind
+    :func:`ray_stack` and the per-point fallback, so both give the same bits."""
+    rx = (u.astype(np.float32) - intrinsics.cx) / intrinsics.fx
+    ry = (v.astype(np.float32) - intrinsics.cy) / intrinsics.fy
     rot = arm_from_camera.rotation.tolist()
-    out = tuple(
-        np.ascontiguousarray(
-            np.broadcast_to(rot[k][0] * rx + rot[k][1] * ry + rot[k][2], (ry.size, rx.size)),
-            dtype=np.float32,
-        )
-        for k in range(3)
-    )
-    return out[0], out[1], out[2]
+    return [rot[k][0] * rx + rot[k][1] * ry + rot[k][2] for k in range(3)]
 
 
 def _point_rays(
@@ -222,32 +216,24 @@ def _point_rays(
     arm_from_camera: RigidTransform,
     pixel: npt.NDArray[np.intp],
     width: int,
-    rays: RayMaps | RayStack | None,
+    rays: RayStack | None,
 ) -> npt.NDArray[np.float32]:
     """Arm-frame ray directions ``(3, N)`` of the pixels with image index ``pixel`` (``v *
-    width + u``): read from precomputed maps when given, else computed with the same float32
-    arithmetic as :func:`_rays`."""
-    if rays is not None and not isinstance(rays, tuple):
+    width + u``): read from ``rays`` when given, else computed (same bits)."""
+    if rays is not None:
         return np.asarray(rays.reshape(3, -1).take(pixel, axis=1))
     v, u = np.divmod(pixel, width)
-    if isinstance(rays, tuple):
-        return np.stack([r[v, u] for r in rays])
-    rx = (u.astype(np.float32) - intrinsics.cx) / intrinsics.fx
-    ry = (v.astype(np.float32) - intrinsics.cy) / intrinsics.fy
-    rot = arm_from_camera.rotation.tolist()
-    return np.stack([rot[k][0] * rx + rot[k][1] * ry + rot[k][2] for k in range(3)])
-
-
-def ray_maps(intrinsics: CameraIntrinsics, arm_from_camera: RigidTransform) -> RayMaps:
-    """Full-image ray directions in the arm frame (read-only; compute once per camera)."""
-    stack = ray_stack(intrinsics, arm_from_camera)
-    return stack[0], stack[1], stack[2]
+    return np.stack(_ray_directions(intrinsics, arm_from_camera, u, v))
 
 
 def ray_stack(intrinsics: CameraIntrinsics, arm_from_camera: RigidTransform) -> RayStack:
-    """:func:`ray_maps` as one read-only ``(3, height, width)`` array (x, y, z components)."""
-    maps = _rays(intrinsics, arm_from_camera, (0, intrinsics.width, 0, intrinsics.height))
-    stack = np.stack(maps)
+    """Full-image ray directions in the arm frame as one read-only ``(3, height, width)`` array
+    (x, y, z components; compute once per camera)."""
+    u = np.arange(intrinsics.width)[None, :]
+    v = np.arange(intrinsics.height)[:, None]
+    shape = (intrinsics.height, intrinsics.width)
+    dirs = _ray_directions(intrinsics, arm_from_camera, u, v)
+    stack = np.stack([np.broadcast_to(d, shape) for d in dirs])
     stack.setflags(write=False)
     return stack
 

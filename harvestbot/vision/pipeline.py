@@ -79,7 +79,6 @@ class Perception:
         # Read-only viewing rays for the configured image size (shared safely by threads).
         self.rays_intrinsics = camera.intrinsics()
         self.ray_stack = ray_stack(self.rays_intrinsics, self.arm_from_camera)
-        self.rays = (self.ray_stack[0], self.ray_stack[1], self.ray_stack[2])
 
     def window(self, sunlight: float) -> HsvWindow:
         """The threshold window this pipeline uses at a sunlight reading."""

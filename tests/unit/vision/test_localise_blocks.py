@@ -9,7 +9,7 @@ from harvestbot.config.models import CameraConfig
 from harvestbot.core.blocks import Layer, block_boxes
 from harvestbot.core.geometry import Vec3
 from harvestbot.core.types import BlockName
-from harvestbot.vision.blocks import _block_codes, obstacle_blocks
+from harvestbot.vision.blocks import _block_codes, _point_rays, obstacle_blocks, ray_stack
 from harvestbot.vision.localise import berry_depth, localise, painted_on_surface
 from harvestbot.vision.segment import Blob
 
@@ -132,3 +132,14 @@ def test_block_classifier_matches_the_core_layout():
         want = 12 if not hits else 6 * (hits[0][0] is Layer.BOTTOM) + names.index(hits[0][1])
         assert len(hits) <= 1
         assert code == want
+
+
+def test_ray_stack_and_per_point_rays_agree_bit_for_bit():
+    # The pipeline reads the ray stack when the frame's intrinsics match the camera's and
+    # computes the rays otherwise: both must give the same counts, so the same bits.
+    stack = ray_stack(INTR, ARM_FROM_CAMERA)
+    pixel = np.arange(INTR.width * INTR.height, dtype=np.intp)
+    read = _point_rays(INTR, ARM_FROM_CAMERA, pixel, INTR.width, stack)
+    computed = _point_rays(INTR, ARM_FROM_CAMERA, pixel, INTR.width, None)
+    assert read.dtype == computed.dtype == np.float32
+    assert read.tobytes() == computed.tobytes()
