@@ -32,12 +32,10 @@ import numpy.typing as npt
 
 from harvestbot.core.blocks import BOTTOM_HEIGHT, HALF_SPAN, HALF_TARGET
 from harvestbot.core.geometry import RigidTransform
-from harvestbot.core.types import BlockCounts, BlockName, CameraIntrinsics, ObstacleBlocks
+from harvestbot.core.types import BlockCounts, CameraIntrinsics, ObstacleBlocks
 from harvestbot.vision.localise import Localised
 from harvestbot.vision.segment import REFERENCE_WIDTH_PX, Blob
 
-#: Block order of the counts; also the field order of BlockCounts.
-_TOP = (BlockName.LF, BlockName.LR, BlockName.F, BlockName.R, BlockName.RF, BlockName.RR)
 #: The cloud is sampled every this many pixels at 640 px width (more in wider images); each
 #: sampled point counts for stride^2 (640 / width)^2 points, so counts stay 640x480-equivalent
 #: and the paper's 50-point threshold keeps its meaning at a quarter of the work.
@@ -186,7 +184,7 @@ def obstacle_blocks_many(
     out = []
     # np.rint rounds half to even, as round() did.
     for n in np.rint(counts[:, :12]).astype(np.int64).tolist():
-        # BlockCounts' fields are in _TOP order.
+        # BlockCounts' fields are in BlockName order, as the codes are.
         out.append(ObstacleBlocks(BlockCounts(*n[:6]), BlockCounts(*n[6:]), threshold))
     return out
 
@@ -252,7 +250,7 @@ def _block_codes(
     zn: npt.NDArray[np.float32],
 ) -> npt.NDArray[np.float32]:
     """Block index of every point: ``2 * column + rear`` (column 0 left, 1 centre, 2 right;
-    rear 0/1), plus 6 for the bottom layer (``_TOP`` order in each layer); 12 outside every
+    rear 0/1), plus 6 for the bottom layer (``BlockName`` order in each layer); 12 outside every
     block. Coordinates are relative to the target centre, x and y in units of its width
     ``w = d``, z in units of its height ``h``."""
     col = np.floor(xn + np.float32(HALF_SPAN))

@@ -95,13 +95,6 @@ class Blob:
     #: with a 3x3 cross), row by row, when segmentation found them.
     interior: npt.NDArray[np.intp] | None = None
 
-    @property
-    def centroid_px(self) -> tuple[float, float]:
-        """The mask's centroid in image coordinates (computed on request: nothing downstream
-        needs it per frame)."""
-        m = cv2.moments(self.mask.view(np.uint8), binaryImage=True)
-        return (self.bbox_px[0] + m["m10"] / m["m00"], self.bbox_px[1] + m["m01"] / m["m00"])
-
 
 @dataclass(frozen=True, slots=True)
 class Rejected:
@@ -290,7 +283,7 @@ def _candidates(
     min_area = MIN_BLOB_AREA_PX * scale * scale
     max_side = 0.6 * max(image_shape)
     parts: list[_Part] = []
-    wholes: list[tuple[_Part, U8]] = []  # improved: (the whole blob, its zero-padded canvas)
+    wholes: list[_Part] = []  # improved: the whole blobs, with their zero-padded canvases
     key = 0  # (blob number << 16) | part number
     for contour in contours:
         x, y, w, h = cv2.boundingRect(contour)
@@ -316,31 +309,28 @@ def _candidates(
         whole = _Part(filled.view(bool), x, y, key, outline=contour, canvas=canvas)
         whole.area = cv2.countNonZero(filled)
         whole.interior = cv2.erode(filled, _CROSS)
-        wholes.append((whole, canvas))
+        wholes.append(whole)
     if mode == "paper":
         return parts
     # The interiors' image indices, all at once (the depth layers and shading read them).
-    index, counts = pixel_index([_placed_interior(w) for w, _ in wholes], image_shape)
-    for (whole, _), own in zip(wholes, _runs(index, counts), strict=True):
+    index, counts = pixel_index([_placed_interior(w) for w in wholes], image_shape)
+    for whole, own in zip(wholes, _runs(index, counts), strict=True):
         whole.interior_index = own
-    layered = (
-        _layered_depths(wholes, index, counts, depth_mm, scale)
-        if depth_mm is not None
-        else [None] * len(wholes)
-    )
-    for (whole, canvas), ordered in zip(wholes, layered, strict=True):
-        origin = (whole.x0, whole.y0)
-        layers = (
-            [(whole.mask, origin, False)]
-            if ordered is None or depth_mm is None
-            else _split_by_depth(whole, depth_mm, ordered)
-        )
+    # With depth: the blobs whose interior depths fall into layers, cut at the gaps.
+    cuts: list[list[tuple[BoolArray, tuple[int, int], bool]] | None] = [None] * len(wholes)
+    if depth_mm is not None:
+        layered = _layered_depths(wholes, index, counts, depth_mm, scale)
+        for i, (whole, ordered) in enumerate(zip(wholes, layered, strict=True)):
+            if ordered is not None:
+                cuts[i] = _split_by_depth(whole, depth_mm, ordered)
+    for whole, cut in zip(wholes, cuts, strict=True):
+        layers = [(whole.mask, (whole.x0, whole.y0), False)] if cut is None else cut
         k = whole.key
         for layer, layer_origin, by_depth in layers:
             pieces = (
                 _split(layer, layer_origin, scale)
                 if by_depth
-                else _split(layer, layer_origin, scale, canvas, whole.area)
+                else _split(layer, layer_origin, scale, whole.canvas, whole.area)
             )
             for piece, (px, py), by_shape in pieces:
                 if by_depth or by_shape:
@@ -353,7 +343,7 @@ def _candidates(
 
 
 def _layered_depths(
-    wholes: Sequence[tuple[_Part, U8]],
+    wholes: Sequence[_Part],
     index: npt.NDArray[np.intp],
     counts: list[int],
     depth_mm: npt.NDArray[np.uint16],
@@ -372,7 +362,7 @@ def _layered_depths(
     if not n:
         return out
     min_area = SPLIT_MIN_AREA_PX * scale * scale
-    picked = [p.mask.size >= min_area for p, _ in wholes]
+    picked = [p.mask.size >= min_area for p in wholes]
     if not any(picked):
         return out
     ids = np.arange(n, dtype=np.uint32).repeat(counts)
