@@ -8,7 +8,6 @@ visible surface lies ``SURFACE_TO_CENTRE * radius`` in front of its centre (the 
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -20,7 +19,7 @@ import numpy.typing as npt
 
 from harvestbot.core.geometry import RigidTransform, Vec3
 from harvestbot.core.types import CameraIntrinsics
-from harvestbot.vision.segment import Blob, PlacedMask, pixel_index
+from harvestbot.vision.segment import Blob, interior_indices, pixel_runs
 
 #: Median visible-surface depth lies this many radii in front of a round berry's centre.
 SURFACE_TO_CENTRE = 0.707
@@ -38,8 +37,6 @@ FLAT_SPREAD_MM = 2.5
 #: the surface behind (a berry hangs in front of whatever is behind it).
 FLUSH_SHARE = 0.7
 FLUSH_MM = 12.0
-#: Structuring element of the one-pixel erosion of a berry mask (its 4-connected interior).
-_CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
 
 
 @dataclass(frozen=True, slots=True)
@@ -83,15 +80,14 @@ def depth_stats(
     # The samples: the blob's interior (its mask eroded with a 3x3 cross: edge pixels mix berry
     # and background depths), or its whole mask when the interior is thin or nearly empty.
     shape = depth_mm.shape
-    todo = [b for b in blobs if b.interior is None]
-    found = iter(_runs(*pixel_index([_interior(b) for b in todo], shape)))
-    samples = [b.interior if b.interior is not None else next(found) for b in blobs]
+    placed = [(b.mask, b.bbox_px[0], b.bbox_px[1]) for b in blobs]
+    samples = interior_indices(placed, shape, [b.interior for b in blobs])
     thin = [
         i
         for i, (b, own) in enumerate(zip(blobs, samples, strict=True))
         if own.size < MIN_DEPTH_SAMPLES or min(b.mask.shape) < 5
     ]
-    whole = iter(_runs(*pixel_index([_placed(blobs[i].mask, blobs[i]) for i in thin], shape)))
+    whole = iter(pixel_runs([placed[i] for i in thin], shape))
     for i in thin:
         samples[i] = next(whole)
     counts = [own.size for own in samples]
@@ -143,22 +139,6 @@ def _sorted_by_blob(
 def _u16(depth: npt.NDArray[np.float64]) -> npt.NDArray[np.uint32]:
     """Depths clipped to the uint16 range, as uint32 (to combine with a blob's key)."""
     return np.minimum(np.maximum(depth, 0), 0xFFFF).astype(np.uint32)
-
-
-def _placed(mask: npt.NDArray[Any], blob: Blob) -> PlacedMask:
-    """A 0/1 or boolean mask over the blob's box, placed in the image."""
-    return mask, blob.bbox_px[0], blob.bbox_px[1]
-
-
-def _runs(values: npt.NDArray[np.intp], counts: list[int]) -> list[npt.NDArray[np.intp]]:
-    """``values`` cut into consecutive runs of ``counts`` elements (views)."""
-    ends = list(itertools.accumulate(counts))
-    return [values[e - c : e] for e, c in zip(ends, counts, strict=True)]
-
-
-def _interior(blob: Blob) -> PlacedMask:
-    """A blob's interior (its mask eroded with a 3x3 cross), placed in the image."""
-    return _placed(cv2.erode(np.ascontiguousarray(blob.mask).view(np.uint8), _CROSS), blob)
 
 
 def _median(values: npt.NDArray[np.uint16]) -> float:

@@ -143,7 +143,7 @@ class _Part:
     outline: U8 | None = None
     #: The whole blob's mask with a one-pixel zero border (0/1), while the part is one.
     canvas: U8 | None = None
-    #: The mask eroded with ``_CROSS`` (0/1) and the image indices of its pixels, when known.
+    #: The mask's :func:`interior_mask` and the image indices of its pixels, when known.
     interior: U8 | None = None
     interior_index: npt.NDArray[np.intp] | None = None
     area: int = 0
@@ -308,7 +308,7 @@ def _candidates(
         # box counts as inside) serves the depth layers and the shading test of the whole blob.
         whole = _Part(filled.view(bool), x, y, key, outline=contour, canvas=canvas)
         whole.area = cv2.countNonZero(filled)
-        whole.interior = cv2.erode(filled, _CROSS)
+        whole.interior = interior_mask(filled)
         wholes.append(whole)
     if mode == "paper":
         return parts
@@ -694,20 +694,49 @@ def _runs(values: npt.NDArray[np.intp], counts: list[int]) -> list[npt.NDArray[n
     return [values[e - c : e] for e, c in zip(ends, counts, strict=True)]
 
 
+def pixel_runs(
+    masks: Sequence[PlacedMask], image_shape: tuple[int, ...]
+) -> list[npt.NDArray[np.intp]]:
+    """:func:`pixel_index` cut into one array per mask (views of the concatenation)."""
+    return _runs(*pixel_index(masks, image_shape))
+
+
+def interior_mask(mask: npt.NDArray[Any]) -> U8:
+    """A 0/1 or boolean mask's 4-connected interior (0/1): the mask eroded with a 3x3 cross
+    (OpenCV's erosion border: outside the mask's box counts as set). Edge pixels mix a berry's
+    depth and colour with the background's; the interior does not."""
+    eroded: U8 = cv2.erode(np.ascontiguousarray(mask).view(np.uint8), _CROSS)
+    return eroded
+
+
+def interior_indices(
+    masks: Sequence[PlacedMask],
+    image_shape: tuple[int, ...],
+    known: Sequence[npt.NDArray[np.intp] | None] | None = None,
+) -> list[npt.NDArray[np.intp]]:
+    """For each placed mask: the image indices of its :func:`interior_mask`'s pixels, row by
+    row. ``known`` (one per mask, if given) holds indices already found: those are returned as
+    they are and only the masks whose entry is None are eroded."""
+    have = [None] * len(masks) if known is None else known
+    todo = [(interior_mask(m), x, y) for (m, x, y), k in zip(masks, have, strict=True) if k is None]
+    found = iter(pixel_runs(todo, image_shape))
+    return [k if k is not None else next(found) for k in have]
+
+
 def _placed_interior(part: _Part) -> PlacedMask:
-    """A part's interior (its mask eroded with ``_CROSS``, computed if not yet known)."""
+    """A part's interior (:func:`interior_mask`, computed if not yet known), placed."""
     if part.interior is None:
-        part.interior = cv2.erode(part.mask.view(np.uint8), _CROSS)
+        part.interior = interior_mask(part.mask)
     return part.interior, part.x0, part.y0
 
 
 def _interior_indices(parts: Sequence[_Part], image_shape: tuple[int, ...]) -> None:
     """Set ``interior_index`` on the parts that lack it."""
-    todo = [p for p in parts if p.interior_index is None]
-    if todo:
-        found = pixel_index([_placed_interior(p) for p in todo], image_shape)
-        for part, own in zip(todo, _runs(*found), strict=True):
-            part.interior_index = own
+    found = interior_indices(
+        [(p.mask, p.x0, p.y0) for p in parts], image_shape, [p.interior_index for p in parts]
+    )
+    for part, own in zip(parts, found, strict=True):
+        part.interior_index = own
 
 
 def _shading_ranges(parts: Sequence[_Part], hsv: U8) -> npt.NDArray[np.float64]:

@@ -8,7 +8,7 @@ import numpy as np
 
 from harvestbot.config.models import VisionConfig
 from harvestbot.vision.light import expected_sv, threshold_window
-from harvestbot.vision.segment import segment
+from harvestbot.vision.segment import interior_indices, interior_mask, segment
 
 VISION = VisionConfig()
 LIGHT = 150.0
@@ -123,3 +123,13 @@ def test_fixed_low_light_window_misses_berries_in_bright_light():
     kw = {"mode": "paper", "morph_kernel_px": 5, "min_red_fraction": 0.7}
     assert len(segment(mirrored, fixed, **kw).blobs) == 0
     assert len(segment(mirrored, adaptive, **kw).blobs) == 4
+
+
+def test_interior_indices_erode_only_the_masks_not_yet_known():
+    disc = (np.add.outer(np.arange(-4, 5) ** 2, np.arange(-4, 5) ** 2) <= 16).astype(np.uint8)
+    known = np.array([7, 8, 9], np.intp)
+    got = interior_indices([(disc, 10, 20), (disc, 30, 5)], (50, 60), [None, known])
+    ys, xs = np.nonzero(interior_mask(disc))
+    assert got[0].tolist() == ((ys + 20) * 60 + xs + 10).tolist()  # row by row
+    assert got[1] is known
+    assert 0 < got[0].size < int(disc.sum())
