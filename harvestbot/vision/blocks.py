@@ -17,6 +17,9 @@ A block is occupied when it holds more than ``threshold`` points (the paper: 50)
 the width) and each point counts ``k^2 * (640 / width)^2``, so the threshold keeps its meaning.
 The target's own pixels are excluded, and points farther than ``table_screen_mm`` behind the
 target's centre (the gutter, the next row) are screened out by distance.
+
+The layout as boxes (for drawing and tests) is :func:`harvestbot.core.blocks.block_boxes` with size
+``(w, w, h)``; the classifier here uses the same span constants.
 """
 
 from __future__ import annotations
@@ -27,49 +30,16 @@ from collections.abc import Sequence
 import numpy as np
 import numpy.typing as npt
 
+from harvestbot.core.blocks import BOTTOM_HEIGHT, HALF_SPAN, HALF_TARGET
 from harvestbot.core.geometry import RigidTransform
-from harvestbot.core.types import BlockCounts, BlockName, CameraIntrinsics, ObstacleBlocks
+from harvestbot.core.types import BlockCounts, CameraIntrinsics, ObstacleBlocks
 from harvestbot.vision.localise import Localised
 from harvestbot.vision.segment import REFERENCE_WIDTH_PX, Blob
 
-#: Block order of the counts; also the field order of BlockCounts.
-_TOP = (BlockName.LF, BlockName.LR, BlockName.F, BlockName.R, BlockName.RF, BlockName.RR)
 #: The cloud is sampled every this many pixels at 640 px width (more in wider images); each
 #: sampled point counts for stride^2 (640 / width)^2 points, so counts stay 640x480-equivalent
 #: and the paper's 50-point threshold keeps its meaning at a quarter of the work.
 BLOCK_STRIDE_AT_640 = 2
-
-
-def block_bounds(
-    center: npt.NDArray[np.float64], w: float, h: float
-) -> dict[tuple[str, BlockName], tuple[tuple[float, float], ...]]:
-    """Axis-aligned bounds ``((x0, x1), (y0, y1), (z0, z1))`` of each block, keyed by
-    ``("top" | "bottom", name)`` (for drawing and tests)."""
-    cx, cy, cz = (float(v) for v in center)
-    d = w
-    cols = {"L": (cx - 1.5 * w, cx - 0.5 * w), "C": (cx - 0.5 * w, cx + 0.5 * w)}
-    cols["R"] = (cx + 0.5 * w, cx + 1.5 * w)
-    front, rear = (cy - 1.5 * d, cy), (cy, cy + 1.5 * d)
-    top_z = (cz - h / 2, cz + h / 2)
-    bottom_z = (cz - h / 2 - 3 * h, cz - h / 2)
-    out: dict[tuple[str, BlockName], tuple[tuple[float, float], ...]] = {
-        ("top", BlockName.LF): (cols["L"], front, top_z),
-        ("top", BlockName.LR): (cols["L"], rear, top_z),
-        ("top", BlockName.F): (cols["C"], (cy - 1.5 * d, cy - 0.5 * d), top_z),
-        ("top", BlockName.R): (cols["C"], (cy + 0.5 * d, cy + 1.5 * d), top_z),
-        ("top", BlockName.RF): (cols["R"], front, top_z),
-        ("top", BlockName.RR): (cols["R"], rear, top_z),
-    }
-    for name, col, row in (
-        (BlockName.LF, "L", front),
-        (BlockName.LR, "L", rear),
-        (BlockName.F, "C", front),
-        (BlockName.R, "C", rear),
-        (BlockName.RF, "R", front),
-        (BlockName.RR, "R", rear),
-    ):
-        out[("bottom", name)] = (cols[col], row, bottom_z)
-    return out
 
 
 def obstacle_blocks(
@@ -84,11 +54,11 @@ def obstacle_blocks(
     table_screen_mm: float,
     depth_min_mm: float,
     depth_max_mm: float,
-    rays: RayMaps | None = None,
+    rays: RayStack | None = None,
 ) -> ObstacleBlocks:
     """Count the point cloud in the twelve blocks around ``target``.
 
-    ``rays`` (from :func:`ray_maps` for this image size) saves recomputing the viewing rays.
+    ``rays`` (from :func:`ray_stack` for this image size) saves recomputing the viewing rays.
     """
     return obstacle_blocks_many(
         [(target, blob)],
@@ -115,14 +85,14 @@ def obstacle_blocks_many(
     table_screen_mm: float,
     depth_min_mm: float,
     depth_max_mm: float,
-    rays: RayMaps | RayStack | None = None,
+    rays: RayStack | None = None,
 ) -> list[ObstacleBlocks]:
     """:func:`obstacle_blocks` for every target of one frame in one vectorised pass.
 
     Each target's region of the sampled cloud is cut out and the regions are concatenated, so
     the back-projection and the block assignment run once per frame instead of once per berry
     (per-call overhead, not arithmetic, dominated the per-target version). ``rays``: from
-    :func:`ray_stack` (fastest) or :func:`ray_maps` for this image size, else computed here.
+    :func:`ray_stack` for this image size, else the rays are computed here.
     """
     if not targets:
         return []
@@ -143,8 +113,8 @@ def obstacle_blocks_many(
         w, h = max(t.diameter_mm, 1.0), max(t.height_mm, 1.0)
         bounds.append(
             (
-                (c.x + -1.5 * w, c.y + -1.5 * w, c.z + (-h / 2 - 3 * h)),
-                (c.x + 1.5 * w, c.y + 1.5 * w, c.z + h / 2),
+                (c.x + -HALF_SPAN * w, c.y + -HALF_SPAN * w, c.z + (-h / 2 - BOTTOM_HEIGHT * h)),
+                (c.x + HALF_SPAN * w, c.y + HALF_SPAN * w, c.z + h / 2),
             )
         )
         far.append(math.floor(min(depth_max_mm, t.center_camera_mm.z + table_screen_mm)))
@@ -163,8 +133,8 @@ def obstacle_blocks_many(
     np.minimum(np.maximum(ext, 0, out=ext), k[[4, 5, 4, 5]], out=ext)
     usable = (cam[..., 2] > 1.0).all(axis=1) & (ext[:, :2] < ext[:, 2:]).all(axis=1)
     ext[~usable] = 0
-    if rays is not None and rays[0].shape != depth_mm.shape:
-        rays = None  # maps for another image size
+    if rays is not None and rays.shape[1:] != depth_mm.shape:
+        rays = None  # rays for another image size
     # Integer depths: compare with integer bounds (the table screen is per target); depth 0
     # is no depth.
     near = max(1, math.ceil(depth_min_mm))
@@ -214,35 +184,29 @@ def obstacle_blocks_many(
     out = []
     # np.rint rounds half to even, as round() did.
     for n in np.rint(counts[:, :12]).astype(np.int64).tolist():
-        # BlockCounts' fields are in _TOP order.
+        # BlockCounts' fields are in BlockName order, as the codes are.
         out.append(ObstacleBlocks(BlockCounts(*n[:6]), BlockCounts(*n[6:]), threshold))
     return out
 
 
-RayMaps = tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], npt.NDArray[np.float32]]
-#: The three ray maps stacked: shape (3, height, width).
+#: Arm-frame viewing-ray directions (per unit camera depth) of every pixel: shape (3, height,
+#: width), the x, y, z components.
 RayStack = npt.NDArray[np.float32]
 
 
-def _rays(
+def _ray_directions(
     intrinsics: CameraIntrinsics,
     arm_from_camera: RigidTransform,
-    box: tuple[int, int, int, int],
-    stride: int = 1,
-) -> RayMaps:
-    """Arm-frame direction (per unit camera depth) of every pixel's ray in ``box``."""
-    u0, u1, v0, v1 = box
-    rx = ((np.arange(u0, u1, stride, dtype=np.float32) - intrinsics.cx) / intrinsics.fx)[None, :]
-    ry = ((np.arange(v0, v1, stride, dtype=np.float32) - intrinsics.cy) / intrinsics.fy)[:, None]
+    u: npt.NDArray[np.intp],
+    v: npt.NDArray[np.intp],
+) -> list[npt.NDArray[np.float32]]:
+    """Arm-frame direction (per unit camera depth) of the rays through pixels ``(u, v)``
+    (broadcast against each other): x, y, z components, in float32. The one formula behind
+    :func:`ray_stack` and the per-point fallback, so both give the same bits."""
+    rx = (u.astype(np.float32) - intrinsics.cx) / intrinsics.fx
+    ry = (v.astype(np.float32) - intrinsics.cy) / intrinsics.fy
     rot = arm_from_camera.rotation.tolist()
-    out = tuple(
-        np.ascontiguousarray(
-            np.broadcast_to(rot[k][0] * rx + rot[k][1] * ry + rot[k][2], (ry.size, rx.size)),
-            dtype=np.float32,
-        )
-        for k in range(3)
-    )
-    return out[0], out[1], out[2]
+    return [rot[k][0] * rx + rot[k][1] * ry + rot[k][2] for k in range(3)]
 
 
 def _point_rays(
@@ -250,32 +214,24 @@ def _point_rays(
     arm_from_camera: RigidTransform,
     pixel: npt.NDArray[np.intp],
     width: int,
-    rays: RayMaps | RayStack | None,
+    rays: RayStack | None,
 ) -> npt.NDArray[np.float32]:
     """Arm-frame ray directions ``(3, N)`` of the pixels with image index ``pixel`` (``v *
-    width + u``): read from precomputed maps when given, else computed with the same float32
-    arithmetic as :func:`_rays`."""
-    if rays is not None and not isinstance(rays, tuple):
+    width + u``): read from ``rays`` when given, else computed (same bits)."""
+    if rays is not None:
         return np.asarray(rays.reshape(3, -1).take(pixel, axis=1))
     v, u = np.divmod(pixel, width)
-    if isinstance(rays, tuple):
-        return np.stack([r[v, u] for r in rays])
-    rx = (u.astype(np.float32) - intrinsics.cx) / intrinsics.fx
-    ry = (v.astype(np.float32) - intrinsics.cy) / intrinsics.fy
-    rot = arm_from_camera.rotation.tolist()
-    return np.stack([rot[k][0] * rx + rot[k][1] * ry + rot[k][2] for k in range(3)])
-
-
-def ray_maps(intrinsics: CameraIntrinsics, arm_from_camera: RigidTransform) -> RayMaps:
-    """Full-image ray directions in the arm frame (read-only; compute once per camera)."""
-    stack = ray_stack(intrinsics, arm_from_camera)
-    return stack[0], stack[1], stack[2]
+    return np.stack(_ray_directions(intrinsics, arm_from_camera, u, v))
 
 
 def ray_stack(intrinsics: CameraIntrinsics, arm_from_camera: RigidTransform) -> RayStack:
-    """:func:`ray_maps` as one read-only ``(3, height, width)`` array (x, y, z components)."""
-    maps = _rays(intrinsics, arm_from_camera, (0, intrinsics.width, 0, intrinsics.height))
-    stack = np.stack(maps)
+    """Full-image ray directions in the arm frame as one read-only ``(3, height, width)`` array
+    (x, y, z components; compute once per camera)."""
+    u = np.arange(intrinsics.width)[None, :]
+    v = np.arange(intrinsics.height)[:, None]
+    shape = (intrinsics.height, intrinsics.width)
+    dirs = _ray_directions(intrinsics, arm_from_camera, u, v)
+    stack = np.stack([np.broadcast_to(d, shape) for d in dirs])
     stack.setflags(write=False)
     return stack
 
@@ -284,6 +240,8 @@ def ray_stack(intrinsics: CameraIntrinsics, arm_from_camera: RigidTransform) -> 
 #: combinations), and the axis of each coordinate: indices into (lower/upper, axis).
 _CORNER_PICK = np.array([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)], dtype=np.intp)
 _AXES = np.array([[0, 1, 2]] * 8, dtype=np.intp)
+#: Bottom of the bottom blocks below the target's centre, in units of its height (-3.5).
+_FLOOR = -(HALF_TARGET + BOTTOM_HEIGHT)
 
 
 def _block_codes(
@@ -292,15 +250,15 @@ def _block_codes(
     zn: npt.NDArray[np.float32],
 ) -> npt.NDArray[np.float32]:
     """Block index of every point: ``2 * column + rear`` (column 0 left, 1 centre, 2 right;
-    rear 0/1), plus 6 for the bottom layer (``_TOP`` order in each layer); 12 outside every
+    rear 0/1), plus 6 for the bottom layer (``BlockName`` order in each layer); 12 outside every
     block. Coordinates are relative to the target centre, x and y in units of its width
     ``w = d``, z in units of its height ``h``."""
-    col = np.floor(xn + np.float32(1.5))
+    col = np.floor(xn + np.float32(HALF_SPAN))
     ay = np.abs(yn)
-    inside = (col >= 0) & (col <= 2) & (ay < 1.5) & (zn >= -3.5) & (zn <= 0.5)
-    bottom = zn < -0.5
+    inside = (col >= 0) & (col <= 2) & (ay < HALF_SPAN) & (zn >= _FLOOR) & (zn <= HALF_TARGET)
+    bottom = zn < -HALF_TARGET
     # The centre of the top layer is the target's own box, not a block.
-    inside &= bottom | (col != 1) | (ay >= 0.5)
+    inside &= bottom | (col != 1) | (ay >= HALF_TARGET)
     code = 2 * col + (yn >= 0) + 6 * bottom
     out: npt.NDArray[np.float32] = np.where(inside, code, np.float32(12))
     return out

@@ -95,13 +95,6 @@ class Blob:
     #: with a 3x3 cross), row by row, when segmentation found them.
     interior: npt.NDArray[np.intp] | None = None
 
-    @property
-    def centroid_px(self) -> tuple[float, float]:
-        """The mask's centroid in image coordinates (computed on request: nothing downstream
-        needs it per frame)."""
-        m = cv2.moments(self.mask.view(np.uint8), binaryImage=True)
-        return (self.bbox_px[0] + m["m10"] / m["m00"], self.bbox_px[1] + m["m01"] / m["m00"])
-
 
 @dataclass(frozen=True, slots=True)
 class Rejected:
@@ -150,7 +143,7 @@ class _Part:
     outline: U8 | None = None
     #: The whole blob's mask with a one-pixel zero border (0/1), while the part is one.
     canvas: U8 | None = None
-    #: The mask eroded with ``_CROSS`` (0/1) and the image indices of its pixels, when known.
+    #: The mask's :func:`interior_mask` and the image indices of its pixels, when known.
     interior: U8 | None = None
     interior_index: npt.NDArray[np.intp] | None = None
     area: int = 0
@@ -290,7 +283,7 @@ def _candidates(
     min_area = MIN_BLOB_AREA_PX * scale * scale
     max_side = 0.6 * max(image_shape)
     parts: list[_Part] = []
-    wholes: list[tuple[_Part, U8]] = []  # improved: (the whole blob, its zero-padded canvas)
+    wholes: list[_Part] = []  # improved: the whole blobs, with their zero-padded canvases
     key = 0  # (blob number << 16) | part number
     for contour in contours:
         x, y, w, h = cv2.boundingRect(contour)
@@ -315,32 +308,29 @@ def _candidates(
         # box counts as inside) serves the depth layers and the shading test of the whole blob.
         whole = _Part(filled.view(bool), x, y, key, outline=contour, canvas=canvas)
         whole.area = cv2.countNonZero(filled)
-        whole.interior = cv2.erode(filled, _CROSS)
-        wholes.append((whole, canvas))
+        whole.interior = interior_mask(filled)
+        wholes.append(whole)
     if mode == "paper":
         return parts
     # The interiors' image indices, all at once (the depth layers and shading read them).
-    index, counts = pixel_index([_placed_interior(w) for w, _ in wholes], image_shape)
-    for (whole, _), own in zip(wholes, _runs(index, counts), strict=True):
+    index, counts = pixel_index([_placed_interior(w) for w in wholes], image_shape)
+    for whole, own in zip(wholes, _runs(index, counts), strict=True):
         whole.interior_index = own
-    layered = (
-        _layered_depths(wholes, index, counts, depth_mm, scale)
-        if depth_mm is not None
-        else [None] * len(wholes)
-    )
-    for (whole, canvas), ordered in zip(wholes, layered, strict=True):
-        origin = (whole.x0, whole.y0)
-        layers = (
-            [(whole.mask, origin, False)]
-            if ordered is None or depth_mm is None
-            else _split_by_depth(whole, depth_mm, ordered)
-        )
+    # With depth: the blobs whose interior depths fall into layers, cut at the gaps.
+    cuts: list[list[tuple[BoolArray, tuple[int, int], bool]] | None] = [None] * len(wholes)
+    if depth_mm is not None:
+        layered = _layered_depths(wholes, index, counts, depth_mm, scale)
+        for i, (whole, ordered) in enumerate(zip(wholes, layered, strict=True)):
+            if ordered is not None:
+                cuts[i] = _split_by_depth(whole, depth_mm, ordered)
+    for whole, cut in zip(wholes, cuts, strict=True):
+        layers = [(whole.mask, (whole.x0, whole.y0), False)] if cut is None else cut
         k = whole.key
         for layer, layer_origin, by_depth in layers:
             pieces = (
                 _split(layer, layer_origin, scale)
                 if by_depth
-                else _split(layer, layer_origin, scale, canvas, whole.area)
+                else _split(layer, layer_origin, scale, whole.canvas, whole.area)
             )
             for piece, (px, py), by_shape in pieces:
                 if by_depth or by_shape:
@@ -353,7 +343,7 @@ def _candidates(
 
 
 def _layered_depths(
-    wholes: Sequence[tuple[_Part, U8]],
+    wholes: Sequence[_Part],
     index: npt.NDArray[np.intp],
     counts: list[int],
     depth_mm: npt.NDArray[np.uint16],
@@ -372,7 +362,7 @@ def _layered_depths(
     if not n:
         return out
     min_area = SPLIT_MIN_AREA_PX * scale * scale
-    picked = [p.mask.size >= min_area for p, _ in wholes]
+    picked = [p.mask.size >= min_area for p in wholes]
     if not any(picked):
         return out
     ids = np.arange(n, dtype=np.uint32).repeat(counts)
@@ -704,20 +694,49 @@ def _runs(values: npt.NDArray[np.intp], counts: list[int]) -> list[npt.NDArray[n
     return [values[e - c : e] for e, c in zip(ends, counts, strict=True)]
 
 
+def pixel_runs(
+    masks: Sequence[PlacedMask], image_shape: tuple[int, ...]
+) -> list[npt.NDArray[np.intp]]:
+    """:func:`pixel_index` cut into one array per mask (views of the concatenation)."""
+    return _runs(*pixel_index(masks, image_shape))
+
+
+def interior_mask(mask: npt.NDArray[Any]) -> U8:
+    """A 0/1 or boolean mask's 4-connected interior (0/1): the mask eroded with a 3x3 cross
+    (OpenCV's erosion border: outside the mask's box counts as set). Edge pixels mix a berry's
+    depth and colour with the background's; the interior does not."""
+    eroded: U8 = cv2.erode(np.ascontiguousarray(mask).view(np.uint8), _CROSS)
+    return eroded
+
+
+def interior_indices(
+    masks: Sequence[PlacedMask],
+    image_shape: tuple[int, ...],
+    known: Sequence[npt.NDArray[np.intp] | None] | None = None,
+) -> list[npt.NDArray[np.intp]]:
+    """For each placed mask: the image indices of its :func:`interior_mask`'s pixels, row by
+    row. ``known`` (one per mask, if given) holds indices already found: those are returned as
+    they are and only the masks whose entry is None are eroded."""
+    have = [None] * len(masks) if known is None else known
+    todo = [(interior_mask(m), x, y) for (m, x, y), k in zip(masks, have, strict=True) if k is None]
+    found = iter(pixel_runs(todo, image_shape))
+    return [k if k is not None else next(found) for k in have]
+
+
 def _placed_interior(part: _Part) -> PlacedMask:
-    """A part's interior (its mask eroded with ``_CROSS``, computed if not yet known)."""
+    """A part's interior (:func:`interior_mask`, computed if not yet known), placed."""
     if part.interior is None:
-        part.interior = cv2.erode(part.mask.view(np.uint8), _CROSS)
+        part.interior = interior_mask(part.mask)
     return part.interior, part.x0, part.y0
 
 
 def _interior_indices(parts: Sequence[_Part], image_shape: tuple[int, ...]) -> None:
     """Set ``interior_index`` on the parts that lack it."""
-    todo = [p for p in parts if p.interior_index is None]
-    if todo:
-        found = pixel_index([_placed_interior(p) for p in todo], image_shape)
-        for part, own in zip(todo, _runs(*found), strict=True):
-            part.interior_index = own
+    found = interior_indices(
+        [(p.mask, p.x0, p.y0) for p in parts], image_shape, [p.interior_index for p in parts]
+    )
+    for part, own in zip(parts, found, strict=True):
+        part.interior_index = own
 
 
 def _shading_ranges(parts: Sequence[_Part], hsv: U8) -> npt.NDArray[np.float64]:
