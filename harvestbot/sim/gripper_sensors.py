@@ -88,15 +88,14 @@ def _capsule_distance(c: Capsule, geometry: MouthGeometry, i: int) -> float | No
     return best
 
 
-def ir_distances(
+def ir_clean_distances(
     sections: Sequence[tuple[float, float, float]],
     leaves: Sequence[Capsule],
     geometry: MouthGeometry,
-    rng: np.random.Generator,
-    noise_mm: float,
     min_radius_mm: float = 0.0,
 ) -> Distances3:
-    """What the three sensors read for these sections (gripper frame: x, y, radius) and leaves.
+    """The noise-free distance each sensor's ray travels to the nearest section (gripper frame:
+    x, y, radius) or leaf, None where it meets nothing; ``ir_noisy`` makes a reading of it.
 
     Sections narrower than ``min_radius_mm`` (the IR spot) are not seen: the tip's first
     millimetres, the calyx's last, and the peduncle.
@@ -115,14 +114,39 @@ def ir_distances(
             current = best[i]
             if d is not None and (current is None or d < current):
                 best[i] = d
+    return (best[0], best[1], best[2])
+
+
+def ir_noisy(
+    clean: Distances3, geometry: MouthGeometry, rng: np.random.Generator, noise_mm: float
+) -> Distances3:
+    """A reading of the noise-free distances ``clean``: one normal draw per distance, in sensor
+    order (none without noise), then clipped to the sensor's range."""
     out: list[float | None] = []
-    for d in best:
+    for d in clean:
         if d is None:
             out.append(None)
             continue
         noisy = d + float(rng.normal(0.0, noise_mm)) if noise_mm > 0 else d
         out.append(None if noisy > geometry.ir_range_mm else max(0.0, noisy))
     return (out[0], out[1], out[2])
+
+
+def ir_distances(
+    sections: Sequence[tuple[float, float, float]],
+    leaves: Sequence[Capsule],
+    geometry: MouthGeometry,
+    rng: np.random.Generator,
+    noise_mm: float,
+    min_radius_mm: float = 0.0,
+) -> Distances3:
+    """What the three sensors read for these sections (gripper frame: x, y, radius) and leaves.
+
+    Sections narrower than ``min_radius_mm`` (the IR spot) are not seen: the tip's first
+    millimetres, the calyx's last, and the peduncle.
+    """
+    clean = ir_clean_distances(sections, leaves, geometry, min_radius_mm)
+    return ir_noisy(clean, geometry, rng, noise_mm)
 
 
 def punnet_area_mm2(

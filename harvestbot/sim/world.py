@@ -53,7 +53,8 @@ from harvestbot.sim.gripper_sensors import (
     SensorParams,
     berry_section,
     fill_distances,
-    ir_distances,
+    ir_clean_distances,
+    ir_noisy,
     sunlight_reading,
 )
 from harvestbot.sim.physics import (
@@ -78,8 +79,8 @@ GRIPPER_BODY_HEIGHT_MM = 150.0
 ARM_BEAM_HALF_MM = 30.0
 
 
-#: A cached IR view of one arm: (validity key, sections (x, y, radius), leaf capsules).
-_IrView = tuple[object, list[tuple[float, float, float]], list[Capsule]]
+#: A cached IR view of one arm: (validity key, the noise-free distances of its three sensors).
+_IrView = tuple[object, Distances3]
 
 
 class WorldError(HarvestbotError):
@@ -789,18 +790,18 @@ class World:
         key = (self._steps, self._removals, self.row_index, self.base_offset_mm, arm)
         cached = self._ir_cache.get(arm)
         if cached is not None and cached[0] == key:
-            sections, leaves = cached[1], cached[2]
+            clean = cached[1]
         else:
             sections = [(x, y, r) for _, x, y, r in self.mouth_sections(arm)]
-            leaves = self._mouth_leaves(arm)
-            self._ir_cache[arm] = (key, sections, leaves)
-        return ir_distances(
-            sections,
-            leaves,
+            clean = ir_clean_distances(
+                sections, self._mouth_leaves(arm), self.mouth, self.sensors.ir_min_radius_mm
+            )
+            self._ir_cache[arm] = (key, clean)
+        return ir_noisy(
+            clean,
             self.mouth,
             self._rng_ir[ArmId(arm)],
             self.sensors.ir_noise_mm if noise else 0.0,
-            self.sensors.ir_min_radius_mm,
         )
 
     def sunlight(self, arm: ArmId) -> float:

@@ -24,7 +24,9 @@ from harvestbot.sim.gripper_sensors import (
     SensorParams,
     berry_section,
     fill_distances,
+    ir_clean_distances,
     ir_distances,
+    ir_noisy,
 )
 from harvestbot.sim.gripper_world import GripperWorld
 from harvestbot.sim.scene import berry_radius_at
@@ -63,6 +65,14 @@ def test_ir_distances_of_a_centred_section_and_of_a_leaf() -> None:
     assert d0 == pytest.approx(21.5, abs=0.5)
     noisy = [ir_distances([(0.0, 0.0, 15.0)], [], GEOM, rng, 0.5)[0] for _ in range(400)]
     assert statistics.pstdev([v for v in noisy if v is not None]) == pytest.approx(0.5, rel=0.2)
+
+
+def test_ir_distances_are_the_noisy_reading_of_the_clean_ones() -> None:
+    sections, leaves = [(5.0, 0.0, 12.0)], [Capsule(-40.0, 20.0, 40.0, 20.0, 1.0)]
+    clean = ir_clean_distances(sections, leaves, GEOM)
+    assert clean == ir_distances(sections, leaves, GEOM, np.random.default_rng(0), 0.0)
+    noisy = ir_distances(sections, leaves, GEOM, np.random.default_rng(7), 0.5)
+    assert noisy == ir_noisy(clean, GEOM, np.random.default_rng(7), 0.5) != clean
 
 
 def test_the_ir_sensors_see_the_berry_only_while_the_mouth_passes_it() -> None:
@@ -107,6 +117,18 @@ def test_repeated_ir_readings_between_steps_are_what_the_geometry_says() -> None
     move(w, A1, Vec3(603.0, 300.0, 361.0), 60.0)
     assert w.on_cut(A1).severed == ("b1",)
     assert w.ir_distances_mm(A1) == from_sections() == (None, None, None)
+
+
+def test_repeated_noisy_ir_readings_draw_fresh_noise() -> None:
+    """The world keeps the noise-free distances between steps, not the readings: each read of
+    the same instant draws its own noise around them."""
+    w = World.from_scene(scene([berry("b1", 600.0, diameter=32.0)]))
+    w.give_punnet(A1)
+    come_under(w, A1, 603.0, 300.0, 300.0)
+    move(w, A1, Vec3(603.0, 300.0, 330.0), 60.0)
+    first, second = w.ir_distances_mm(A1), w.ir_distances_mm(A1)
+    assert all(d is not None for d in first) and first != second
+    assert w.ir_distances_mm(A1, noise=False) == w.ir_distances_mm(A1, noise=False)
 
 
 def test_fill_sensors_follow_the_punnet() -> None:
