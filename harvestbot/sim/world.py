@@ -504,8 +504,8 @@ class World:
                     sampled = n > 1 and g.source(t_start + dt * (n // 2)) == end
                 g.target = end
                 self._interpolate[g.arm] = sampled
-        # How each gripper moves during this advance (_pose_arm, decided once): asked of its
-        # source at every step, standing still, or linear from where it was to its target.
+        # How each gripper moves during this advance (decided once): asked of its source at every
+        # step, standing still, or linear from where it was to its target.
         plans: list[tuple[Callable[[float], Vec3] | None, Vec3 | None]] = []
         for g in grippers:
             if g.source is not None and not self._interpolate.get(g.arm, False):
@@ -553,18 +553,11 @@ class World:
                     if not sl.awake:
                         awake.discard(si)
             self._steps += 1
-        for g in grippers:
-            g.position = self._pose_arm(g, t_end, t_start, t_end)
+        # Where the advance leaves each gripper: its plan's source asked once more at t_end (a
+        # source reading an emulator's "now" need not repeat its last step's answer), or its target.
+        for g, (source, _) in zip(grippers, plans, strict=True):
+            g.position = source(t_end) if source is not None else g.target
         self.physics_cpu_s += time.process_time() - cpu0
-
-    def _pose_arm(self, g: _Gripper, t: float, t_start: float, t_end: float) -> Vec3:
-        if g.source is not None and not self._interpolate.get(g.arm, False):
-            return g.source(t)
-        if t >= t_end or g.position is g.target:
-            return g.target
-        a, b = g.position, g.target  # from where it was when this advance began
-        f = (t - t_start) / (t_end - t_start)
-        return Vec3(a.x + (b.x - a.x) * f, a.y + (b.y - a.y) * f, a.z + (b.z - a.z) * f)
 
     # -- ground truth ------------------------------------------------------------------------------
 
