@@ -286,13 +286,13 @@ class _Berry:
         self.idle = True
         self.in_mouth_of: ArmId | None = None
         self.z_base = init.z_mm
-        self.z_tip_mm = init.z_mm - 0.6 * init.spec.length_mm - 2.0
+        self.z_tip_mm = init.z_mm - self.tip_mm - 2.0
 
     def settle_base(self) -> None:
         """Fix the height offset once the free point is known (the scene height is the observed
         one, with the berry already displaced by any pre-load)."""
         self.z_base = self.init.z_mm - self.rise(self.init.x_mm, self.init.y_mm)
-        self.z_tip_mm = self.z_base - 0.6 * self.init.spec.length_mm - 2.0
+        self.z_tip_mm = self.z_base - self.tip_mm - 2.0
 
     def release(self) -> None:
         """No gripper close: no lift, no footprint, not held, and the shape touches nothing."""
@@ -468,7 +468,7 @@ class PlantSlice:
             leaf.init.y_mm for leaf in self._leaves.values()
         ]
         # Nothing hangs lower than this: a rim below it touches nothing (pendulums only rise).
-        lows = [b.init.z_mm - 0.6 * b.init.spec.length_mm for b in self._berries.values()]
+        lows = [b.init.z_mm - b.tip_mm for b in self._berries.values()]
         lows += [leaf.z_low for leaf in self._leaves.values()]
         self.z_low_mm = min(lows) - 2.0 if lows else math.inf
         pad = 80.0
@@ -489,7 +489,7 @@ class PlantSlice:
         items = list(self._berries.values())
         for i, a in enumerate(items):
             for b in items[i + 1 :]:
-                d = contact_distance(a.init.spec, a.init.z_mm, b.init.spec, b.init.z_mm)
+                d = contact_distance(a.spec, a.init.z_mm, b.spec, b.init.z_mm)
                 if d <= 0.0:
                     continue
                 dx, dy = b.init.x_mm - a.init.x_mm, b.init.y_mm - a.init.y_mm
@@ -604,7 +604,7 @@ class PlantSlice:
     def berry_xyz(self, berry_id: str) -> tuple[float, float, float]:
         """Current centre (row frame, mm) of a hanging berry."""
         b = self._berries[berry_id]
-        x, y = self._position(b)
+        x, y = b.xy(self._epoch)
         return (x, y, self._z_of(b, x, y))
 
     def berries_near(
@@ -618,12 +618,8 @@ class PlantSlice:
             x, y = b.xy(epoch)
             if abs(x - x_mm) > reach_mm or abs(y - y_mm) > reach_mm:
                 continue
-            out.append((bid, (x, y, b.z_base + b.rise(x, y) + b.lift_mm)))
+            out.append((bid, (x, y, self._z_of(b, x, y))))
         return out
-
-    def _position(self, b: _Berry) -> tuple[float, float]:
-        """A berry body's position, read from pymunk once per physics step."""
-        return b.xy(self._epoch)
 
     def berry_velocity(self, berry_id: str) -> tuple[float, float]:
         """Horizontal velocity (mm/s)."""
@@ -820,7 +816,7 @@ class PlantSlice:
             held: ArmId | None = None
             if best is not None and rho < b.reach_mm:
                 dz = best.z_mm - (b.z_base + b.rise(x, y))
-                r_f = b.radius_mm if dz >= 0.0 else berry_radius_at(b.spec, dz)
+                r_f = footprint_radius(b.spec, dz)
                 if r_f > 0.0 and rho < r_in:
                     ep = episodes[best.arm]
                     if best.arm not in shelter:
