@@ -79,3 +79,35 @@ async def test_emergency_stop_mid_pick_halts_every_axis_and_closes_the_records(t
     areas = db_rows(db, "SELECT status FROM image_areas ORDER BY seq")
     assert areas and areas[-1]["status"] == "aborted"
     assert "started" not in {a["status"] for a in areas}
+
+
+async def test_moves_failed_by_the_emergency_stop_read_as_the_stop_not_as_a_fault(tmp_path):
+    """The base takes a while to stop, so the quick stop's failed moves end the run before the
+    stop cancels it: the run still ends ESTOPPED with the stop's reason."""
+    config = sim_config()
+    farm = row_farm(config, 2400.0, 5)
+    db = tmp_path / "estop.sqlite"
+    async with (
+        rig_with_watch(config, farm, wire=False, db=db) as (rig, _watch),
+        running(rig) as run,
+    ):
+        coordinator = rig.coordinator
+        platform = coordinator.devices.platform
+        assert platform is not None
+        halt = platform.stop
+
+        async def slow_stop() -> None:
+            await rig.clock.sleep(0.5)
+            await halt()
+
+        platform.stop = slow_stop  # type: ignore[method-assign]
+
+        async def emergency_stop(arm: ArmId) -> None:
+            await coordinator.commands.put(Command(CommandKind.EMERGENCY_STOP, source="test"))
+
+        await during_move(rig, APPROACH, emergency_stop, MID_PICK_TIMEOUT_S)
+        await asyncio.wait_for(run, END_TIMEOUT_S)
+        assert coordinator.tracker.run_state is RunState.ESTOPPED, coordinator.tracker.message
+        assert coordinator.tracker.message == "emergency stop by test"
+    (row,) = db_rows(db, "SELECT status, stop_reason FROM runs")
+    assert (row["status"], row["stop_reason"]) == ("stopped", "emergency stop by test")
