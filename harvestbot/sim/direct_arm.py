@@ -30,7 +30,6 @@ STATUS_PERIOD_S = 0.025
 #: Back-off of ``unblock`` (as the CAN arm server).
 UNBLOCK_BACKOFF_MM = 10.0
 UNBLOCK_SPEED_MM_S = 20.0
-SUBSCRIBER_QUEUE = 256
 STATION_SPEED_MM_S = 100.0
 END_STOP = "end-stop tripped"
 STALL = "motor blocked (stall)"
@@ -112,8 +111,8 @@ class DirectArm:
         self.homed = False
         self.paused = False
         self._waiters: set[asyncio.Future[None]] = set()  # moves waiting for a change
-        self._fanout: Fanout[ArmStatus] = Fanout(SUBSCRIBER_QUEUE)
-        self._status = self._make_status(self.mover.position())
+        self._fanout: Fanout[ArmStatus] = Fanout()
+        self._status = self._make_status(self.mover.position(), self.mover.moving)
         self.last_direction = dict.fromkeys(_AXES, 0)
         self.frame_active = False  # the collision frame is on arm 1's sensor
 
@@ -136,7 +135,7 @@ class DirectArm:
         """Every status published from now on (40 Hz)."""
         return self._fanout.subscribe()
 
-    def _make_status(self, pos: Vec3) -> ArmStatus:
+    def _make_status(self, pos: Vec3, moving: bool) -> ArmStatus:
         if self.fault_reason is not None:
             health, reason = DeviceHealth.FAULTED, f"{self.fault_axis}: {self.fault_reason}"
         elif self.stopped:
@@ -145,7 +144,6 @@ class DirectArm:
             health, reason = DeviceHealth.PAUSED, None
         else:
             health, reason = DeviceHealth.NORMAL, None
-        moving = self.mover.moving
         target = self.mover.target
         reached = (
             not moving and not self.paused and target is not None and pos.distance_to(target) < 0.5
@@ -161,16 +159,17 @@ class DirectArm:
             self.clock.now(),
         )
 
-    def publish(self, position: Vec3 | None = None) -> None:
+    def publish(self, position: Vec3) -> None:
         """Check the world (stalls) and publish one status (called by the 40 Hz task);
-        ``position``: the mover's position now, when the caller has it already."""
-        if self._blocked is not None and self.mover.moving and self.fault_reason is None:
+        ``position``: the mover's position now."""
+        moving = self.mover.moving
+        if self._blocked is not None and moving and self.fault_reason is None:
             for axis in _AXES:
                 if self._blocked(self.device, axis.value):
-                    self.trip(axis.value, STALL)
+                    self.trip(axis.value, STALL)  # stops the mover where it is
+                    moving = False
                     break
-        pos = self.mover.position() if position is None else position
-        self._status = self._make_status(pos)
+        self._status = self._make_status(position, moving)
         self._fanout.publish(self._status)
 
     def trip(self, axis: str, reason: str) -> None:

@@ -30,8 +30,6 @@ MOVE_TIMEOUT_FACTOR = 1.5
 #: ``unblock`` backs off this far from the obstacle, at this speed.
 UNBLOCK_BACKOFF_MM = 10.0
 UNBLOCK_SPEED_MM_S = 20.0
-#: A subscriber that falls this many statuses behind loses the oldest ones.
-SUBSCRIBER_QUEUE = 256
 #: Tolerance on workspace limits for float round-off of targets computed by planners.
 LIMIT_EPSILON_MM = 1e-6
 
@@ -75,7 +73,7 @@ class CanArm:
             )
             for axis in AXES
         }
-        self._fanout: Fanout[ArmStatus] = Fanout(SUBSCRIBER_QUEUE)
+        self._fanout: Fanout[ArmStatus] = Fanout()
         self._paused = False
         self._hold = False  # halted after a cancelled or failed move: resume does not restart it
         self._pause_started_s: float | None = None
