@@ -359,6 +359,12 @@ class _Leaf:
         # A leaf inclined more than the friction angle slides off a rising rim at once.
         self.can_shelter = abs(pitch) < math.atan(params.friction)
 
+    def set_on(self, on: bool) -> None:
+        """Whether the leaf touches the fingers (its shape collides with them)."""
+        if on != self.on:
+            self.on = on
+            self.shape.filter = _LEAF_ON if on else _LEAF_OFF
+
     def distance_to(self, x: float, y: float) -> float:
         """Horizontal distance from a point to the leaf's centre line."""
         px, py = self.body.position
@@ -730,9 +736,7 @@ class PlantSlice:
             return
         for leaf in self._leaves.values():
             leaf.shelters = None
-            if leaf.on:
-                leaf.on = False
-                leaf.shape.filter = _LEAF_OFF
+            leaf.set_on(False)
         for b in self._berries.values():
             if not b.idle:
                 b.release()
@@ -775,10 +779,7 @@ class PlantSlice:
                 else:
                     on = True
             leaf.shelters = shelters
-            want_on = on and shelters is None
-            if want_on != leaf.on:
-                leaf.on = want_on
-                leaf.shape.filter = _LEAF_ON if want_on else _LEAF_OFF
+            leaf.set_on(on and shelters is None)
 
     def _update_footprints(
         self, near: Sequence[GripperPose], episodes: Mapping[ArmId, Episode]
