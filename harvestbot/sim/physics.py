@@ -679,14 +679,12 @@ class PlantSlice:
         dt_s: float,
         grippers: Sequence[GripperPose],
         episodes: Mapping[ArmId, Episode],
-        near: Sequence[GripperPose] | None = None,
+        near: Sequence[GripperPose],
     ) -> None:
         """Advance this slice by ``dt_s``; each gripper ends the step at its pose.
 
-        ``near`` (the grippers in reach, if the caller knows them) saves recomputing it.
+        ``near``: the grippers in reach (``in_reach``), which the caller knows already.
         """
-        if near is None:
-            near = [g for g in grippers if self.in_reach((g,))]
         if near:
             self._released = False
             self._update_leaves(near, episodes)
