@@ -19,6 +19,7 @@ from harvestbot.core.geometry import Vec3
 from harvestbot.core.types import ArmId
 from harvestbot.sim.farm import SimFarm, scene_farm
 from harvestbot.sim.scenegen import generate_row, generate_type_scene
+from harvestbot.state import RunState
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -33,6 +34,12 @@ WIRE_SPEED = 20.0
 #: Heartbeat consumer timeout (real s) for the wire scenarios: the default 0.5 s trips on a loop
 #: stall of a shared, overloaded test machine; these tests are about other faults.
 WIRE_HEARTBEAT_TIMEOUT_S = 3.0
+#: Real seconds to wait for an arm to be mid-pick (homing and punnets take ~60 s simulated, ~3 s
+#: real at 20x on the wire path; a loaded machine renders and perceives slowly).
+MID_PICK_TIMEOUT_S = 30.0
+#: The moves of a pick's fast approach (``mid_pick`` strikes while the arm travels under the
+#: berry).
+APPROACH = {"approach", "push", "offset"}
 
 
 def sim_config() -> RobotConfig:
@@ -122,9 +129,8 @@ async def rig_with_watch(
 
 
 async def _sample(rig: SimRig, watch: Watch) -> None:
-    arms = rig.coordinator.devices.arms
     while True:
-        pos = {a: arm.status().position.as_tuple() for a, arm in arms.items()}
+        pos = arm_positions(rig)
         watch.positions.append(pos)
         watch.times_s.append(rig.clock.now())
         if ArmId.ARM1 in pos and ArmId.ARM2 in pos:
@@ -135,6 +141,21 @@ async def _sample(rig: SimRig, watch: Watch) -> None:
 async def run_to_end(rig: SimRig, timeout_s: float = RUN_TIMEOUT_S) -> None:
     """Run the coordinator until the harvest ends (a hang fails the test)."""
     await asyncio.wait_for(rig.coordinator.run(), timeout_s)
+
+
+@contextlib.asynccontextmanager
+async def completed_run(
+    config: RobotConfig, farm: SimFarm, db: Path, *, arms: int
+) -> AsyncIterator[tuple[SimRig, Watch, int]]:
+    """A whole run with direct devices, run to its end, which must be COMPLETED: the rig (still
+    open), what was watched, and the run's id in the records ``db``."""
+    async with rig_with_watch(config, farm, wire=False, db=db, arms=arms) as (rig, watch):
+        await run_to_end(rig)
+        coordinator = rig.coordinator
+        assert coordinator.tracker.run_state is RunState.COMPLETED, coordinator.tracker.message
+        run_id = coordinator.run_id
+        assert run_id is not None
+        yield rig, watch, run_id
 
 
 def db_rows(db: Path, sql: str, params: tuple[object, ...] = ()) -> list[sqlite3.Row]:
@@ -205,6 +226,25 @@ async def running(rig: SimRig) -> AsyncIterator[asyncio.Task[None]]:
             task.cancel()
         with contextlib.suppress(asyncio.CancelledError):
             await task
+
+
+@contextlib.asynccontextmanager
+async def live_run(
+    config: RobotConfig, farm: SimFarm, db: Path, *, wire: bool
+) -> AsyncIterator[tuple[SimRig, Watch, asyncio.Task[None]]]:
+    """A rig with its watch (``rig_with_watch``) and its session running as a task
+    (``running``), for a test that acts during the run (``mid_pick``) and then awaits its end."""
+    async with (
+        rig_with_watch(config, farm, wire=wire, db=db) as (rig, watch),
+        running(rig) as run,
+    ):
+        yield rig, watch, run
+
+
+async def mid_pick(rig: SimRig, action: Callable[[ArmId], Awaitable[object]]) -> ArmId:
+    """Run ``action(arm)`` while an arm is in a pick's fast approach (``during_move`` of
+    ``APPROACH``, waiting up to ``MID_PICK_TIMEOUT_S``); returns that arm."""
+    return await during_move(rig, APPROACH, action, MID_PICK_TIMEOUT_S)
 
 
 async def during_move(

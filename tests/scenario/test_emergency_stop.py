@@ -9,10 +9,9 @@ from scenario_kit import (
     arm_positions,
     assert_every_attempt_recorded,
     db_rows,
-    during_move,
-    rig_with_watch,
+    live_run,
+    mid_pick,
     row_farm,
-    running,
     sim_config,
 )
 
@@ -26,20 +25,13 @@ HALT_BOUND_S = 0.5
 END_BOUND_S = 2.0
 #: Real seconds the run may take to end after the emergency stop (a hang fails the test).
 END_TIMEOUT_S = 10.0
-#: Real seconds to wait for the arm to be mid-pick.
-MID_PICK_TIMEOUT_S = 30.0
-#: The moves of a pick's fast approach (the stop strikes while the arm travels under the berry).
-APPROACH = {"approach", "push", "offset"}
 
 
 async def test_emergency_stop_mid_pick_halts_every_axis_and_closes_the_records(tmp_path):
     config = sim_config()
     farm = row_farm(config, 2400.0, 5)
     db = tmp_path / "estop.sqlite"
-    async with (
-        rig_with_watch(config, farm, wire=False, db=db) as (rig, watch),
-        running(rig) as run,
-    ):
+    async with live_run(config, farm, db, wire=False) as (rig, watch, run):
         coordinator = rig.coordinator
         stopped: list[float] = []
 
@@ -48,7 +40,7 @@ async def test_emergency_stop_mid_pick_halts_every_axis_and_closes_the_records(t
             stopped.append(rig.clock.now())
             await coordinator.commands.put(Command(CommandKind.EMERGENCY_STOP, source="test"))
 
-        await during_move(rig, APPROACH, emergency_stop, MID_PICK_TIMEOUT_S)
+        await mid_pick(rig, emergency_stop)
         await asyncio.wait_for(run, END_TIMEOUT_S)
         (stopped_at,) = stopped
 
@@ -87,10 +79,7 @@ async def test_moves_failed_by_the_emergency_stop_read_as_the_stop_not_as_a_faul
     config = sim_config()
     farm = row_farm(config, 2400.0, 5)
     db = tmp_path / "estop.sqlite"
-    async with (
-        rig_with_watch(config, farm, wire=False, db=db) as (rig, _watch),
-        running(rig) as run,
-    ):
+    async with live_run(config, farm, db, wire=False) as (rig, _watch, run):
         coordinator = rig.coordinator
         platform = coordinator.devices.platform
         assert platform is not None
@@ -105,7 +94,7 @@ async def test_moves_failed_by_the_emergency_stop_read_as_the_stop_not_as_a_faul
         async def emergency_stop(arm: ArmId) -> None:
             await coordinator.commands.put(Command(CommandKind.EMERGENCY_STOP, source="test"))
 
-        await during_move(rig, APPROACH, emergency_stop, MID_PICK_TIMEOUT_S)
+        await mid_pick(rig, emergency_stop)
         await asyncio.wait_for(run, END_TIMEOUT_S)
         assert coordinator.tracker.run_state is RunState.ESTOPPED, coordinator.tracker.message
         assert coordinator.tracker.message == "emergency stop by test"

@@ -7,6 +7,7 @@ from __future__ import annotations
 from scenario_kit import (
     assert_every_attempt_recorded,
     assert_no_rail_violation,
+    completed_run,
     db_rows,
     rig_with_watch,
     row_farm,
@@ -31,12 +32,8 @@ async def test_two_arm_run_completes_with_every_attempt_recorded_and_rail_kept(t
     config = sim_config()
     farm = row_farm(config, ROW_MM, ROW_SEED)
     db = tmp_path / "two.sqlite"
-    async with rig_with_watch(config, farm, wire=False, db=db, arms=2) as (rig, watch):
-        await run_to_end(rig)
+    async with completed_run(config, farm, db, arms=2) as (rig, watch, run_id):
         coordinator = rig.coordinator
-        assert coordinator.tracker.run_state is RunState.COMPLETED, coordinator.tracker.message
-        run_id = coordinator.run_id
-        assert run_id is not None
         stops = _image_stops(rig)
         assert_no_rail_violation(rig, watch)
         # Both arms worked, concurrently sharing the rail.
@@ -73,12 +70,7 @@ async def test_one_arm_run_leaves_the_second_arm_parked(tmp_path):
     config = sim_config()
     farm = row_farm(config, ROW_MM, ROW_SEED)
     db = tmp_path / "one.sqlite"
-    async with rig_with_watch(config, farm, wire=False, db=db, arms=1) as (rig, watch):
-        await run_to_end(rig)
-        coordinator = rig.coordinator
-        assert coordinator.tracker.run_state is RunState.COMPLETED, coordinator.tracker.message
-        run_id = coordinator.run_id
-        assert run_id is not None
+    async with completed_run(config, farm, db, arms=1) as (rig, watch, run_id):
         assert_no_rail_violation(rig, watch)
     assert watch.reports
     assert {r.result.arm for r in watch.reports} == {ArmId.ARM1}

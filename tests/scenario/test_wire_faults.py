@@ -17,9 +17,8 @@ from scenario_kit import (
     assert_every_attempt_recorded,
     assert_no_rail_violation,
     db_rows,
-    during_move,
-    rig_with_watch,
-    running,
+    live_run,
+    mid_pick,
     type_farm,
     wire_config,
 )
@@ -28,19 +27,20 @@ from harvestbot.core.types import ArmId, Axis
 from harvestbot.sim.can_emulator.drive import EMCY_MOTOR_BLOCKED
 from harvestbot.state import RunState
 
-#: Real seconds to wait for an arm to be mid-pick (homing and punnets take ~60 s simulated, ~3 s
-#: real at 20x; a loaded machine renders and perceives slowly).
-MID_PICK_TIMEOUT_S = 30.0
 #: Real seconds the run may take to end once faulted.
 END_TIMEOUT_S = 20.0
-#: The moves of a pick's fast approach (the fault strikes while the arm travels under the berry).
-APPROACH = {"approach", "push", "offset"}
 #: Simulated seconds after the end of the run over which no arm axis may move.
 STILL_S = 2.0
 #: The port comes back after this many real seconds (within the driver's reconnect timeout).
 REPLUG_AFTER_S = 0.3
 
 ARM_AXES = [(arm, axis) for arm in (ArmId.ARM1, ArmId.ARM2) for axis in (Axis.X, Axis.Y, Axis.Z)]
+
+
+def _wire_run(db):
+    """A wire-path run of one type-A cluster (``live_run``), for a wire fault to strike mid-pick."""
+    config = wire_config()
+    return live_run(config, type_farm(config, "A", 1), db, wire=True)
 
 
 def _physical(hw) -> dict[tuple[ArmId, Axis], float]:
@@ -72,20 +72,15 @@ def _assert_interrupted_attempt_recorded(db, arm: ArmId, device: str) -> None:
 
 
 async def test_drive_fault_during_a_pick_stops_the_run_and_names_the_axis(tmp_path):
-    config = wire_config()
-    farm = type_farm(config, "A", 1)
     db = tmp_path / "fault.sqlite"
-    async with (
-        rig_with_watch(config, farm, wire=True, db=db) as (rig, watch),
-        running(rig) as run,
-    ):
+    async with _wire_run(db) as (rig, watch, run):
         coordinator = rig.coordinator
         hw = rig.extras["can"]
 
         async def fault(arm: ArmId) -> None:
             hw.drive(arm, Axis.Y).fault(EMCY_MOTOR_BLOCKED, hw.clock.now())
 
-        arm = await during_move(rig, APPROACH, fault, MID_PICK_TIMEOUT_S)
+        arm = await mid_pick(rig, fault)
         axis = f"{arm.label}.y"
         await asyncio.wait_for(run, END_TIMEOUT_S)
 
@@ -105,20 +100,15 @@ async def test_drive_fault_during_a_pick_stops_the_run_and_names_the_axis(tmp_pa
 
 
 async def test_gripper_port_lost_and_back_the_run_goes_on(tmp_path):
-    config = wire_config()
-    farm = type_farm(config, "A", 1)
     db = tmp_path / "replug.sqlite"
-    async with (
-        rig_with_watch(config, farm, wire=True, db=db) as (rig, watch),
-        running(rig) as run,
-    ):
+    async with _wire_run(db) as (rig, watch, run):
         coordinator = rig.coordinator
         links = rig.extras["links"]
 
         async def unplug(arm: ArmId) -> None:
             await links[arm].unplug(replug_after_s=REPLUG_AFTER_S)
 
-        arm = await during_move(rig, APPROACH, unplug, MID_PICK_TIMEOUT_S)
+        arm = await mid_pick(rig, unplug)
         link = links[arm]
         await asyncio.wait_for(run, RUN_TIMEOUT_S)
         tracker = coordinator.tracker
@@ -135,22 +125,17 @@ async def test_gripper_port_lost_and_back_the_run_goes_on(tmp_path):
 
 
 async def test_gripper_port_lost_for_good_stops_the_run_with_a_gripper_error(tmp_path):
-    config = wire_config()
-    farm = type_farm(config, "A", 1)
     db = tmp_path / "unplug.sqlite"
-    async with (
-        rig_with_watch(config, farm, wire=True, db=db) as (rig, watch),
-        running(rig) as run,
-    ):
+    async with _wire_run(db) as (rig, watch, run):
         coordinator = rig.coordinator
         links = rig.extras["links"]
 
         async def unplug(arm: ArmId) -> None:
             await links[arm].unplug()
 
-        arm = await during_move(rig, APPROACH, unplug, MID_PICK_TIMEOUT_S)
+        arm = await mid_pick(rig, unplug)
         device = f"gripper{int(arm)}"
-        await asyncio.wait_for(run, END_TIMEOUT_S + config.gripper.reconnect_timeout_s)
+        await asyncio.wait_for(run, END_TIMEOUT_S + rig.config.gripper.reconnect_timeout_s)
         tracker = coordinator.tracker
         assert tracker.run_state is RunState.FAULTED, tracker.message
         assert device in tracker.message
