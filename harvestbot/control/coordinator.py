@@ -144,10 +144,9 @@ class Coordinator:
         self.done_seqs: set[int] = set(options.resume.done_seqs) if options.resume else set()
         self.areas_done = 0
         self._run_task: asyncio.Task[None] | None = None
+        self._estop_reason: str | None = None
         self._stopped_early = False
-        # Why the run was stopped and the state it ends in (ESTOPPED after an emergency stop).
         self._stop_reason: str | None = None
-        self._final_state = RunState.STOPPED
         self.finished = asyncio.Event()
 
     # Observers ----------------------------------------------------------------------------------
@@ -255,8 +254,7 @@ class Coordinator:
     async def emergency_stop(self, reason: str) -> None:
         """Quick stop of every axis and the base, then end the run; reset needed afterwards."""
         # Set first: moves in flight now fail with "quick stop" and must not read as a fault.
-        self._stop_reason = reason
-        self._final_state = RunState.ESTOPPED
+        self._estop_reason = reason
         await self._all_arms(lambda a: a.quick_stop())
         if self.devices.platform is not None:
             with contextlib.suppress(HarvestbotError):
@@ -296,6 +294,7 @@ class Coordinator:
 
     async def _harvest(self) -> None:
         status, reason = "completed", None
+        self._estop_reason = None
         self._stopped_early = False
         self._final_state = RunState.STOPPED
         try:
@@ -329,8 +328,8 @@ class Coordinator:
             err = first_fault(caught)
             if err is None:
                 raise
-            if self._final_state is RunState.ESTOPPED:
-                status, reason = "stopped", self._stop_reason or "emergency stop"
+            if self._estop_reason is not None:
+                status, reason = "stopped", self._estop_reason
                 self.tracker.set_state(RunState.ESTOPPED, reason)
             else:
                 status, reason = "faulted", str(err)
