@@ -42,38 +42,6 @@ from harvestbot.vision.segment import REFERENCE_WIDTH_PX, Blob
 BLOCK_STRIDE_AT_640 = 2
 
 
-def obstacle_blocks(
-    target: Localised,
-    blob: Blob,
-    depth_mm: npt.NDArray[np.uint16],
-    intrinsics: CameraIntrinsics,
-    arm_from_camera: RigidTransform,
-    camera_from_arm: RigidTransform,
-    *,
-    threshold: int,
-    table_screen_mm: float,
-    depth_min_mm: float,
-    depth_max_mm: float,
-    rays: RayStack | None = None,
-) -> ObstacleBlocks:
-    """Count the point cloud in the twelve blocks around ``target``.
-
-    ``rays`` (from :func:`ray_stack` for this image size) saves recomputing the viewing rays.
-    """
-    return obstacle_blocks_many(
-        [(target, blob)],
-        depth_mm,
-        intrinsics,
-        arm_from_camera,
-        camera_from_arm,
-        threshold=threshold,
-        table_screen_mm=table_screen_mm,
-        depth_min_mm=depth_min_mm,
-        depth_max_mm=depth_max_mm,
-        rays=rays,
-    )[0]
-
-
 def obstacle_blocks_many(
     targets: Sequence[tuple[Localised, Blob]],
     depth_mm: npt.NDArray[np.uint16],
@@ -87,7 +55,8 @@ def obstacle_blocks_many(
     depth_max_mm: float,
     rays: RayStack | None = None,
 ) -> list[ObstacleBlocks]:
-    """:func:`obstacle_blocks` for every target of one frame in one vectorised pass.
+    """Count the point cloud in the twelve blocks around every target of one frame, in one
+    vectorised pass.
 
     Each target's region of the sampled cloud is cut out and the regions are concatenated, so
     the back-projection and the block assignment run once per frame instead of once per berry

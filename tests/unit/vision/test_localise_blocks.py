@@ -9,7 +9,7 @@ from harvestbot.config.models import CameraConfig
 from harvestbot.core.blocks import Layer, block_boxes
 from harvestbot.core.geometry import Vec3
 from harvestbot.core.types import BlockName
-from harvestbot.vision.blocks import _block_codes, _point_rays, obstacle_blocks, ray_stack
+from harvestbot.vision.blocks import _block_codes, _point_rays, obstacle_blocks_many, ray_stack
 from harvestbot.vision.localise import berry_depth, localise, painted_on_surface
 from harvestbot.vision.segment import Blob
 
@@ -90,8 +90,8 @@ def test_blocks_find_an_obstacle_left_front_and_ignore_the_target():
     lo, hi = box.lo, box.hi
     # An unripe berry's face inside the top left-front block.
     _wall_points(depth, Vec3(lo.x + 2, (lo.y + hi.y) / 2, lo.z + 2), Vec3(hi.x - 2, 0, hi.z - 2))
-    blocks = obstacle_blocks(
-        loc, blob, depth, INTR, ARM_FROM_CAMERA, CAMERA_FROM_ARM, threshold=50,
+    (blocks,) = obstacle_blocks_many(
+        [(loc, blob)], depth, INTR, ARM_FROM_CAMERA, CAMERA_FROM_ARM, threshold=50,
         table_screen_mm=60.0, depth_min_mm=200, depth_max_mm=3000,
     )  # fmt: skip
     assert blocks.top_occupied == {BlockName.LF}
@@ -111,8 +111,8 @@ def test_bottom_blocks_and_table_screening():
     # A wall far behind (the gutter) in front of the camera's view below: screened out.
     _wall_points(depth, Vec3(lo.x - 60, 380.0, lo.z), Vec3(lo.x - 10, 0, hi.z))
     kw = {"threshold": 50, "depth_min_mm": 200, "depth_max_mm": 3000}
-    blocks = obstacle_blocks(
-        loc, blob, depth, INTR, ARM_FROM_CAMERA, CAMERA_FROM_ARM, table_screen_mm=60.0, **kw
+    (blocks,) = obstacle_blocks_many(
+        [(loc, blob)], depth, INTR, ARM_FROM_CAMERA, CAMERA_FROM_ARM, table_screen_mm=60.0, **kw
     )
     assert blocks.bottom_occupied == {BlockName.RF}
     assert blocks.top_occupied == frozenset()
