@@ -160,8 +160,13 @@ async def test_canopen_master_reads_our_emulated_drive_and_the_mapping_we_instal
         # Our network installs the fixed mapping; canopen reads it back, object by object.
         net = await our_network(channel)
         net.add_node(1, "arm1", "x")
-        for index, sub, data in od.pdo_mapping_writes(1):
+        writes = od.pdo_mapping_writes(1)
+        for index, sub, data in writes:
             await net.sdo_write(1, index, sub, data)
+        # canopen's client hears our acknowledgements on 0x581 too; it drops what is queued when
+        # it sends, so wait until its listener thread has queued every one (else a late 0x60
+        # answers canopen's first upload).
+        await eventually(lambda: node.sdo.responses.qsize() == len(writes))
         count = int.from_bytes(await asyncio.to_thread(node.sdo.upload, 0x1A00, 0), "little")
         entries = [
             int.from_bytes(await asyncio.to_thread(node.sdo.upload, 0x1A00, s), "little")
