@@ -9,7 +9,9 @@ assumptions (docs/scenes.md):
 - peduncles ~ N(130, 30) mm clipped to [60, 220] ("Lusa" has long peduncles, section 10);
 - neighbours in clusters hang on their own peduncles beside the targets, their widest sections
   touching or nearly touching (gap 0-6 mm), at the targets' height or lower (the ROI obstacles of
-  section 8.1.1); a target's peduncle is tangled with a
+  section 8.1.1), more often beside the target than in front of or behind it (a partly
+  surrounding cluster is half as deep as it is wide along the row: CLUSTER_DEPTH_RATIO, calibrated
+  against Table 3 (2) for type C); a target's peduncle is tangled with a
   neighbour with probability 2.7 % in type C, 5 % in D and 22.5 % in E (Table 3 C(3): 2, 4 and 9
   failures over two attempts of 37, 40 and 20 targets);
 - sunlight uniformly 0-400 (the IR reading range of Figure 5).
@@ -56,6 +58,13 @@ TANGLE_PROBABILITY: dict[GrowthType, float] = {
     GrowthType.D: 0.05,
     GrowthType.E: 0.225,
 }
+#: How deep (across the row, towards the camera) a partly surrounding cluster is for its width
+#: along the row: a truss's fruit hang over the gutter's front edge side by side more often than
+#: one in front of another. Calibrated against Table 3 (2) for type C, whose only occluders are
+#: its unripe neighbours (2 of 37 targets not detected): the share of C targets the `paper` robot
+#: does not detect on its first frame, seeds 1-3, is 13.5 % round (ratio 1), 7.2 % at 0.6 and
+#: 0.9 % at 0.3 (docs/evaluation.md). Type E's ring stays round: it is fully surrounded.
+CLUSTER_DEPTH_RATIO = 0.5
 
 
 @dataclass
@@ -228,6 +237,12 @@ def _entrance_azimuths(rng: np.random.Generator, count: int, free_arc: float) ->
     return [start + occupied * (i + 0.5) / count + float(rng.normal(0, 0.1)) for i in range(count)]
 
 
+def flattened(azimuths: list[float], depth_ratio: float) -> list[float]:
+    """Azimuths (radians, 0 = along +x) drawn towards the row's direction: the directions of
+    points of a circle squeezed across the row by ``depth_ratio``."""
+    return [math.atan2(depth_ratio * math.sin(a), math.cos(a)) for a in azimuths]
+
+
 def place_cluster(plant: _PlantBuilder, growth: GrowthType, x_mm: float) -> list[BerrySpec]:
     """Place one growth-type cluster centred near ``x_mm``; returns its targets."""
     rng = plant.rng
@@ -250,7 +265,8 @@ def place_cluster(plant: _PlantBuilder, growth: GrowthType, x_mm: float) -> list
         targets.append(plant.add_berry(c2, d2, ripe_ripeness(rng), target=True))
     if growth in (GrowthType.C, GrowthType.D):
         count = int(rng.integers(2, 6))
-        neighbours = _surround(plant, targets, _entrance_azimuths(rng, count, math.radians(150)))
+        azimuths = _entrance_azimuths(rng, count, math.radians(150))
+        neighbours = _surround(plant, targets, flattened(azimuths, CLUSTER_DEPTH_RATIO))
         for t in targets:
             _maybe_tangle(plant, growth, t, neighbours)
     elif growth is GrowthType.E:

@@ -16,7 +16,7 @@ from harvestbot.sim.scene import (
     save_scene,
     scene_to_dict,
 )
-from harvestbot.sim.scenegen import generate_row, generate_type_scene
+from harvestbot.sim.scenegen import flattened, generate_row, generate_type_scene
 
 
 @pytest.mark.parametrize("growth", list(GrowthType))
@@ -70,6 +70,31 @@ def test_cluster_neighbours_hang_beside_the_target_not_under_it(growth):
             horizontal = math.dist(b.center_mm[:2], t.center_mm[:2])
             assert horizontal >= (b.diameter_mm + t.diameter_mm) / 2 - 0.5, (seed, b.id)
             assert b.center_mm[2] <= t.center_mm[2] + 0.25 * (t.diameter_mm + b.diameter_mm)
+
+
+def _depth_share(growth: str, seeds: int) -> float:
+    """Share of a type's unripe cluster neighbours that sit in front of or behind the target
+    (within 45 degrees of the camera's axis) rather than beside it."""
+    across = total = 0
+    for seed in range(seeds):
+        s = generate_type_scene(growth, seed)
+        t = s.targets()[0]
+        for b in s.plants[0].berries:
+            if b.ripe or math.dist(b.center_mm[:2], t.center_mm[:2]) > 60:
+                continue
+            dx, dy = b.center_mm[0] - t.center_mm[0], b.center_mm[1] - t.center_mm[1]
+            across += abs(dy) > abs(dx)
+            total += 1
+    return across / total
+
+
+def test_partly_surrounding_clusters_are_wider_along_the_row_than_deep():
+    # CLUSTER_DEPTH_RATIO 0.5: a round cluster would put half its neighbours in front or behind.
+    assert _depth_share("C", 150) < 0.4
+    assert 0.35 < _depth_share("E", 60) < 0.65  # the fully surrounding ring stays round
+    assert flattened([0.0, math.pi / 2, math.pi / 4], 0.5) == pytest.approx(
+        [0.0, math.pi / 2, math.atan(0.5)]
+    )
 
 
 def test_tangles_are_as_frequent_as_in_table_3():
