@@ -115,7 +115,8 @@ class RailGuard:
                     # is told to make way (priority); a waiting secondary only holds where it
                     # stands, so it never blocks the primary. Wake when the other arm changes.
                     claim = target_x_mm if arm == ArmId.ARM1 else None
-                    self._state[arm] = self._st(arm, x_mm, claim, False)
+                    margin = 0.0 if decision.standing_still else None
+                    self._state[arm] = self._st(arm, x_mm, claim, False, margin)
                     self._changed.notify_all()
                     await self._changed.wait()
                     continue

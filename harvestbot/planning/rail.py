@@ -147,11 +147,15 @@ class ArmRailState:
 
 @dataclass(frozen=True, slots=True)
 class RailDecision:
-    """The lock's answer: the action, the x to retreat to (RETREAT only) and why."""
+    """The lock's answer: the action, the x to retreat to (RETREAT only) and why.
+
+    ``standing_still``: the arm waits at the rail's end without a margin (see :func:`decide`).
+    """
 
     action: RailAction
     safe_x_mm: float | None
     reason: str
+    standing_still: bool = False
 
 
 def _gap(left: tuple[float, float], right: tuple[float, float]) -> float:
@@ -192,9 +196,18 @@ def decide(
     if _gap(theirs, here) >= safety_distance_mm - GAP_TOLERANCE_MM:
         return RailDecision(RailAction.WAIT, None, "primary has priority: hold at a safe x")
     safe_x = theirs[1] + safety_distance_mm + me.reserve_mm
-    if safe_x > my_x_limits_mm[1] + GAP_TOLERANCE_MM:
-        raise PlanningError(
-            f"{me.arm.label}: no safe x to retreat to (needs {safe_x:.0f} mm, limit "
-            f"{my_x_limits_mm[1]:.0f} mm)"
-        )
+    limit = my_x_limits_mm[1]
+    if safe_x > limit + GAP_TOLERANCE_MM:
+        # The margin is for a moving gripper's corrections; an arm waiting at the rail's end
+        # stands still, so the end will do while the carriages keep the safety distance.
+        if theirs[1] + safety_distance_mm > limit + GAP_TOLERANCE_MM:
+            raise PlanningError(
+                f"{me.arm.label}: no safe x to retreat to (needs "
+                f"{theirs[1] + safety_distance_mm:.0f} mm, limit {limit:.0f} mm)"
+            )
+        if me.x_mm >= limit - GAP_TOLERANCE_MM:
+            return RailDecision(
+                RailAction.WAIT, None, "primary has priority: hold at the rail's end", True
+            )
+        safe_x = limit
     return RailDecision(RailAction.RETREAT, safe_x, "primary has priority: retreat to a safe x")

@@ -61,6 +61,25 @@ async def test_idle_secondary_retreats_for_the_primary():
     await asyncio.wait_for(secondary, 1)
 
 
+async def test_a_secondary_retreats_to_the_rails_end_when_the_margin_does_not_fit():
+    g = guard()
+    await g.arrived(ArmId.ARM2, 1000.0)
+    retreats: list[float] = []
+
+    async def retreat(x: float) -> None:
+        retreats.append(x)
+
+    # The primary claims up to 830 + 50: with both margins the secondary would need x = 1230,
+    # past its 1200 mm limit; standing still at 1200 it is 320 mm from the primary's reach.
+    primary = asyncio.create_task(g.request(ArmId.ARM1, 0, 830, picking=True, retreat=no_retreat))
+    await asyncio.sleep(0.01)
+    secondary = asyncio.create_task(g.request(ArmId.ARM2, 1000, 950, picking=True, retreat=retreat))
+    await asyncio.wait_for(primary, 1)
+    assert retreats == [1200.0]
+    await g.arrived(ArmId.ARM1, 100.0)
+    await asyncio.wait_for(secondary, 1)
+
+
 async def test_move_away_needs_no_permission_but_must_be_away():
     g = guard()
     await g.request(ArmId.ARM1, 0, 500, picking=True, retreat=no_retreat)

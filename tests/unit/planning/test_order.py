@@ -152,6 +152,13 @@ def test_checker_finds_a_violation_and_decide_follows_section_6_3():
     assert decide(sec_pick, primary, 300, lim).action == RailAction.PROCEED
     d = decide(sec_idle, primary, 300, lim)
     assert d.action == RailAction.RETREAT and d.safe_x_mm == 800
+    # Near the rail's end the retreat drops its own margin, and fails only without room at all.
+    near_end = ArmRailState(ArmId.ARM1, 800, 830, picking=False, reserve_mm=50)
+    sec_margin = ArmRailState(ArmId.ARM2, 1000, 950, picking=False, reserve_mm=50)
+    assert decide(sec_margin, near_end, 300, lim).safe_x_mm == 1200
+    too_near = ArmRailState(ArmId.ARM1, 800, 880, picking=False, reserve_mm=50)
+    with pytest.raises(PlanningError, match=r"arm2: no safe x to retreat to \(needs 1230 mm"):
+        decide(sec_margin, too_near, 300, lim)
     far = ArmRailState(ArmId.ARM2, 1000, 1000, picking=False)
     assert decide(primary, far, 300, (0, 900)).action == RailAction.PROCEED
 
@@ -226,7 +233,12 @@ def test_decide_never_lets_an_arm_into_the_safety_distance(x1, t1, x2, t2, pick1
             assert right[0] - left[1] >= safety - 1e-6
         if d.action == RailAction.RETREAT:
             assert me.arm == ArmId.ARM2 and not me.picking
-            assert d.safe_x_mm - me.reserve_mm - other.hull()[1] >= safety - 1e-6
+            # Only a retreat to the rail's end, where the arm then stands still, drops its margin.
+            margin = 0.0 if d.safe_x_mm == lim[1] else me.reserve_mm
+            assert d.safe_x_mm - margin - other.hull()[1] >= safety - 1e-6
+        if d.standing_still:
+            assert d.action == RailAction.WAIT and me.x_mm >= lim[1] - 1e-6
+            assert me.x_mm - other.hull()[1] >= safety - 1e-6
         if me.arm == ArmId.ARM1:
             assert d.action != RailAction.RETREAT  # the primary keeps priority
 
