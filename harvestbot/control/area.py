@@ -8,8 +8,9 @@ regarded as a Type A situation", section 11.2). The paper's robot takes that sec
 when an attempt failed; with ``sweep_after_pass`` it is taken after every pass that picked
 something, so a berry hidden behind a picked one is not left on the plant. With
 ``reperceive_each_pick`` (an improvement over the paper's open-loop top level) each target's
-position is refreshed from a new frame just before it is picked, so neighbours that swung after a
-pick are picked where they are now.
+position is refreshed from a new frame just before it is picked, so neighbours that a pick pushed
+are picked where they are now; a target that moved since its last frame still swings on its
+peduncle, so it is watched for one swing and picked at the centre of its swing.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from harvestbot.control.events import EventLog
 from harvestbot.control.picker import ArmWorker, PickResult
 from harvestbot.core.clock import Clock
 from harvestbot.core.errors import DeviceError
+from harvestbot.core.geometry import Vec3
 from harvestbot.core.types import ArmId, Detection, FailureCause, PickOutcome, RgbdFrame, Target
 from harvestbot.devices import Camera, Gripper
 from harvestbot.planning.order import plan_order
@@ -34,6 +36,13 @@ from harvestbot.vision.pipeline import Perception, PerceptionResult
 MATCH_RADIUS_MM = 30.0
 #: At most this many attempts per berry (more would damage the fruit, section 11.2).
 MAX_ATTEMPTS = 2
+#: A target that moved more than this (mm) since its last frame was disturbed by a pick nearby.
+STILL_MM = 5.0
+#: A disturbed target is watched over this many frames this far apart (s): together about one
+#: swing of a berry on a 130 mm peduncle (period 2 pi sqrt(L / g) = 0.72 s), whose mean position
+#: is the point it swings about.
+SWING_FRAMES = 4
+SWING_FRAME_INTERVAL_S = 0.24
 
 
 @dataclass(frozen=True, slots=True)
@@ -347,11 +356,8 @@ class AreaHarvester:
         worker = self.workers[arm_id]
         for target in order:
             if self.settings.reperceive_each_pick and attempt == 1:
-                fresh = await self._perceive(area, f"{key_of(target)}-fresh")
-                found = match(target, fresh)
-                if found is not None:
-                    target = found
-                    area.targets[target.target_id] = target
+                target = await self._refreshed(area, target)
+                area.targets[target.target_id] = target
             if self.on_active is not None:
                 self.on_active(target.target_id, arm_id)
             try:
@@ -365,6 +371,33 @@ class AreaHarvester:
             await self._report(area, target, result)
         # Out of the other arm's way: an idle arm in the middle of the rail would block it.
         await worker.park()
+
+    async def _refreshed(self, area: AreaResult, target: Target) -> Target:
+        """``target`` from a new frame; a target that moved since its last frame (pushed by a
+        neighbour's pick, now swinging) at the mean of its positions over one swing."""
+        key = f"{key_of(target)}-fresh"
+        found = match(target, await self._perceive(area, key))
+        if found is None:
+            return target
+        if found.position.distance_to(target.position) <= STILL_MM:
+            return found
+        seen = [found.position]
+        for _ in range(SWING_FRAMES - 1):
+            await self.clock.sleep(SWING_FRAME_INTERVAL_S)
+            again = match(found, await self._perceive(area, key))
+            if again is None:
+                break
+            seen.append(again.position)
+        n = len(seen)
+        centre = Vec3(
+            sum(p.x for p in seen) / n, sum(p.y for p in seen) / n, sum(p.z for p in seen) / n
+        )
+        self.events.info(
+            "perception",
+            f"{target.target_id} moved {found.position.distance_to(target.position):.0f} mm since "
+            f"its last frame: picked at the centre of its swing ({n} frames)",
+        )
+        return replace(found, position=centre)
 
     async def _perceive(self, area: AreaResult, prefix: str) -> list[Target]:
         seen = await self.perceiver.perceive(area.sunlight)
