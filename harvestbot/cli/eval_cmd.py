@@ -32,6 +32,8 @@ from harvestbot.eval.trial import TrialResult
 #: two rounds (8 areas per arm count) the two-arm speedup of one configuration moved between
 #: 1.45x and 1.55x with unrelated code changes; six rounds (24 areas) still fit the 5 minutes.
 DEFAULT_CYCLE_REPEATS = 6
+#: ``--seeds`` pools at most this many protocol draws (each takes about a minute on 2 CPUs).
+MAX_SEEDS = 100
 #: Progress lines at most this often on long runs (s), and always at the end.
 PROGRESS_EVERY_S = 5.0
 
@@ -54,6 +56,14 @@ def register(sub: Any) -> None:
         help="which configuration(s) to run (default both)",
     )
     p.add_argument("--seed", type=int, default=1, help="evaluation seed (default 1)")
+    p.add_argument(
+        "--seeds",
+        metavar="LIST",
+        help=(
+            "pool the protocol of several seeds, e.g. 1-8 or 1,3,5 (one draw of 37 targets "
+            "knows a rate to about +-15 points; eight to about +-5)"
+        ),
+    )
     p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--json", metavar="OUT", help="write the result document (JSON) here")
     p.add_argument("--report", metavar="OUT.html", help="write the HTML report here")
@@ -94,6 +104,9 @@ def _eval(args: argparse.Namespace) -> int:
         raise ConfigurationError("must be 0 or more", key="--cycle-repeats")
     if args.workers < 1:
         raise ConfigurationError(f"must be at least 1, got {args.workers}", key="--workers")
+    seeds = parse_seeds(args.seeds) if args.seeds is not None else None
+    if seeds is not None and args.world_baseline:
+        raise ConfigurationError("the world baseline runs one seed: use --seed", key="--seeds")
     robot = load_config(args.robot)
     configs = [c.name for c in configs_named(args.config)]
     json_out = output_path(args.json, "JSON result") if args.json else None
@@ -103,6 +116,7 @@ def _eval(args: argparse.Namespace) -> int:
     options = EvalOptions(
         configs=configs,
         seed=args.seed,
+        seeds=seeds,
         workers=args.workers,
         targets=paper_targets(args.scale),
         cycle_repeats=args.cycle_repeats,
@@ -116,6 +130,27 @@ def _eval(args: argparse.Namespace) -> int:
         report_out.write_text(render_report(doc), encoding="utf-8")
         print(f"wrote {report_out}", file=sys.stderr)
     return 0
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``1-8`` or ``1,3,5`` (or a mix, ``1-3,7``) as a list of distinct seeds in that order."""
+    seeds: list[int] = []
+    for part in text.split(","):
+        lo, dash, hi = part.strip().partition("-")
+        try:
+            first, last = int(lo), int(hi) if dash else int(lo)
+        except ValueError:
+            raise ConfigurationError(
+                f"expected seeds like 1-8 or 1,3,5, got {text!r}", key="--seeds"
+            ) from None
+        if first < 0 or last < first:
+            raise ConfigurationError(
+                f"a range must go up from 0 or more, got {part.strip()!r}", key="--seeds"
+            )
+        seeds += [s for s in range(first, last + 1) if s not in seeds]
+    if len(seeds) > MAX_SEEDS:
+        raise ConfigurationError(f"at most {MAX_SEEDS} seeds, got {len(seeds)}", key="--seeds")
+    return seeds
 
 
 def _world_baseline(args: argparse.Namespace, robot: RobotConfig, json_out: Path | None) -> int:

@@ -379,7 +379,8 @@ class AreaHarvester:
         found = match(target, await self._perceive(area, key))
         if found is None:
             return target
-        if found.position.distance_to(target.position) <= STILL_MM:
+        moved = found.position.distance_to(target.position)
+        if moved <= STILL_MM:
             return found
         seen = [found.position]
         for _ in range(SWING_FRAMES - 1):
@@ -394,7 +395,7 @@ class AreaHarvester:
         )
         self.events.info(
             "perception",
-            f"{target.target_id} moved {found.position.distance_to(target.position):.0f} mm since "
+            f"{target.target_id} moved {moved:.0f} mm since "
             f"its last frame: picked at the centre of its swing ({n} frames)",
         )
         return replace(found, position=centre)

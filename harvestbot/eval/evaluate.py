@@ -19,10 +19,12 @@ from harvestbot.eval.testareas import cycle_trials
 @dataclass
 class EvalOptions:
     """What to evaluate. ``targets`` overrides the paper's counts per type (tests, quick runs);
-    ``cycle_repeats`` runs the Table 4 test list that many times (0: no cycle-time tests)."""
+    ``cycle_repeats`` runs the Table 4 test list that many times (0: no cycle-time tests).
+    ``seeds``, when given, pools the protocol of each of those seeds (``seed`` is then unused)."""
 
     configs: list[str] = field(default_factory=lambda: ["paper", "harvestbot"])
     seed: int = 1
+    seeds: list[int] | None = None
     workers: int = 1
     targets: dict[GrowthType, int] | None = None
     cycle_repeats: int = 1
@@ -34,11 +36,14 @@ def evaluate(
 ) -> dict[str, object]:
     """Run the protocol for every configuration; the result document (format harvestbot-eval/1)."""
     targets = options.targets or paper_targets()
-    specs = type_trials(options.configs, options.seed, targets)
-    if options.cycle_repeats > 0 or options.cycle_list:
-        specs += cycle_trials(
-            options.configs, options.seed, robot, options.cycle_repeats, options.cycle_list
-        )
+    seeds = options.seeds or [options.seed]
+    specs = []
+    for seed in seeds:
+        specs += type_trials(options.configs, seed, targets)
+        if options.cycle_repeats > 0 or options.cycle_list:
+            specs += cycle_trials(
+                options.configs, seed, robot, options.cycle_repeats, options.cycle_list
+            )
     wall0, cpu0 = time.monotonic(), time.process_time()
     results = run_trials(specs, robot, options.workers, progress)
     wall = time.monotonic() - wall0
@@ -46,7 +51,8 @@ def evaluate(
     load = os.getloadavg() if hasattr(os, "getloadavg") else (0.0, 0.0, 0.0)
     return {
         "format": FORMAT,
-        "seed": options.seed,
+        "seed": seeds[0],
+        "seeds": seeds,
         "workers": options.workers,
         "configs": [CONFIGS[c].as_dict() for c in options.configs],
         "targets_per_type": {t.value: n for t, n in targets.items()},

@@ -9,7 +9,7 @@ from typing import Any
 
 from harvestbot.eval.protocol import CAUSE_LABELS, CAUSES, TYPES
 from harvestbot.eval.svg import grouped_bars, histograms, scatter
-from harvestbot.eval.text import or_dash
+from harvestbot.eval.text import or_dash, seeds_text
 
 #: Series colours: the paper's field figures, then one per configuration.
 PAPER_COLOR = "#555555"
@@ -250,7 +250,8 @@ def render_report(doc: dict[str, Any]) -> str:
         "<title>harvestbot eval: the paper's field trial in simulation</title>"
         f"<style>{STYLE}</style></head><body>"
         "<h1>The paper's field evaluation, in simulation</h1>"
-        f"<p>Seed <b>{doc['seed']}</b>; targets per type: {escape(targets)}; Table 4 test list "
+        f"<p>Protocol of <b>{escape(seeds_text(doc))}</b>; targets per type: {escape(targets)}; "
+        "Table 4 test list "
         f"run {doc['cycle_repeats']} time(s); {doc['trials']} trials on {doc['workers']} "
         f"worker(s) in {timing['wall_s']:.0f} s wall ({timing['trial_cpu_s']:.0f} s of trial "
         f"CPU; {timing['cpus']} CPUs, load {timing['load_avg_1min_at_end']} at the end).</p>"

@@ -87,9 +87,13 @@ def tables_for(name: str, results: Sequence[TrialResult]) -> ConfigTables:
     mine = [r for r in results if r.spec.config == name]
     out = ConfigTables(name)
     out.cpu_s = sum(r.cpu_s for r in mine)
-    out.aborted = [f"{r.spec.label}: {r.message}" for r in mine if r.run_state == "aborted"]
+    out.aborted = [
+        f"{r.spec.label} (scene seed {r.spec.scene_seed}): {r.message}"
+        for r in mine
+        if r.run_state == "aborted"
+    ]
     out.faulted = [
-        f"{r.spec.label}: {r.run_state}: {r.message}"
+        f"{r.spec.label} (scene seed {r.spec.scene_seed}): {r.run_state}: {r.message}"
         for r in mine
         if r.run_state not in ("completed", "aborted")
     ]
@@ -122,7 +126,7 @@ def tables_for(name: str, results: Sequence[TrialResult]) -> ConfigTables:
                     {
                         "type": t.value,
                         # Scene and berry: the same target in every configuration.
-                        "target": f"{t.value}#{r.spec.index}/{x.berry_id}",
+                        "target": f"{t.value}#{r.spec.scene_seed}/{x.berry_id}",
                         "dx_mm": x.dx_mm,
                         "dz_mm": x.dz_mm,
                         "first_ok": x.first_ok,

@@ -12,6 +12,16 @@ def or_dash(v: Any, fmt: str = "{:.1f}") -> str:
     return "-" if v is None else fmt.format(v)
 
 
+def seeds_text(doc: dict[str, Any]) -> str:
+    """``seed 1``, or ``seeds 1-8 pooled`` / ``seeds 1, 3 pooled`` for a pooled run."""
+    seeds = doc.get("seeds") or [doc["seed"]]
+    if len(seeds) == 1:
+        return f"seed {seeds[0]}"
+    if seeds == list(range(seeds[0], seeds[0] + len(seeds))):
+        return f"seeds {seeds[0]}-{seeds[-1]} pooled"
+    return "seeds " + ", ".join(str(s) for s in seeds) + " pooled"
+
+
 def table2_text(doc: dict[str, Any]) -> str:
     """Table 2: success per growth type, every configuration beside the paper."""
     names = list(doc["results"])
@@ -99,7 +109,7 @@ def summary_text(doc: dict[str, Any]) -> str:
     """All three tables, the checks and the run's conditions."""
     timing = doc["timing"]
     parts = [
-        f"harvestbot eval: seed {doc['seed']}, {doc['trials']} trials, "
+        f"harvestbot eval: {seeds_text(doc)}, {doc['trials']} trials, "
         f"{doc['workers']} worker(s), {timing['wall_s']:.0f} s wall, "
         f"{timing['trial_cpu_s']:.0f} s trial CPU, load {timing['load_avg_1min_at_end']} "
         f"on {timing['cpus']} CPUs",

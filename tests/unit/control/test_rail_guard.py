@@ -40,44 +40,42 @@ async def test_primary_waits_for_a_picking_secondary_then_proceeds():
     assert g.waits >= 1
 
 
-async def test_idle_secondary_retreats_for_the_primary():
+async def secondary_makes_way(secondary_x: float, primary_to: float, secondary_to: float):
+    """An idle secondary at ``secondary_x`` asks for ``secondary_to`` while the primary waits to
+    go to ``primary_to``; returns the retreats the secondary was told to make once the primary
+    got its move (the secondary itself then waits until the primary has left)."""
     g = guard()
-    await g.arrived(ArmId.ARM2, 700.0)
+    await g.arrived(ArmId.ARM2, secondary_x)
     retreats: list[float] = []
 
     async def retreat(x: float) -> None:
         retreats.append(x)
 
-    # The primary wants x = 500, too close to the idle secondary at 700: it waits...
-    primary = asyncio.create_task(g.request(ArmId.ARM1, 0, 500, picking=True, retreat=no_retreat))
+    primary = asyncio.create_task(
+        g.request(ArmId.ARM1, 0, primary_to, picking=True, retreat=no_retreat)
+    )
     await asyncio.sleep(0.01)
-    assert not primary.done()
+    assert not primary.done()  # too close to the idle secondary: it waits...
     # ...until the secondary, asking for its next target, is told to retreat first.
-    secondary = asyncio.create_task(g.request(ArmId.ARM2, 700, 600, picking=True, retreat=retreat))
+    secondary = asyncio.create_task(
+        g.request(ArmId.ARM2, secondary_x, secondary_to, picking=True, retreat=retreat)
+    )
     await asyncio.wait_for(primary, 1)
-    assert retreats and retreats[0] >= 500 + 300
     assert not secondary.done()  # it holds at the safe x while the primary picks
     await g.arrived(ArmId.ARM1, 100.0)
     await asyncio.wait_for(secondary, 1)
+    return retreats
+
+
+async def test_idle_secondary_retreats_for_the_primary():
+    retreats = await secondary_makes_way(700.0, 500.0, 600.0)
+    assert retreats and retreats[0] >= 500 + 300
 
 
 async def test_a_secondary_retreats_to_the_rails_end_when_the_margin_does_not_fit():
-    g = guard()
-    await g.arrived(ArmId.ARM2, 1000.0)
-    retreats: list[float] = []
-
-    async def retreat(x: float) -> None:
-        retreats.append(x)
-
     # The primary claims up to 830 + 50: with both margins the secondary would need x = 1230,
     # past its 1200 mm limit; standing still at 1200 it is 320 mm from the primary's reach.
-    primary = asyncio.create_task(g.request(ArmId.ARM1, 0, 830, picking=True, retreat=no_retreat))
-    await asyncio.sleep(0.01)
-    secondary = asyncio.create_task(g.request(ArmId.ARM2, 1000, 950, picking=True, retreat=retreat))
-    await asyncio.wait_for(primary, 1)
-    assert retreats == [1200.0]
-    await g.arrived(ArmId.ARM1, 100.0)
-    await asyncio.wait_for(secondary, 1)
+    assert await secondary_makes_way(1000.0, 830.0, 950.0) == [1200.0]
 
 
 async def test_move_away_needs_no_permission_but_must_be_away():

@@ -7,7 +7,9 @@ import re
 import pytest
 
 from harvestbot.cli import main
+from harvestbot.cli.eval_cmd import parse_seeds
 from harvestbot.config import load_config
+from harvestbot.core.errors import ConfigurationError
 from harvestbot.core.types import GrowthType
 from harvestbot.eval.evaluate import EvalOptions, deterministic_part, evaluate
 from harvestbot.eval.report import render_report
@@ -72,13 +74,39 @@ def test_the_report_is_one_self_contained_page(doc):
     assert html.startswith("<!DOCTYPE html>")
     assert html.count("<svg") == 5  # first, two attempts, cycle times, two location plots
     assert "Table 2" in html and "Table 3" in html and "Table 4" in html
-    assert "Seed <b>1</b>" in html
+    assert "Protocol of <b>seed 1</b>" in html
     assert not re.search(r"(src|href)=\"?https?:", html)  # nothing fetched from elsewhere
 
 
 def test_results_do_not_depend_on_the_number_of_workers(doc):
     two = evaluate(load_config(None), tiny(2, ["paper", "harvestbot"]))
     assert deterministic_part(two) == deterministic_part(doc)
+
+
+def test_pooled_seeds_add_up_the_single_seed_protocols(doc):
+    pooled_opts = tiny(2, ["paper", "harvestbot"])
+    pooled_opts.seeds = [1, 2]
+    second_opts = tiny(2, ["paper", "harvestbot"])
+    second_opts.seed = 2
+    pooled = evaluate(load_config(None), pooled_opts)
+    second = evaluate(load_config(None), second_opts)
+    assert pooled["seeds"] == [1, 2] and pooled["trials"] == doc["trials"] + second["trials"]
+    for name in ("paper", "harvestbot"):
+        for t in "AB":
+            rows = [d["results"][name]["table2"][t] for d in (doc, second, pooled)]
+            for key in ("targets", "first", "within_two"):
+                assert rows[2][key] == rows[0][key] + rows[1][key], (name, t, key)
+    # Failure locations keep the seeds' targets apart (the same index on two seeds).
+    keys = [loc["target"] for loc in pooled["results"]["paper"]["locations"]]
+    assert len(keys) == len(set(keys))
+
+
+def test_seed_lists_are_ranges_or_lists():
+    assert parse_seeds("1-4") == [1, 2, 3, 4]
+    assert parse_seeds("3,1, 2-3") == [3, 1, 2]
+    for bad in ("", "a-b", "4-2", "-1", "1-200"):
+        with pytest.raises(ConfigurationError, match="--seeds"):
+            parse_seeds(bad)
 
 
 def test_the_command_writes_json_and_report(tmp_path, capsys):
