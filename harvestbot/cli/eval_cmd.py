@@ -104,8 +104,8 @@ def _eval(args: argparse.Namespace) -> int:
         raise ConfigurationError("must be 0 or more", key="--cycle-repeats")
     if args.workers < 1:
         raise ConfigurationError(f"must be at least 1, got {args.workers}", key="--workers")
-    seeds = parse_seeds(args.seeds) if args.seeds is not None else None
-    if seeds is not None and args.world_baseline:
+    seeds = parse_seeds(args.seeds) if args.seeds is not None else [args.seed]
+    if args.seeds is not None and args.world_baseline:
         raise ConfigurationError("the world baseline runs one seed: use --seed", key="--seeds")
     robot = load_config(args.robot)
     configs = [c.name for c in configs_named(args.config)]
@@ -115,7 +115,6 @@ def _eval(args: argparse.Namespace) -> int:
         return _world_baseline(args, robot, json_out)
     options = EvalOptions(
         configs=configs,
-        seed=args.seed,
         seeds=seeds,
         workers=args.workers,
         targets=paper_targets(args.scale),

@@ -8,6 +8,7 @@ import time
 from dataclasses import asdict, dataclass, field
 
 from harvestbot.config.models import RobotConfig
+from harvestbot.core.errors import ConfigurationError
 from harvestbot.core.types import GrowthType
 from harvestbot.eval.configs import CONFIGS
 from harvestbot.eval.protocol import paper_targets, type_trials
@@ -20,11 +21,10 @@ from harvestbot.eval.testareas import cycle_trials
 class EvalOptions:
     """What to evaluate. ``targets`` overrides the paper's counts per type (tests, quick runs);
     ``cycle_repeats`` runs the Table 4 test list that many times (0: no cycle-time tests).
-    ``seeds``, when given, pools the protocol of each of those seeds (``seed`` is then unused)."""
+    ``seeds``: the protocol of each of these seeds, pooled (one seed: the plain protocol)."""
 
     configs: list[str] = field(default_factory=lambda: ["paper", "harvestbot"])
-    seed: int = 1
-    seeds: list[int] | None = None
+    seeds: list[int] = field(default_factory=lambda: [1])
     workers: int = 1
     targets: dict[GrowthType, int] | None = None
     cycle_repeats: int = 1
@@ -36,7 +36,9 @@ def evaluate(
 ) -> dict[str, object]:
     """Run the protocol for every configuration; the result document (format harvestbot-eval/1)."""
     targets = options.targets or paper_targets()
-    seeds = options.seeds or [options.seed]
+    seeds = options.seeds
+    if not seeds:
+        raise ConfigurationError("at least one seed is needed", key="seeds")
     specs = []
     for seed in seeds:
         specs += type_trials(options.configs, seed, targets)

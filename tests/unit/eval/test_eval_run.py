@@ -20,7 +20,12 @@ TINY = {GrowthType.A: 1, GrowthType.B: 2}
 
 def tiny(workers: int, configs: list[str]) -> EvalOptions:
     return EvalOptions(
-        configs=configs, seed=1, workers=workers, targets=TINY, cycle_repeats=0, cycle_list=[(1, 2)]
+        configs=configs,
+        seeds=[1],
+        workers=workers,
+        targets=TINY,
+        cycle_repeats=0,
+        cycle_list=[(1, 2)],
     )
 
 
@@ -87,7 +92,7 @@ def test_pooled_seeds_add_up_the_single_seed_protocols(doc):
     pooled_opts = tiny(2, ["paper", "harvestbot"])
     pooled_opts.seeds = [1, 2]
     second_opts = tiny(2, ["paper", "harvestbot"])
-    second_opts.seed = 2
+    second_opts.seeds = [2]
     pooled = evaluate(load_config(None), pooled_opts)
     second = evaluate(load_config(None), second_opts)
     assert pooled["seeds"] == [1, 2] and pooled["trials"] == doc["trials"] + second["trials"]
