@@ -14,6 +14,9 @@ assumptions (docs/scenes.md):
   against Table 3 (2) for type C); a target's peduncle is tangled with a
   neighbour with probability 2.7 % in type C, 5 % in D and 22.5 % in E (Table 3 C(3): 2, 4 and 9
   failures over two attempts of 37, 40 and 20 targets);
+- a fully surrounded (type E) target has a ring of 7-9 unripe neighbours, one in front of it and,
+  in 60 % of clusters, one hanging directly under it (UNDER_BERRY_PROBABILITY, calibrated against
+  Table 3 C(2) for type E);
 - sunlight uniformly 0-400 (the IR reading range of Figure 5).
 
 Everything is drawn from ``numpy.random.default_rng(seed)`` so a seed always gives the same scene.
@@ -66,6 +69,14 @@ TANGLE_PROBABILITY: dict[GrowthType, float] = {
 #: 0.9 % at 0.3 (docs/evaluation.md); at 0.5 Table 3 (2) for C, pooled over seeds 1-8, is 4.0
 #: failures per 37 targets, the field's 4. Type E's ring stays round: it is fully surrounded.
 CLUSTER_DEPTH_RATIO = 0.5
+#: Chance that an unripe berry hangs directly under a fully surrounded (type E) target, the
+#: bottom of the bunch, so that no side leaves the mouth an entrance (section 12: "unable to pick
+#: targets that were fully surrounding by obstacles (leaving no entrance)"). No source gives the
+#: share; calibrated against Table 3 C(2) for type E (10 unripe berries swallowed over the two
+#: attempts at 20 targets): `paper`'s count pooled over seeds 1-8 is 4.4 per 20 targets with no
+#: such berry, 7.1 at 0.45, 8.5 at 0.6, 9.0 at 0.75, 9.4 at 0.9 (it saturates: an undetected
+#: target swallows nothing). docs/evaluation.md has the figures.
+UNDER_BERRY_PROBABILITY = 0.6
 
 
 @dataclass
@@ -230,6 +241,26 @@ def _maybe_tangle(
     plant.berries[i] = target.model_copy(update={"tangled_with": (nearest.id,)})
 
 
+def _under(plant: _PlantBuilder, target: BerrySpec) -> BerrySpec | None:
+    """With UNDER_BERRY_PROBABILITY, an unripe berry hanging directly under ``target``: its calyx
+    0-4 mm under the target's tip (the bottom of a fully surrounded bunch)."""
+    rng = plant.rng
+    if rng.random() >= UNDER_BERRY_PROBABILITY:
+        return None
+    d = unripe_diameter(rng)
+    tip_z = target.center_mm[2] - 0.6 * target.length_mm
+    # The calyx sits 0.4 length above the centre and the length is at most 1.35 d (add_berry).
+    z = tip_z - float(rng.uniform(0.0, 4.0)) - 0.4 * 1.35 * d
+    center = (
+        target.center_mm[0] + float(rng.normal(0, 3)),
+        target.center_mm[1] + float(rng.normal(0, 3)),
+        z,
+    )
+    if _clashes(center, d, plant.berries):
+        return None
+    return plant.add_berry(center, d, unripe_ripeness(rng))
+
+
 def _entrance_azimuths(rng: np.random.Generator, count: int, free_arc: float) -> list[float]:
     """``count`` azimuths spread over the circle minus one free arc (the entrance)."""
     entrance = float(rng.uniform(-math.pi, math.pi))
@@ -278,6 +309,9 @@ def place_cluster(plant: _PlantBuilder, growth: GrowthType, x_mm: float) -> list
         front = _around(first.center_mm, first.diameter_mm / 2, 11, -math.pi / 2, -5.0, 1.0)
         if not _clashes(front, 22, plant.berries):
             neighbours.append(plant.add_berry(front, 22.0, unripe_ripeness(rng)))
+        under = _under(plant, first)
+        if under is not None:
+            neighbours.append(under)
         _maybe_tangle(plant, growth, first, neighbours)
     # Now and then a big leaf hangs under the cluster (Figure 13c).
     if rng.random() < 0.2:

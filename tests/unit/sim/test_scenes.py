@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 from harvestbot.core.errors import ConfigurationError
 from harvestbot.core.types import GrowthType
 from harvestbot.sim.scene import (
+    BerrySpec,
     berry_radius_at,
     dump_scene,
     load_scene,
@@ -58,18 +59,49 @@ def test_growth_types_have_their_shape(seed):
     assert len(d.targets()) == 2
 
 
+def _hangs_under(b: BerrySpec, t: BerrySpec) -> bool:
+    """``b`` hangs directly under ``t``: its centre within ``t``'s radius of its axis, its top
+    below ``t``'s tip."""
+    horizontal = math.dist(b.center_mm[:2], t.center_mm[:2])
+    top = b.center_mm[2] + 0.4 * b.length_mm
+    return horizontal < t.diameter_mm / 2 and top <= t.center_mm[2] - 0.6 * t.length_mm
+
+
 @pytest.mark.parametrize("growth", ["C", "E"])
 def test_cluster_neighbours_hang_beside_the_target_not_under_it(growth):
     # Each berry hangs on its own peduncle: neighbours meet the target at their widest sections,
     # at its height or lower, so no unripe centre lies closer to its axis than the two radii.
+    # The one exception is the berry at the bottom of a fully surrounded bunch (type E).
     for seed in range(40):
         s = generate_type_scene(growth, seed)
         (t,) = s.targets()
         cluster = [b for b in s.plants[0].berries if not b.ripe and b.tangled_with == ()]
+        if growth == "E":
+            cluster = [b for b in cluster if not _hangs_under(b, t)]
         for b in cluster:
             horizontal = math.dist(b.center_mm[:2], t.center_mm[:2])
             assert horizontal >= (b.diameter_mm + t.diameter_mm) / 2 - 0.5, (seed, b.id)
             assert b.center_mm[2] <= t.center_mm[2] + 0.25 * (t.diameter_mm + b.diameter_mm)
+
+
+def test_some_fully_surrounded_targets_have_a_berry_hanging_under_them():
+    # UNDER_BERRY_PROBABILITY: the bottom of the bunch closes the entrance from below in about
+    # 60 % of type E clusters, never in C; its calyx is 0-4 mm under the target's tip.
+    n = 200
+    with_under = 0
+    for seed in range(n):
+        s = generate_type_scene("E", seed)
+        (t,) = s.targets()
+        under = [b for b in s.plants[0].berries if not b.ripe and _hangs_under(b, t)]
+        assert len(under) <= 1, seed
+        for b in under:
+            gap = (t.center_mm[2] - 0.6 * t.length_mm) - (b.center_mm[2] + 0.4 * b.length_mm)
+            assert 0.0 <= gap <= 4.0 + 0.4 * 0.3 * b.diameter_mm, (seed, gap)
+            with_under += 1
+        c = generate_type_scene("C", seed)
+        (tc,) = c.targets()
+        assert not any(_hangs_under(b, tc) for b in c.plants[0].berries if not b.ripe), seed
+    assert 0.45 <= with_under / n <= 0.7, with_under
 
 
 def _depth_share(growth: str, seeds: int) -> float:
