@@ -110,6 +110,8 @@ def detection_dict(d: Detection) -> dict[str, Any]:
             "threshold": d.blocks.threshold,
             "top_occupied": sorted(b.value for b in d.blocks.top_occupied),
             "bottom_occupied": sorted(b.value for b in d.blocks.bottom_occupied),
+            "under": d.blocks.under,
+            "under_occupied": d.blocks.under_occupied,
         }
     return out
 

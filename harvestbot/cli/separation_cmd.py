@@ -33,6 +33,11 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--top", default="", metavar="NAMES", help="occupied top blocks, e.g. RF")
     p.add_argument(
+        "--under",
+        action="store_true",
+        help="an obstacle hangs directly under the target (the improved rule pushes it aside)",
+    )
+    p.add_argument(
         "--start",
         default="0,-150",
         metavar="X,Y[,Z]",
@@ -78,6 +83,7 @@ def plan_to_dict(sp: SeparationPlan, target: Vec3) -> dict[str, Any]:
         "rule": sp.rule,
         "bottom_occupied": sorted(b.value for b in sp.bottom_occupied),
         "top_occupied": sorted(b.value for b in sp.top_occupied),
+        "push_under": sp.push_under,
         "A": [round(v, 4) for v in sp.a],
         "j": sp.j,
         "C_as_printed": [round(v, 4) for v in sp.c_printed],
@@ -118,7 +124,7 @@ def _run(args: argparse.Namespace) -> None:
     ws = Workspace.from_config(config.arm(ArmId(args.arm)))
     ws.require(target, "target")
     ws.require(start, "start S")
-    blocks = blocks_from_names(bottom, top, config.planning.point_threshold)
+    blocks = blocks_from_names(bottom, top, config.planning.point_threshold, under=args.under)
     sp = plan_separation(
         blocks, target, size, start, config.planning, config.motion, rule=args.rule
     )

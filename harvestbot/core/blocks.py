@@ -16,6 +16,11 @@ For a target bounding box of width ``w`` (x), depth ``d`` (y) and height ``h`` (
   left/right blocks (``w`` x ``1.5 d``) and three times the target's height; the six of them tile
   the same ``3w`` x ``3d`` footprint, meeting at the origin O below the target.
 
+Not in the paper: the *under column* (``under_box``), the target's own footprint one target height
+down from its tip, straddling the front and rear bottom blocks. An obstacle there hangs in the
+mouth's way whichever side the gripper enters from (the improved separation rule pushes it aside
+at its own height, docs/separation.md).
+
 The planner (:mod:`harvestbot.planning.blocks`), the vision layer's vectorised point classifier
 (:mod:`harvestbot.vision.blocks`, which uses the span constants below) and the console all take
 the layout from here.
@@ -40,6 +45,9 @@ HALF_TARGET: Final = 0.5
 HALF_SPAN: Final = 1.5
 #: Height of the bottom blocks, in units of the target's height.
 BOTTOM_HEIGHT: Final = 3.0
+#: Height of the column directly under the target (its own width and depth) searched for an
+#: obstacle hanging under it, in units of the target's height.
+UNDER_HEIGHT: Final = 1.0
 
 #: Grid cell (column -1/0/+1 for left/middle/right, row -1/+1 for front/rear) of each block.
 _CELL: dict[BlockName, tuple[int, int]] = {
@@ -131,6 +139,17 @@ def block_boxes(
             Vec3(x0, by[0], z_bottom[0]), Vec3(x1, by[1], z_bottom[1])
         )
     return boxes
+
+
+def under_box(target: Vec3, size_mm: tuple[float, float, float]) -> Box:
+    """The column directly under the target: its own footprint, ``UNDER_HEIGHT`` target heights
+    down from its tip (where an obstacle is in the mouth's way from every side)."""
+    w, d, h = check_size(size_mm)
+    tip = target.z - h / 2
+    return Box(
+        Vec3(target.x - w / 2, target.y - d / 2, tip - UNDER_HEIGHT * h),
+        Vec3(target.x + w / 2, target.y + d / 2, tip),
+    )
 
 
 def target_box(target: Vec3, size_mm: tuple[float, float, float]) -> Box:

@@ -113,11 +113,25 @@ class BlockCounts:
 
 @dataclass(frozen=True, slots=True)
 class ObstacleBlocks:
-    """The twelve ROI obstacle blocks of one target: six at the target's height, six below."""
+    """The twelve ROI obstacle blocks of one target: six at the target's height, six below.
+
+    ``under`` counts the points (of the bottom blocks' cloud) in the target's own column within
+    one target height under its tip: something hanging directly under the berry, in the mouth's
+    way whichever side the gripper enters from. The paper's blocks meet at the origin below the
+    target, so such an obstacle only shows as a front (and rear) bottom block.
+    """
 
     top: BlockCounts
     bottom: BlockCounts
     threshold: int = 50
+    under: int = 0
+
+    @property
+    def under_occupied(self) -> bool:
+        """True when an obstacle hangs directly under the target. The column's face seen by the
+        camera (w x h) is a third of a bottom block's (w x 3h), so it takes a third of the
+        block threshold: the same density of points."""
+        return self.under > self.threshold / 3
 
     @property
     def top_occupied(self) -> frozenset[BlockName]:

@@ -1,8 +1,8 @@
 """The planner's view of the twelve ROI obstacle blocks (paper section 8.1.1, Figure 11).
 
 The block layout itself (``Layer``, ``Box``, ``block_boxes``, ``target_box``, ``check_size``,
-``size_from_diameter``) lives in :mod:`harvestbot.core.blocks`, shared with the vision layer and
-the console, and is re-exported here.
+``size_from_diameter``, ``under_box``) lives in :mod:`harvestbot.core.blocks`, shared with the
+vision layer and the console, and is re-exported here.
 
 Every block has a unit vector pointing from the block towards the origin, along the y axis or at
 45 degrees to the x axis (the paper's B' and T'): :data:`BLOCK_UNIT`.
@@ -19,6 +19,7 @@ from harvestbot.core.blocks import (
     check_size,
     size_from_diameter,
     target_box,
+    under_box,
 )
 from harvestbot.core.types import BlockName
 
@@ -32,6 +33,7 @@ __all__ = [
     "check_size",
     "size_from_diameter",
     "target_box",
+    "under_box",
 ]
 
 _S = 1.0 / math.sqrt(2.0)

@@ -20,7 +20,12 @@ Equation (8) divides by |K|; when the top vectors cancel (K = 0) the offset is z
 ``rule="improved"`` keeps the paper's push whenever its P lies outside every occupied bottom block;
 otherwise (eq. 6 can aim P into an occupied block, e.g. bottom F, LR and RR) it takes the clear
 direction of 16 closest to the paper's, and it reaches P from below the bottom blocks instead of
-sweeping through them at their height.
+sweeping through them at their height. When the vision sees an obstacle directly under the target
+(``ObstacleBlocks.under_occupied``, the under column of
+:func:`harvestbot.planning.blocks.under_box`) it pushes with the rim ``UNDER_PUSH_MM`` under the
+target's tip instead of at O's usual depth (``planning.approach_clearance_mm``, 60 mm), which
+passes beneath a berry hanging there: the fingers' outer wall sweeps that berry aside and holds it
+off while the mouth rises.
 """
 
 from __future__ import annotations
@@ -54,6 +59,11 @@ _TIE_MM = 1e-6
 _IMPROVED_DIRECTIONS = 16
 #: The improved rule passes this far (mm) below the bottom blocks on its way to P.
 _BELOW_BLOCKS_MM = 10.0
+#: With an obstacle directly under the target the improved rule pushes with the rim this far
+#: (mm) under the target's tip: above the widest section of a berry hanging there (its centre
+#: is 5-23 mm under the tip in the generated scenes), below the target's own tip. `harvestbot`'s
+#: E first attempt pooled over seeds 1-8 with 2, 5, 10 and 15 mm: 19.4, 22.5, 21.9, 23.1 %.
+UNDER_PUSH_MM = 5.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,7 +73,8 @@ class SeparationPlan:
     ``g_push`` and ``offset`` are horizontal vectors (z = 0). ``p`` is None when there is no push.
     ``waypoints`` run from (not including) S to the start of the swallow lift (M).
     ``c_printed`` is eq. 5 evaluated as printed, kept for the record; ``entrance`` says in words
-    where the push comes from.
+    where the push comes from. ``push_under``: the improved rule saw an obstacle under the target
+    and set O just under the target's tip.
     """
 
     rule: SeparationRule
@@ -81,6 +92,7 @@ class SeparationPlan:
     entrance: str
     bottom_occupied: frozenset[BlockName]
     top_occupied: frozenset[BlockName]
+    push_under: bool = False
 
     @property
     def depends_on_start(self) -> bool:
@@ -245,12 +257,21 @@ def plan_separation(
     w, d, h = check_size(target_size_mm)
     r, big_r = planning.push_radius_mm, planning.offset_mm
     clearance = min(planning.approach_clearance_mm, 3 * h)
-    origin = Vec3(target.x, target.y, target.z - h / 2 - clearance)
     bottom, top = _occupied(blocks)
+    push_under = rule == "improved" and blocks.under_occupied
+    if push_under:
+        # Something hangs directly under the target: push it aside at its own height. Its
+        # visible face lies in the front bottom block, which counts as occupied even when the
+        # obstacle is too small to fill it.
+        clearance = UNDER_PUSH_MM
+        bottom = bottom | {BlockName.F}
+    origin = Vec3(target.x, target.y, target.z - h / 2 - clearance)
     u, entrance = _paper_direction(bottom, origin, start, r)
     if rule == "improved":
         boxes = block_boxes(target, (w, d, h))
         u, entrance = _improved_direction(bottom, u, entrance, origin, start, r, boxes)
+        if push_under:
+            entrance += f"; obstacle under the target: push {UNDER_PUSH_MM:g} mm under its tip"
     if u is None:
         g_push, p_point = Vec3(0.0, 0.0, 0.0), None
     else:
@@ -293,6 +314,7 @@ def plan_separation(
         entrance=entrance,
         bottom_occupied=bottom,
         top_occupied=top,
+        push_under=push_under,
     )
 
 
@@ -300,12 +322,16 @@ def blocks_from_names(
     bottom: frozenset[BlockName] | set[BlockName],
     top: frozenset[BlockName] | set[BlockName],
     threshold: int = 50,
+    *,
+    under: bool = False,
 ) -> ObstacleBlocks:
-    """ObstacleBlocks with the named blocks occupied (one point above ``threshold``)."""
+    """ObstacleBlocks with the named blocks occupied (one point above ``threshold``), and the
+    under column too when ``under``."""
     return ObstacleBlocks(
         top=BlockCounts.from_names(frozenset(top), threshold + 1),
         bottom=BlockCounts.from_names(frozenset(bottom), threshold + 1),
         threshold=threshold,
+        under=threshold + 1 if under else 0,
     )
 
 

@@ -21,7 +21,7 @@ import numpy.typing as npt
 from harvestbot.config.models import CameraConfig
 from harvestbot.core.geometry import Vec3, rotation_from_rpy
 from harvestbot.core.types import BlockCounts, BlockName, ObstacleBlocks, Target
-from harvestbot.planning.blocks import Layer, block_boxes, size_from_diameter
+from harvestbot.planning.blocks import Box, Layer, block_boxes, size_from_diameter, under_box
 from harvestbot.sim.scene import BerrySpec, LeafSpec, Scene, berry_radius_at
 
 F64 = npt.NDArray[np.float64]
@@ -70,7 +70,10 @@ def truth_blocks(
 ) -> ObstacleBlocks:
     """Counts of other objects' points in the twelve blocks of ``berry``."""
     center = Vec3(berry.center_mm[0] - base_x_mm, berry.center_mm[1], berry.center_mm[2])
-    boxes = block_boxes(center, size_from_diameter(berry.diameter_mm))
+    size = size_from_diameter(berry.diameter_mm)
+    boxes = block_boxes(center, size)
+    under_column = under_box(center, size)
+    under = 0
     counts: dict[Layer, dict[BlockName, int]] = {
         Layer.TOP: dict.fromkeys(BlockName, 0),
         Layer.BOTTOM: dict.fromkeys(BlockName, 0),
@@ -80,20 +83,27 @@ def truth_blocks(
             continue
         p = pts - np.array([base_x_mm, 0.0, 0.0])
         for (layer, name), box in boxes.items():
-            inside = (
-                (p[:, 0] >= box.lo.x)
-                & (p[:, 0] <= box.hi.x)
-                & (p[:, 1] >= box.lo.y)
-                & (p[:, 1] <= box.hi.y)
-                & (p[:, 2] >= box.lo.z)
-                & (p[:, 2] <= box.hi.z)
-            )
-            counts[layer][name] += int(inside.sum())
+            counts[layer][name] += _count_inside(p, box)
+        under += _count_inside(p, under_column)
     return ObstacleBlocks(
         top=BlockCounts(**{n.value: c for n, c in counts[Layer.TOP].items()}),
         bottom=BlockCounts(**{n.value: c for n, c in counts[Layer.BOTTOM].items()}),
         threshold=threshold,
+        under=under,
     )
+
+
+def _count_inside(p: F64, box: Box) -> int:
+    """How many of the points ``p`` (N x 3) lie in the closed ``box``."""
+    inside = (
+        (p[:, 0] >= box.lo.x)
+        & (p[:, 0] <= box.hi.x)
+        & (p[:, 1] >= box.lo.y)
+        & (p[:, 1] <= box.hi.y)
+        & (p[:, 2] >= box.lo.z)
+        & (p[:, 2] <= box.hi.z)
+    )
+    return int(inside.sum())
 
 
 def truth_targets(

@@ -12,6 +12,9 @@ are -y/+y, left/right -x/+x):
   right) by two rows (front, rear), each as long and wide as the top left/right blocks
   (``w x 1.5 d``) and three times the target's height.
 
+Also counted: the points in the *under column* (the target's own footprint one target height under
+its tip, :func:`harvestbot.core.blocks.under_box`), ``ObstacleBlocks.under``.
+
 A block is occupied when it holds more than ``threshold`` points (the paper: 50). Counts are
 "640x480-equivalent" points: the cloud is sampled with a stride ``k`` (2 at 640 px, scaled with
 the width) and each point counts ``k^2 * (640 / width)^2``, so the threshold keeps its meaning.
@@ -30,7 +33,7 @@ from collections.abc import Sequence
 import numpy as np
 import numpy.typing as npt
 
-from harvestbot.core.blocks import BOTTOM_HEIGHT, HALF_SPAN, HALF_TARGET
+from harvestbot.core.blocks import BOTTOM_HEIGHT, HALF_SPAN, HALF_TARGET, UNDER_HEIGHT
 from harvestbot.core.geometry import RigidTransform
 from harvestbot.core.types import BlockCounts, CameraIntrinsics, ObstacleBlocks
 from harvestbot.vision.localise import Localised
@@ -130,6 +133,7 @@ def obstacle_blocks_many(
         zs.append(roi.ravel())
         size_list[i], col_list[i], base_list[i] = roi.size, roi.shape[1], v0 * width + u0
     counts = np.zeros((n_t, 13))
+    under = np.zeros(n_t)
     if zs:
         sizes, cols = np.array(size_list), np.array(col_list)
         raw = np.concatenate(zs)
@@ -150,11 +154,16 @@ def obstacle_blocks_many(
         p = (raw[sel].astype(np.float32) * ray + each[:3]) * each[3:]
         code = _block_codes(p[0], p[1], p[2]).astype(np.intp) + 13 * tid
         counts = np.bincount(code, minlength=13 * n_t).reshape(n_t, 13) * weight
+        under = np.bincount(tid[_under_target(p[0], p[1], p[2])], minlength=n_t) * weight
     out = []
     # np.rint rounds half to even, as round() did.
-    for n in np.rint(counts[:, :12]).astype(np.int64).tolist():
+    for n, u in zip(
+        np.rint(counts[:, :12]).astype(np.int64).tolist(),
+        np.rint(under).astype(np.int64).tolist(),
+        strict=True,
+    ):
         # BlockCounts' fields are in BlockName order, as the codes are.
-        out.append(ObstacleBlocks(BlockCounts(*n[:6]), BlockCounts(*n[6:]), threshold))
+        out.append(ObstacleBlocks(BlockCounts(*n[:6]), BlockCounts(*n[6:]), threshold, u))
     return out
 
 
@@ -211,6 +220,18 @@ _CORNER_PICK = np.array([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)], dty
 _AXES = np.array([[0, 1, 2]] * 8, dtype=np.intp)
 #: Bottom of the bottom blocks below the target's centre, in units of its height (-3.5).
 _FLOOR = -(HALF_TARGET + BOTTOM_HEIGHT)
+
+
+def _under_target(
+    xn: npt.NDArray[np.float32],
+    yn: npt.NDArray[np.float32],
+    zn: npt.NDArray[np.float32],
+) -> npt.NDArray[np.bool_]:
+    """Points in the under column (:func:`harvestbot.core.blocks.under_box`; coordinates as for
+    :func:`_block_codes`)."""
+    half = np.float32(HALF_TARGET)
+    floor = np.float32(-HALF_TARGET - UNDER_HEIGHT)
+    return (np.abs(xn) < half) & (np.abs(yn) < half) & (zn < -half) & (zn >= floor)
 
 
 def _block_codes(

@@ -1,6 +1,7 @@
 """The planning commands as a user meets them, and the ground-truth blocks of the scene fixtures."""
 
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -9,6 +10,7 @@ from harvestbot.cli import main
 from harvestbot.config.models import CameraConfig
 from harvestbot.core.types import BlockName
 from harvestbot.sim.scene import load_scene
+from harvestbot.sim.scenegen import generate_type_scene
 from harvestbot.sim.truth_blocks import truth_targets
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -34,6 +36,20 @@ def test_separation_command_prints_push_and_path(capsys):
     assert [w["kind"] for w in json.loads(out)["path"]] == ["approach", "approach", "push"]
     code, out, _ = run(capsys, "separation", "--bottom", "LF,LR,R", "--top", "LF")
     assert code == 0 and "G_push" in out and "swallow lift" in out
+
+
+def test_separation_command_pushes_an_obstacle_under_the_target_just_under_its_tip(capsys):
+    argv = ["separation", "--bottom", "LF,LR", "--json"]
+    _, usual, _ = run(capsys, *argv)
+    code, under, _ = run(capsys, *argv, "--under")
+    tip = -1.2 * 34.0 / 2
+    assert code == 0
+    assert json.loads(usual)["O_rel_mm"][2] == pytest.approx(tip - 60.0)
+    d = json.loads(under)
+    assert d["push_under"] and d["O_rel_mm"][2] == pytest.approx(tip - 5.0, abs=0.01)
+    assert "F" in d["bottom_occupied"]
+    _, paper, _ = run(capsys, *argv, "--under", "--rule", "paper")
+    assert not json.loads(paper)["push_under"]
 
 
 @pytest.mark.parametrize(
@@ -91,6 +107,23 @@ def test_truth_blocks_of_the_fixtures():
     # Fully surrounded: most top blocks hold neighbours, and there is a front neighbour.
     assert len(e.blocks.top_occupied) >= 4
     assert BlockName.F in e.blocks.top_occupied | e.blocks.bottom_occupied
+
+
+@pytest.mark.parametrize(("seed", "under"), [(0, True), (5, True), (1, False)])
+def test_truth_blocks_see_a_berry_hanging_under_the_target(seed, under):
+    scene = generate_type_scene("E", seed)
+    (t,) = scene.targets()
+    tip = t.center_mm[2] - 0.6 * t.length_mm
+    hanging = [
+        b
+        for b in scene.berries()
+        if not b.ripe
+        and math.dist(b.center_mm[:2], t.center_mm[:2]) < t.diameter_mm / 2
+        and b.center_mm[2] < tip
+    ]
+    assert bool(hanging) is under
+    (e,) = truth_targets(scene, CameraConfig(), 50, marked_only=True)
+    assert e.blocks.under_occupied is under
 
 
 def test_plan_from_the_rendered_frame_finds_the_target(capsys):

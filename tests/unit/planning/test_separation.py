@@ -9,9 +9,10 @@ from hypothesis import strategies as st
 from harvestbot.config.models import PlanningConfig
 from harvestbot.core.errors import PlanningError
 from harvestbot.core.geometry import Vec3
-from harvestbot.core.types import BlockName, WaypointKind
+from harvestbot.core.types import BlockName, ObstacleBlocks, WaypointKind
 from harvestbot.planning.blocks import MIRROR_X, Layer, block_boxes
 from harvestbot.planning.separation import (
+    UNDER_PUSH_MM,
     blocks_from_names,
     entrance_axis,
     equation5_as_printed,
@@ -122,6 +123,27 @@ def test_improved_keeps_p_out_of_an_occupied_block_where_the_paper_does_not():
     )
     # And it reaches P from below the bottom blocks.
     assert better.waypoints[0].position.z < boxes[(Layer.BOTTOM, BlockName.F)].lo.z
+
+
+@pytest.mark.parametrize("bottom", ["", "F", "LF,LR", "LF,LR,F,R,RF,RR"])
+def test_improved_pushes_an_obstacle_under_the_target_at_its_height(bottom):
+    blocks = blocks_from_names(parse_block_names(bottom, "bottom"), set())
+    under = ObstacleBlocks(blocks.top, blocks.bottom, 50, under=30)
+    assert under.under_occupied and not blocks.under_occupied
+    s = Vec3(TARGET.x, TARGET.y - 120.0, TARGET.z - 100.0)
+    tip = TARGET.z - SIZE[2] / 2
+    pushes = plan_separation(under, TARGET, SIZE, s, PC, rule="improved")
+    usual = plan_separation(blocks, TARGET, SIZE, s, PC, rule="improved")
+    paper = plan_separation(under, TARGET, SIZE, s, PC, rule="paper")
+    assert pushes.origin.z == pytest.approx(tip - UNDER_PUSH_MM)
+    assert usual.origin.z == paper.origin.z == pytest.approx(tip - PC.approach_clearance_mm)
+    # The obstacle counts as the front bottom block: a push wherever an entrance is left.
+    assert BlockName.F in pushes.bottom_occupied
+    assert pushes.pushes == (bottom != "LF,LR,F,R,RF,RR")
+    if pushes.pushes:
+        assert pushes.p.z == pytest.approx(tip - UNDER_PUSH_MM)
+        assert "under the target" in pushes.entrance
+    assert not paper.bottom_occupied - usual.bottom_occupied  # the paper's rule ignores it
 
 
 def test_bad_input_is_a_clear_error():

@@ -6,10 +6,16 @@ import numpy as np
 import pytest
 
 from harvestbot.config.models import CameraConfig
-from harvestbot.core.blocks import Layer, block_boxes
+from harvestbot.core.blocks import Layer, block_boxes, under_box
 from harvestbot.core.geometry import Vec3
 from harvestbot.core.types import BlockName
-from harvestbot.vision.blocks import _block_codes, _point_rays, obstacle_blocks_many, ray_stack
+from harvestbot.vision.blocks import (
+    _block_codes,
+    _point_rays,
+    _under_target,
+    obstacle_blocks_many,
+    ray_stack,
+)
 from harvestbot.vision.localise import berry_depth, localise, painted_on_surface
 from harvestbot.vision.segment import Blob
 
@@ -116,6 +122,38 @@ def test_bottom_blocks_and_table_screening():
     )
     assert blocks.bottom_occupied == {BlockName.RF}
     assert blocks.top_occupied == frozenset()
+
+
+@pytest.mark.parametrize("under", [True, False])
+def test_a_berry_hanging_under_the_target_fills_the_under_column(under):
+    depth = np.zeros((480, 640), np.uint16)
+    centre = Vec3(600.0, 300.0, 350.0)
+    blob = _sphere(depth, centre, 17.0)
+    loc = localise(blob, float(berry_depth(blob, depth, 200, 3000)), INTR, ARM_FROM_CAMERA)
+    # A 20 mm unripe berry under the target's tip, or the same beside it (33 mm to the left).
+    dx = 0.0 if under else -33.0
+    _sphere(depth, Vec3(centre.x + dx, centre.y, loc.center_arm_mm.z - loc.height_mm / 2 - 12), 10)
+    (blocks,) = obstacle_blocks_many(
+        [(loc, blob)], depth, INTR, ARM_FROM_CAMERA, CAMERA_FROM_ARM, threshold=50,
+        table_screen_mm=60.0, depth_min_mm=200, depth_max_mm=3000,
+    )  # fmt: skip
+    assert blocks.under_occupied is under
+    if under:
+        assert blocks.under > 50 / 3
+        assert BlockName.F in blocks.bottom_occupied  # its visible face is in front of O
+    else:
+        assert blocks.under == 0 and blocks.bottom_occupied == {BlockName.LF}
+
+
+def test_under_column_classifier_matches_the_core_layout():
+    rng = np.random.default_rng(11)
+    centre, w, h = Vec3(600.0, 300.0, 350.0), 30.0, 36.0
+    column = under_box(centre, (w, w, h))
+    rel = rng.uniform([-1.0, -1.0, -2.5], [1.0, 1.0, 0.5], size=(3000, 3))
+    inside = _under_target(*rel.T.astype(np.float32))
+    for (xn, yn, zn), hit in zip(rel, inside, strict=True):
+        assert hit == column.contains(Vec3(centre.x + xn * w, centre.y + yn * w, centre.z + zn * h))
+    assert 150 < int(inside.sum()) < 400  # about 1 in 12: both outcomes were exercised
 
 
 def test_block_classifier_matches_the_core_layout():
