@@ -312,6 +312,12 @@ class PlanningConfig(Section):
     reperceive_each_pick: bool = False
     sweep_after_pass: bool = False
     scan_to_target: bool = False
+    # Reserve on the rail what each pick's planned path covers plus the scanning correction,
+    # instead of a blanket margin around its ends (two arms wait for each other less).
+    plan_reservations: bool = False
+    # An arm that has finished its queue retries its own failures and picks berries newly seen on
+    # its side from a new frame at once, instead of waiting for the other arm's queue to end.
+    follow_up_without_waiting: bool = False
     # Horizontal correction the scanning control may make around the planned lift (about the
     # mouth radius); the rail model reserves it on both sides of the gripper.
     scan_correction_mm: Annotated[float, Field(ge=0, le=100)] = 20.0

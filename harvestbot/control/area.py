@@ -43,6 +43,9 @@ STILL_MM = 5.0
 #: is the point it swings about.
 SWING_FRAMES = 4
 SWING_FRAME_INTERVAL_S = 0.24
+#: An arm's follow-up after its queue takes at most this many new frames (each may show berries
+#: that the berries it picked hid).
+FOLLOW_UP_FRAMES = 2
 
 
 @dataclass(frozen=True, slots=True)
@@ -55,6 +58,8 @@ class HarvestSettings:
     reperceive_each_pick: bool = False
     sweep_after_pass: bool = False
     scan_to_target: bool = False
+    plan_reservations: bool = False
+    follow_up_without_waiting: bool = False
 
     @classmethod
     def from_config(
@@ -70,6 +75,8 @@ class HarvestSettings:
             p.reperceive_each_pick,
             p.sweep_after_pass,
             p.scan_to_target,
+            p.plan_reservations,
+            p.follow_up_without_waiting,
         )
 
 
@@ -127,6 +134,8 @@ class AreaResult:
     reports: list[AttemptReport] = field(default_factory=list)
     sunlight: float | None = None
     perception: PerceptionResult | None = None
+    # Targets that had their second-pass attempt already (an arm's follow-up).
+    followed_up: set[str] = field(default_factory=set)
 
     def outcome(self, key: str) -> PickOutcome | None:
         """Final outcome of a target (picked wins over earlier failures)."""
@@ -258,7 +267,11 @@ class AreaHarvester:
         if not targets:
             return area
         await self._pass(area, targets, attempt=1)
-        retry = [area.targets[k] for k in area.targets if area.outcome(k) is PickOutcome.FAILED]
+        retry = [
+            area.targets[k]
+            for k in area.targets
+            if area.outcome(k) is PickOutcome.FAILED and k not in area.followed_up
+        ]
         picked_some = any(r.outcome is PickOutcome.PICKED for r in area.reports)
         if retry or (self.settings.sweep_after_pass and picked_some):
             second = await self._second_targets(area, key, retry)
@@ -369,8 +382,67 @@ class AreaHarvester:
                     await self._report(area, target, interrupted)
                 raise
             await self._report(area, target, result)
+        if attempt == 1 and self.settings.follow_up_without_waiting:
+            await self._follow_up(area, arm_id, key_of(order[0]))
         # Out of the other arm's way: an idle arm in the middle of the rail would block it.
         await worker.park()
+
+    async def _follow_up(self, area: AreaResult, arm_id: ArmId, key: str) -> None:
+        """Second attempts at this arm's own failures and first attempts at berries a new frame
+        shows on its side of the rail, without waiting for the other arm's queue to end."""
+        worker = self.workers[arm_id]
+        for _ in range(FOLLOW_UP_FRAMES):
+            # The arm stands under the plant it just worked on: out of the camera's way first.
+            await worker.out_of_view()
+            again = await self._perceive(area, f"{key}-{arm_id.label}-again")
+            work = await self._follow_up_targets(area, arm_id, again)
+            if not work:
+                return
+            for target in work:
+                area.followed_up.add(target.target_id)
+                area.targets[target.target_id] = target
+            if self.on_targets is not None:
+                self.on_targets(dict(area.targets))
+            for target in work:
+                if self.settings.reperceive_each_pick:
+                    # A berry its own failed attempt just disturbed may still swing.
+                    target = await self._refreshed(area, target)
+                    area.targets[target.target_id] = target
+                if self.on_active is not None:
+                    self.on_active(target.target_id, arm_id)
+                await self._report(area, target, await worker.pick(target, 2))
+
+    async def _follow_up_targets(
+        self, area: AreaResult, arm_id: ArmId, again: list[Target]
+    ) -> list[Target]:
+        """This arm's failed targets where the new frame shows them (those it lost are reported
+        not found) and the ripe berries the frame shows for the first time on this arm's side."""
+        mine = {
+            r.target.target_id
+            for r in area.reports
+            if r.result.arm == arm_id and r.result.attempt == 1
+        }
+        work: list[Target] = []
+        for k in sorted(mine):
+            if area.outcome(k) is not PickOutcome.FAILED or k in area.followed_up:
+                continue
+            found = nearest(area.targets[k], again)
+            if found is None:
+                area.followed_up.add(k)
+                await self._report(area, area.targets[k], self._missing(area.targets[k]))
+            else:
+                work.append(replace(found, target_id=k))
+        known = list(area.targets.values())
+        here = self.workers[arm_id].arm.status().position.x
+        others = [self.workers[a].arm.status().position.x for a in self._active() if a != arm_id]
+        for c in again:
+            if any(nearest(t, [c]) is not None for t in known):
+                continue
+            if any(abs(c.position.x - x) < abs(c.position.x - here) for x in others):
+                continue  # nearer the other arm: left for it or for the final pass
+            work.append(c)
+        work.sort(key=lambda t: abs(t.position.x - here))
+        return work
 
     async def _refreshed(self, area: AreaResult, target: Target) -> Target:
         """``target`` from a new frame; a target that moved since its last frame (pushed by a

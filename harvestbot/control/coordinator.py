@@ -123,6 +123,7 @@ class Coordinator:
                 events,
                 separation_rule=settings.separation_rule,
                 scan_to_target=settings.scan_to_target,
+                plan_reservations=settings.plan_reservations,
             )
             for arm_id, arm in devices.arms.items()
         }

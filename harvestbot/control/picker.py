@@ -13,7 +13,7 @@ import asyncio
 from dataclasses import dataclass, field
 from typing import Any
 
-from harvestbot.config.models import RobotConfig
+from harvestbot.config.models import PlanningConfig, RobotConfig
 from harvestbot.control.events import EventLog
 from harvestbot.control.rail_guard import RailGuard
 from harvestbot.control.scanning import scan, search_lift
@@ -68,6 +68,19 @@ class PickResult:
         }
 
 
+def pick_reserve_mm(
+    plan: PickPlan, x_mm: float, target_x_mm: float, planning: PlanningConfig
+) -> float:
+    """The rail margin a pick from ``x_mm`` needs around [x, target x]: how far its planned path
+    reaches outside that interval, plus the scanning control's correction bound. Every move of a
+    pick is a straight line between its waypoints and the scan corrects x by at most
+    ``planning.scan_correction_mm``, so the gripper never leaves that span."""
+    lo, hi = min(x_mm, target_x_mm), max(x_mm, target_x_mm)
+    xs = [wp.position.x for wp in plan.waypoints]
+    beyond = max(0.0, lo - min(xs), max(xs) - hi)
+    return beyond + planning.scan_correction_mm
+
+
 class ArmWorker:
     """Picks targets with one arm and its gripper, sharing the rail through the guard."""
 
@@ -82,6 +95,7 @@ class ArmWorker:
         *,
         separation_rule: str | None = None,
         scan_to_target: bool = False,
+        plan_reservations: bool = False,
     ) -> None:
         self.arm = arm
         self.gripper = gripper
@@ -91,6 +105,7 @@ class ArmWorker:
         self.events = events
         self.rule = separation_rule
         self.scan_to_target = scan_to_target
+        self.plan_reservations = plan_reservations
         self.arm_id = arm.arm_id
         self.workspace = Workspace.from_config(config.arm(self.arm_id))
         self.activity = "idle"
@@ -178,7 +193,16 @@ class ArmWorker:
         motion = self.config.motion
         here = self.arm.status().position
         await self.guard.request(
-            self.arm_id, here.x, target.position.x, picking=True, retreat=self._retreat
+            self.arm_id,
+            here.x,
+            target.position.x,
+            picking=True,
+            retreat=self._retreat,
+            reserve_mm=(
+                pick_reserve_mm(plan, here.x, target.position.x, self.config.planning)
+                if self.plan_reservations
+                else None
+            ),
         )
         mark = self.clock.now()
         await self.gripper.set_fingers(True)
@@ -273,8 +297,21 @@ class ArmWorker:
         here = self.arm.status().position
         down = here.with_z(lift_start.z)
         await self._move(down, self.config.motion.max_velocity_mm_s, "retreat")
-        await self.guard.arrived(self.arm_id, down.x)
+        # Standing still between picks it pushes nothing: no margin (planned reservations).
+        await self.guard.arrived(
+            self.arm_id, down.x, reserve_mm=0.0 if self.plan_reservations else None
+        )
         return down
+
+    async def out_of_view(self) -> None:
+        """Back out of the plants and down, in one move, to the lowest height where the arm
+        stands along the rail: below the camera's view of the plants. A pick ends below the
+        cluster (the retreat), so the move only goes away from it; x is unchanged, so it needs
+        no rail permission."""
+        here = self.arm.status().position
+        v = self.config.motion.max_velocity_mm_s
+        await self._move(Vec3(here.x, self.workspace.y[0], self.workspace.z[0]), v, "clear view")
+        self.activity = "idle"
 
     async def park(self) -> None:
         """Move to this arm's park position (always away from the other arm)."""

@@ -86,7 +86,14 @@ class RailGuard:
         return None
 
     async def request(
-        self, arm: ArmId, x_mm: float, target_x_mm: float, *, picking: bool, retreat: Retreat
+        self,
+        arm: ArmId,
+        x_mm: float,
+        target_x_mm: float,
+        *,
+        picking: bool,
+        retreat: Retreat,
+        reserve_mm: float | None = None,
     ) -> None:
         """Wait until ``arm`` may move from ``x_mm`` to ``target_x_mm``, then reserve that span.
 
@@ -97,8 +104,8 @@ class RailGuard:
             async with self._changed:
                 # Asking to start a move is not yet "picking" (section 6.3: only an arm already
                 # in picking status is never interrupted); the reservation then records it.
-                asking = self._st(arm, x_mm, target_x_mm, False)
-                granted = self._st(arm, x_mm, target_x_mm, picking)
+                asking = self._st(arm, x_mm, target_x_mm, False, reserve_mm)
+                granted = self._st(arm, x_mm, target_x_mm, picking, reserve_mm)
                 other = self._other(arm)
                 if other is None:
                     self._state[arm] = granted
@@ -115,9 +122,13 @@ class RailGuard:
                     # is told to make way (priority); a waiting secondary only holds where it
                     # stands, so it never blocks the primary. Wake when the other arm changes.
                     claim = target_x_mm if arm == ArmId.ARM1 else None
-                    margin = 0.0 if decision.standing_still else None
-                    self._state[arm] = self._st(arm, x_mm, claim, False, margin)
-                    self._changed.notify_all()
+                    margin = 0.0 if decision.standing_still else reserve_mm
+                    holding = self._st(arm, x_mm, claim, False, margin)
+                    # Wake the other arm only for news: two arms waking each other over
+                    # unchanged states would spin without the clock ever advancing.
+                    if self._state.get(arm) != holding:
+                        self._state[arm] = holding
+                        self._changed.notify_all()
                     await self._changed.wait()
                     continue
                 # Retreating moves away from the other arm, so it needs no permission.
@@ -140,10 +151,13 @@ class RailGuard:
             self._state[arm] = self._st(arm, x_mm, target_x_mm, False)
             self._changed.notify_all()
 
-    async def arrived(self, arm: ArmId, x_mm: float, *, picking: bool = False) -> None:
-        """The arm finished its move and stands at ``x_mm``."""
+    async def arrived(
+        self, arm: ArmId, x_mm: float, *, picking: bool = False, reserve_mm: float | None = None
+    ) -> None:
+        """The arm finished its move and stands at ``x_mm`` (``reserve_mm``: its margin there,
+        default the guard's)."""
         async with self._changed:
-            self._state[arm] = self._st(arm, x_mm, None, picking)
+            self._state[arm] = self._st(arm, x_mm, None, picking, reserve_mm)
             self._changed.notify_all()
 
     async def parked(self, arm: ArmId, x_mm: float) -> None:

@@ -69,6 +69,8 @@ HARVESTBOT = EvalConfig(
         reperceive_each_pick=True,
         sweep_after_pass=True,
         scan_to_target=True,
+        plan_reservations=True,
+        follow_up_without_waiting=True,
     ),
     segmentation="improved",
     threshold_mode="adaptive",

@@ -11,6 +11,7 @@ def test_the_simulated_robot_runs_with_every_improvement():
     s = HarvestSettings.from_config(load_config(FIXTURES / "sim.toml"))
     assert (s.order, s.separation_rule) == ("optimal", "improved")
     assert s.reperceive_each_pick and s.sweep_after_pass and s.scan_to_target
+    assert s.plan_reservations and s.follow_up_without_waiting
 
 
 def test_a_robot_file_without_them_is_the_papers_robot_and_overrides_win():

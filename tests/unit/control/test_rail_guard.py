@@ -78,6 +78,43 @@ async def test_a_secondary_retreats_to_the_rails_end_when_the_margin_does_not_fi
     assert await secondary_makes_way(1000.0, 830.0, 950.0) == [1200.0]
 
 
+async def test_a_pick_reserving_only_its_planned_span_is_not_held_up():
+    # Picking at 800 and asking for 0 -> 430: with the guard's 50 mm margins the hulls are
+    # 280 mm apart (the primary waits); reserving 10 mm each (the planned paths' reach) 360 mm.
+    g = guard()
+    await g.request(ArmId.ARM2, 800, 800, picking=True, retreat=no_retreat)
+    blocked = asyncio.create_task(g.request(ArmId.ARM1, 0, 430, picking=True, retreat=no_retreat))
+    await asyncio.sleep(0.01)
+    assert not blocked.done()
+    blocked.cancel()
+    g = guard()
+    await g.request(ArmId.ARM2, 800, 800, picking=True, retreat=no_retreat, reserve_mm=10.0)
+    await asyncio.wait_for(
+        g.request(ArmId.ARM1, 0, 430, picking=True, retreat=no_retreat, reserve_mm=10.0), 1
+    )
+    assert g.waits == 0
+
+
+async def test_a_holding_secondary_keeps_the_margin_it_asked_with():
+    # An idle secondary safe where it stands holds there; the hold must carry the margin its
+    # decision assumed, or the primary would see it too close, wait, wake it, and so on forever.
+    g = guard()
+    await g.request(ArmId.ARM1, 0, 300, picking=True, retreat=no_retreat)
+    await g.arrived(ArmId.ARM2, 670.0, reserve_mm=0.0)
+    holding = asyncio.create_task(
+        g.request(ArmId.ARM2, 670, 560, picking=True, retreat=no_retreat, reserve_mm=10.0)
+    )
+    await asyncio.sleep(0.01)
+    assert not holding.done()
+    lo, hi = g._state[ArmId.ARM2].hull()
+    assert (lo, hi) == (660.0, 680.0)
+    waits = g.waits
+    await asyncio.sleep(0.01)
+    assert g.waits == waits  # nothing changed, so nobody was woken to decide again
+    await g.arrived(ArmId.ARM1, 0.0, reserve_mm=0.0)
+    await asyncio.wait_for(holding, 1)
+
+
 async def test_move_away_needs_no_permission_but_must_be_away():
     g = guard()
     await g.request(ArmId.ARM1, 0, 500, picking=True, retreat=no_retreat)
