@@ -38,6 +38,8 @@ class EvalConfig:
             "reperceive_each_pick": s.reperceive_each_pick,
             "sweep_after_pass": s.sweep_after_pass,
             "scan_to_target": s.scan_to_target,
+            "plan_reservations": s.plan_reservations,
+            "follow_up_without_waiting": s.follow_up_without_waiting,
             "segmentation": self.segmentation,
             "threshold_mode": self.threshold_mode,
         }
@@ -60,7 +62,9 @@ HARVESTBOT = EvalConfig(
     description=(
         "every improvement: improved segmentation (hole filling, touching berries split, shape "
         "rejection, one-sided S/V window), the optimal two-arm order (makespan search), the "
-        "improved separation rule, and a fresh frame before every pick"
+        "improved separation rule (also pushing aside what hangs under the target), a fresh "
+        "frame before every pick, rail reservations of the planned paths, and an arm's "
+        "follow-up of its own failures without waiting for the other arm"
     ),
     settings=HarvestSettings(
         2,
