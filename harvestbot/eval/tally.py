@@ -240,15 +240,7 @@ def checks(tables: dict[str, ConfigTables]) -> list[Check]:
                         t.value,
                     )
                 )
-        sb, sp = bot.table4.get("speedup"), paper.table4.get("speedup")
-        if isinstance(sb, float) and isinstance(sp, float):
-            out.append(
-                Check(
-                    "harvestbot beats paper on the two-arm speedup",
-                    sb > sp,
-                    f"{sb:.2f}x vs {sp:.2f}x (the paper measured 6.1 s / 4.6 s = 1.33x)",
-                )
-            )
+        out += _table4_checks(bot.table4, paper.table4)
     if bot is not None and bot.table2["E"]["targets"]:
         e = float(bot.table2["E"]["first_rate"])
         out.append(
@@ -272,6 +264,42 @@ def checks(tables: dict[str, ConfigTables]) -> list[Check]:
                 f"{tab.name}: every run completed (no device or safety fault)",
                 not tab.faulted,
                 "; ".join(tab.faulted) if tab.faulted else "all runs completed",
+            )
+        )
+    return out
+
+
+def _table4_checks(bot: dict[str, object], paper: dict[str, object]) -> list[Check]:
+    """The two-arm speedup, and (since a ratio of two times also rises when the one-arm time
+    gets worse) the time per picked berry with each number of arms."""
+    out: list[Check] = []
+    for arms in ("1", "2"):
+        b, p = (t.get(arms) for t in (bot, paper))
+        mb = b.get("mean_per_berry_s") if isinstance(b, dict) else None
+        mp = p.get("mean_per_berry_s") if isinstance(p, dict) else None
+        if isinstance(mb, float) and isinstance(mp, float):
+            field_s = PAPER_TABLE4_MEAN_S[int(arms)]
+            out.append(
+                Check(
+                    f"harvestbot beats paper on the time per picked berry with {arms} arm(s)",
+                    mb < mp,
+                    f"{mb:.2f} s vs {mp:.2f} s (the paper measured {field_s} s)",
+                )
+            )
+    sb, sp = bot.get("speedup"), paper.get("speedup")
+    if isinstance(sb, float) and isinstance(sp, float):
+        ab, ap = bot.get("speedup_per_attempt"), paper.get("speedup_per_attempt")
+        per_attempt = (
+            f"; per attempt {ab:.2f}x vs {ap:.2f}x"
+            if isinstance(ab, float) and isinstance(ap, float)
+            else ""
+        )
+        out.append(
+            Check(
+                "harvestbot beats paper on the two-arm speedup",
+                sb > sp,
+                f"{sb:.2f}x vs {sp:.2f}x per picked berry{per_attempt} (the paper measured "
+                "6.1 s / 4.6 s = 1.33x)",
             )
         )
     return out

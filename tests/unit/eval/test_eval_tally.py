@@ -63,6 +63,21 @@ def test_checks_compare_configurations_and_the_paper():
     assert by_name["paper: no trial stopped as hung"].ok
 
 
+def test_table4_checks_compare_times_as_well_as_the_speedup():
+    # harvestbot faster with either number of arms, yet with the smaller ratio: a faster single
+    # arm lowers the speedup, so the times are checked too.
+    results = [cycle("paper", 1, 4, 36.0), cycle("paper", 2, 8, 48.0)]
+    results += [cycle("harvestbot", 1, 4, 28.0), cycle("harvestbot", 2, 8, 40.0)]
+    tables = {n: tables_for(n, results) for n in ("paper", "harvestbot")}
+    by_name = {c.name: c for c in checks(tables)}
+    one = by_name["harvestbot beats paper on the time per picked berry with 1 arm(s)"]
+    two = by_name["harvestbot beats paper on the time per picked berry with 2 arm(s)"]
+    assert one.ok and "7.00 s vs 9.00 s (the paper measured 6.1 s)" in one.detail
+    assert two.ok and "5.00 s vs 6.00 s" in two.detail
+    speedup = by_name["harvestbot beats paper on the two-arm speedup"]
+    assert not speedup.ok and speedup.detail.startswith("1.40x vs 1.50x per picked berry")
+
+
 def test_rates_carry_their_sampling_interval_and_the_paired_difference():
     assert wilson_interval(0, 0) == (0.0, 100.0)
     lo, hi = wilson_interval(28, 37)  # the paper's type C: 75.7 %
