@@ -433,13 +433,16 @@ class AreaHarvester:
             else:
                 work.append(replace(found, target_id=k))
         known = list(area.targets.values())
-        here = self.workers[arm_id].arm.status().position.x
+        worker = self.workers[arm_id]
+        here = worker.arm.status().position.x
         others = [self.workers[a].arm.status().position.x for a in self._active() if a != arm_id]
         for c in again:
             if any(nearest(t, [c]) is not None for t in known):
                 continue
             if any(abs(c.position.x - x) < abs(c.position.x - here) for x in others):
                 continue  # nearer the other arm: left for it or for the final pass
+            if not worker.reaches(c):
+                continue  # the final pass plans it for an arm that can
             work.append(c)
         work.sort(key=lambda t: abs(t.position.x - here))
         return work

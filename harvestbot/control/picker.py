@@ -131,6 +131,15 @@ class ArmWorker:
             self.workspace.require(wp.position, f"{wp.kind.value} waypoint of {target.target_id}")
         return plan
 
+    def reaches(self, target: Target) -> bool:
+        """True when every waypoint of a pick of ``target`` from here is inside this arm's
+        workspace."""
+        try:
+            self.plan(target, self.arm.status().position)
+        except PlanningError:
+            return False
+        return True
+
     async def _move(self, to: Vec3, speed_mm_s: float, activity: str) -> None:
         self.activity = activity
         await self.arm.move_to(to, speed_mm_s)

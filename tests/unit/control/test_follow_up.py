@@ -18,9 +18,13 @@ from harvestbot.core.geometry import Vec3
 from harvestbot.core.types import ArmId, FailureCause, PickOutcome, Target
 
 
-def worker(x: float) -> SimpleNamespace:
+def worker(x: float, reach: tuple[float, float]) -> SimpleNamespace:
     status = SimpleNamespace(position=Vec3(x, 0.0, 150.0))
-    return SimpleNamespace(arm=SimpleNamespace(status=lambda: status), arm_id=ArmId.ARM1)
+    return SimpleNamespace(
+        arm=SimpleNamespace(status=lambda: status),
+        arm_id=ArmId.ARM1,
+        reaches=lambda t: reach[0] <= t.position.x <= reach[1],
+    )
 
 
 def berry(key: str, x: float) -> Target:
@@ -44,7 +48,7 @@ async def test_an_arm_follows_up_its_own_failures_and_new_berries_on_its_side():
     h = AreaHarvester(
         RobotConfig(),
         None,  # type: ignore[arg-type]  # no camera: the frame is given
-        {ArmId.ARM1: worker(300.0), ArmId.ARM2: worker(900.0)},  # type: ignore[dict-item]
+        {ArmId.ARM1: worker(300.0, (0, 500)), ArmId.ARM2: worker(900.0, (300, 1200))},  # type: ignore[dict-item]
         clock,
         EventLog(clock),
         ObservedJudge(),
@@ -66,6 +70,7 @@ async def test_an_arm_follows_up_its_own_failures_and_new_berries_on_its_side():
         berry("f-t2", 700.0),  # arm 2's queued target, not new
         berry("f-t3", 480.0),  # new, nearer to me (300) than to arm 2 (900)
         berry("f-t4", 650.0),  # new, nearer to arm 2
+        berry("f-t5", 590.0),  # new, nearer to me but out of my reach
     ]
     work = await h._follow_up_targets(area, ArmId.ARM1, frame)
     assert [(t.target_id, t.position.x) for t in work] == [("a1-t0", 254.0), ("f-t3", 480.0)]
