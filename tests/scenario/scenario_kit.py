@@ -29,13 +29,15 @@ MOVE_POLL_S = 0.002
 SAMPLE_PERIOD_S = 0.01
 #: Real seconds a whole scenario may take before the test gives up (a hang is a failure).
 RUN_TIMEOUT_S = 40.0
-#: Speed-up of the wire scenarios: fast, yet the emulators keep up on a loaded 2-core machine.
-WIRE_SPEED = 20.0
+#: Speed-up of the wire scenarios: the emulators keep up on a loaded 2-core machine. At 20x they
+#: fell behind on a slower draw of this machine type (homing not done within its 18 s on the
+#: clock, 2 s real); 10x is also the speed of ``make run``.
+WIRE_SPEED = 10.0
 #: Heartbeat consumer timeout (real s) for the wire scenarios: the default 0.5 s trips on a loop
 #: stall of a shared, overloaded test machine; these tests are about other faults.
 WIRE_HEARTBEAT_TIMEOUT_S = 3.0
-#: Real seconds to wait for an arm to be mid-pick (homing and punnets take ~60 s simulated, ~3 s
-#: real at 20x on the wire path; a loaded machine renders and perceives slowly).
+#: Real seconds to wait for an arm to be mid-pick (homing and punnets take ~60 s simulated, ~6 s
+#: real at 10x on the wire path; a loaded machine renders and perceives slowly).
 MID_PICK_TIMEOUT_S = 30.0
 #: The moves of a pick's fast approach (``mid_pick`` strikes while the arm travels under the
 #: berry).
