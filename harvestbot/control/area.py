@@ -395,7 +395,7 @@ class AreaHarvester:
             # The arm stands under the plant it just worked on: out of the camera's way first.
             await worker.out_of_view()
             again = await self._perceive(area, f"{key}-{arm_id.label}-again")
-            work = await self._follow_up_targets(area, arm_id, again)
+            work = self._follow_up_targets(area, arm_id, again)
             if not work:
                 return
             for target in work:
@@ -412,11 +412,13 @@ class AreaHarvester:
                     self.on_active(target.target_id, arm_id)
                 await self._report(area, target, await worker.pick(target, 2))
 
-    async def _follow_up_targets(
+    def _follow_up_targets(
         self, area: AreaResult, arm_id: ArmId, again: list[Target]
     ) -> list[Target]:
-        """This arm's failed targets where the new frame shows them (those it lost are reported
-        not found) and the ripe berries the frame shows for the first time on this arm's side."""
+        """This arm's failed targets where the new frame shows them and the ripe berries the
+        frame shows for the first time on this arm's side. A failed target the frame does not
+        show is left to the final frame: right after the failed attempt it may still be swinging
+        out of its place, or hidden by the other arm."""
         mine = {
             r.target.target_id
             for r in area.reports
@@ -427,10 +429,7 @@ class AreaHarvester:
             if area.outcome(k) is not PickOutcome.FAILED or k in area.followed_up:
                 continue
             found = nearest(area.targets[k], again)
-            if found is None:
-                area.followed_up.add(k)
-                await self._report(area, area.targets[k], self._missing(area.targets[k]))
-            else:
+            if found is not None:
                 work.append(replace(found, target_id=k))
         known = list(area.targets.values())
         worker = self.workers[arm_id]

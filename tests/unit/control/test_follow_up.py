@@ -72,9 +72,7 @@ async def test_an_arm_follows_up_its_own_failures_and_new_berries_on_its_side():
         berry("f-t4", 650.0),  # new, nearer to arm 2
         berry("f-t5", 590.0),  # new, nearer to me but out of my reach
     ]
-    work = await h._follow_up_targets(area, ArmId.ARM1, frame)
+    work = h._follow_up_targets(area, ArmId.ARM1, frame)
     assert [(t.target_id, t.position.x) for t in work] == [("a1-t0", 254.0), ("f-t3", 480.0)]
-    # The failure the new frame lost is reported not found and not tried again.
-    assert [r.result.target_id for r in reported] == ["a1-t1"]
-    assert reported[0].result.cause is FailureCause.NOT_DETECTED
-    assert area.followed_up == {"a1-t1"}
+    # The failure the new frame lost is left to the final frame: not reported, not followed up.
+    assert reported == [] and area.followed_up == set()
