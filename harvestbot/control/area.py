@@ -371,17 +371,7 @@ class AreaHarvester:
             if self.settings.reperceive_each_pick and attempt == 1:
                 target = await self._refreshed(area, target)
                 area.targets[target.target_id] = target
-            if self.on_active is not None:
-                self.on_active(target.target_id, arm_id)
-            try:
-                result = await worker.pick(target, attempt)
-            except DeviceError as e:
-                # The attempt a fault interrupted is recorded too (cause device_fault).
-                interrupted = getattr(e, "pick_result", None)
-                if isinstance(interrupted, PickResult):
-                    await self._report(area, target, interrupted)
-                raise
-            await self._report(area, target, result)
+            await self._attempt(area, arm_id, target, attempt)
         if attempt == 1 and self.settings.follow_up_without_waiting:
             await self._follow_up(area, arm_id, key_of(order[0]))
         # Out of the other arm's way: an idle arm in the middle of the rail would block it.
@@ -408,9 +398,21 @@ class AreaHarvester:
                     # A berry its own failed attempt just disturbed may still swing.
                     target = await self._refreshed(area, target)
                     area.targets[target.target_id] = target
-                if self.on_active is not None:
-                    self.on_active(target.target_id, arm_id)
-                await self._report(area, target, await worker.pick(target, 2))
+                await self._attempt(area, arm_id, target, 2)
+
+    async def _attempt(self, area: AreaResult, arm_id: ArmId, target: Target, attempt: int) -> None:
+        """One attempt at ``target`` by ``arm_id``, reported; the attempt a device fault
+        interrupted is reported too (cause device_fault) before the fault goes on up."""
+        if self.on_active is not None:
+            self.on_active(target.target_id, arm_id)
+        try:
+            result = await self.workers[arm_id].pick(target, attempt)
+        except DeviceError as e:
+            interrupted = getattr(e, "pick_result", None)
+            if isinstance(interrupted, PickResult):
+                await self._report(area, target, interrupted)
+            raise
+        await self._report(area, target, result)
 
     def _follow_up_targets(
         self, area: AreaResult, arm_id: ArmId, again: list[Target]

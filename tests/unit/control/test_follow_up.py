@@ -3,6 +3,8 @@ failed targets from a new frame, and berries the frame shows for the first time 
 
 from types import SimpleNamespace
 
+import pytest
+
 from harvestbot.config.models import RobotConfig
 from harvestbot.control.area import (
     AreaHarvester,
@@ -14,6 +16,7 @@ from harvestbot.control.area import (
 from harvestbot.control.events import EventLog
 from harvestbot.control.picker import PickResult
 from harvestbot.core.clock import VirtualClock
+from harvestbot.core.errors import DeviceError
 from harvestbot.core.geometry import Vec3
 from harvestbot.core.types import ArmId, FailureCause, PickOutcome, Target
 
@@ -38,22 +41,31 @@ def failed(arm: ArmId, target: Target) -> AttemptReport:
     return AttemptReport(result, target, None, PickOutcome.FAILED, FailureCause.NOT_CUT)
 
 
-async def test_an_arm_follows_up_its_own_failures_and_new_berries_on_its_side():
+def harvester(
+    workers: dict[ArmId, SimpleNamespace], reported: list[AttemptReport]
+) -> AreaHarvester:
+    """An area harvester with these fake workers, no camera (frames are given), following up."""
     clock = VirtualClock()
-    reported: list[AttemptReport] = []
 
     async def sink(report: AttemptReport) -> None:
         reported.append(report)
 
-    h = AreaHarvester(
+    return AreaHarvester(
         RobotConfig(),
-        None,  # type: ignore[arg-type]  # no camera: the frame is given
-        {ArmId.ARM1: worker(300.0, (0, 500)), ArmId.ARM2: worker(900.0, (300, 1200))},  # type: ignore[dict-item]
+        None,  # type: ignore[arg-type]
+        workers,  # type: ignore[arg-type]
         clock,
         EventLog(clock),
         ObservedJudge(),
         sink,
         HarvestSettings(follow_up_without_waiting=True),
+    )
+
+
+async def test_an_arm_follows_up_its_own_failures_and_new_berries_on_its_side():
+    reported: list[AttemptReport] = []
+    h = harvester(
+        {ArmId.ARM1: worker(300.0, (0, 500)), ArmId.ARM2: worker(900.0, (300, 1200))}, reported
     )
     area = AreaResult()
     mine, lost, theirs, queued = (
@@ -76,3 +88,27 @@ async def test_an_arm_follows_up_its_own_failures_and_new_berries_on_its_side():
     assert [(t.target_id, t.position.x) for t in work] == [("a1-t0", 254.0), ("f-t3", 480.0)]
     # The failure the new frame lost is left to the final frame: not reported, not followed up.
     assert reported == [] and area.followed_up == set()
+
+
+async def test_an_attempt_a_device_fault_interrupts_is_reported_before_the_fault_goes_on():
+    """Follow-up and queue attempts share ``_attempt``: the interrupted attempt is recorded
+    (cause device_fault), then the fault stops the area."""
+    target = berry("a1-t0", 250.0)
+    interrupted = PickResult(
+        ArmId.ARM1, "a1-t0", 2, PickOutcome.FAILED, FailureCause.DEVICE_FAULT, 0, 1, Vec3(0, 0, 0)
+    )
+
+    async def pick(t: Target, attempt: int) -> PickResult:
+        e = DeviceError("arm1", "motor blocked", axis="y")
+        e.pick_result = interrupted  # type: ignore[attr-defined]
+        raise e
+
+    arm = worker(300.0, (0, 500))
+    arm.pick = pick
+    reported: list[AttemptReport] = []
+    h = harvester({ArmId.ARM1: arm}, reported)
+    area = AreaResult()
+    with pytest.raises(DeviceError, match="motor blocked"):
+        await h._attempt(area, ArmId.ARM1, target, 2)
+    assert [r.result for r in reported] == [interrupted]
+    assert [r.result for r in area.reports] == [interrupted]
