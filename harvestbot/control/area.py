@@ -438,8 +438,8 @@ class AreaHarvester:
         here = worker.arm.status().position.x
         others = [self.workers[a].arm.status().position.x for a in self._active() if a != arm_id]
         for c in again:
-            if any(nearest(t, [c]) is not None for t in known):
-                continue
+            if nearest(c, known) is not None:
+                continue  # a berry the area already knows
             if any(abs(c.position.x - x) < abs(c.position.x - here) for x in others):
                 continue  # nearer the other arm: left for it or for the final pass
             if not worker.reaches(c):
