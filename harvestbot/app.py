@@ -37,10 +37,14 @@ from harvestbot.sim.farm import SimFarm
 from harvestbot.sim.referee import SimReferee
 from harvestbot.sim.sim_camera import RenderInputs, SimCamera
 from harvestbot.sim.world import World
+from harvestbot.state import Command, CommandKind
 from harvestbot.vision.pipeline import Perception
 
 #: The base starts at the charging station of the map.
 START_NODE = "station"
+#: Simulated seconds the farm hand takes to restock a waiting robot's punnet station (walk over,
+#: take the full punnets off, load empty ones).
+RESTOCK_DELAY_S = 60.0
 
 
 @dataclass
@@ -57,6 +61,9 @@ class SimOptions:
     segmentation: str | None = None  # vision segmentation mode override ("paper"/"improved")
     threshold_mode: str | None = None
     max_areas: int | None = None  # stop after this many image areas (tests, demos)
+    # The simulated farm hand restocks a robot waiting for punnets after this many simulated
+    # seconds (None: nobody does; the operator's "Station restocked" must).
+    restock_delay_s: float | None = RESTOCK_DELAY_S
 
 
 @dataclass
@@ -152,11 +159,42 @@ async def simulated_robot(
                 robot=config.name,
                 hooks=[arrive],
                 max_areas=options.max_areas,
+                on_restock=world.restock_station,
             ),
         )
+        if options.restock_delay_s is not None:
+            hand = FarmHand(coordinator, clock, options.restock_delay_s)
+            coordinator.options.restock_hooks.append(hand.called)
+            stack.push_async_callback(hand.close)
         yield SimRig(
             config, farm, clock, world, events, coordinator, camera, platform, store, extras
         )
+
+
+class FarmHand:
+    """The simulated farm's runner: restocks the punnet station of a robot that waits for one,
+    ``delay_s`` simulated seconds after it asks (docs/simulation.md)."""
+
+    def __init__(self, coordinator: Coordinator, clock: Clock, delay_s: float) -> None:
+        self.coordinator = coordinator
+        self.clock = clock
+        self.delay_s = delay_s
+        self._task: asyncio.Task[None] | None = None
+
+    def called(self) -> None:
+        """The robot started waiting for a restock."""
+        if self._task is None or self._task.done():
+            self._task = asyncio.get_running_loop().create_task(self._come(), name="farm-hand")
+
+    async def _come(self) -> None:
+        await self.clock.sleep(self.delay_s)
+        self.coordinator.submit(Command(CommandKind.RESTOCK, source="the farm hand"))
+
+    async def close(self) -> None:
+        """Stop walking over (the simulation ends)."""
+        if self._task is not None:
+            self._task.cancel()
+            await asyncio.wait({self._task})
 
 
 class StationInWorld:

@@ -79,10 +79,11 @@ class ControllerLink:
         return self._frame
 
     def send(self, command: Command) -> None:
-        """Queue a command on the controller's loop (safe from any thread)."""
+        """Hand a command to the controller's loop (safe from any thread): an emergency stop
+        starts at once there, anything else is queued."""
         if self._loop is None:
             raise RuntimeError("the link is not running")
-        self._loop.call_soon_threadsafe(self.coordinator.commands.put_nowait, command)
+        self._loop.call_soon_threadsafe(self.coordinator.submit, command)
 
     # The refresh task ---------------------------------------------------------------------------
 

@@ -31,6 +31,7 @@ class CommandKind(StrEnum):
     JOG = "jog"  # manual: move ``arm`` by ``delta_mm`` (x, y, z)
     DRIVE_EDGE = "drive_edge"  # manual: drive the base one edge towards ``node``
     LOAD_SCENE = "load_scene"  # simulation only: the scene or farm to run, ``path``
+    RESTOCK = "restock"  # the operator loaded empty punnets on the station
 
 
 @dataclass(frozen=True, slots=True)
@@ -46,6 +47,9 @@ class Command:
     delta_mm: tuple[float, float, float] | None = None
     node: str | None = None
     path: str | None = None
+    # START only: True continues the stopped run, False begins a new one, None resumes when there
+    # is a stopped run to resume (the console says which before the operator presses).
+    resume: bool | None = None
 
 
 class EventLevel(StrEnum):
@@ -74,12 +78,64 @@ class RunState(StrEnum):
     STARTING = "starting"  # homing, picking punnets
     RUNNING = "running"
     PAUSED = "paused"
+    WAITING = "waiting"  # for the operator or a restock of the punnet station; ``message`` says
     MANUAL = "manual"  # the joystick fallback: jog one arm, drive one edge at a time
     STOPPING = "stopping"
     STOPPED = "stopped"  # stopped by the operator or a signal, safely
     ESTOPPED = "estopped"  # emergency stop: every axis quick-stopped, reset needed
     FAULTED = "faulted"  # a device fault stopped the run; the reason is in ``message``
     COMPLETED = "completed"
+
+
+#: The run lifecycle every observer shares (docs/harvest.md "Run lifecycle"): the states each
+#: state may go to. An emergency stop and a fault may come from anywhere.
+RUN_TRANSITIONS: dict[RunState, frozenset[RunState]] = {
+    RunState.IDLE: frozenset({RunState.STARTING, RunState.MANUAL}),
+    RunState.STARTING: frozenset(
+        {RunState.RUNNING, RunState.PAUSED, RunState.WAITING, RunState.STOPPING}
+    ),
+    RunState.RUNNING: frozenset(
+        {
+            RunState.PAUSED,
+            RunState.WAITING,
+            RunState.STOPPING,
+            RunState.STOPPED,
+            RunState.COMPLETED,
+        }
+    ),
+    RunState.PAUSED: frozenset(
+        {RunState.RUNNING, RunState.STARTING, RunState.WAITING, RunState.STOPPING}
+    ),
+    RunState.WAITING: frozenset(
+        {RunState.STARTING, RunState.RUNNING, RunState.PAUSED, RunState.STOPPING}
+    ),
+    RunState.STOPPING: frozenset({RunState.STOPPED}),
+    RunState.STOPPED: frozenset({RunState.STARTING, RunState.MANUAL, RunState.IDLE}),
+    RunState.COMPLETED: frozenset({RunState.STARTING, RunState.MANUAL, RunState.IDLE}),
+    RunState.FAULTED: frozenset({RunState.IDLE}),
+    RunState.ESTOPPED: frozenset({RunState.IDLE}),
+    RunState.MANUAL: frozenset({RunState.IDLE}),
+}
+#: States a run is over in: Start may begin (or resume) a run from those that need no reset.
+FINISHED_STATES = frozenset(
+    {RunState.STOPPED, RunState.COMPLETED, RunState.FAULTED, RunState.ESTOPPED}
+)
+#: States with a run in progress.
+ACTIVE_STATES = frozenset(
+    {RunState.STARTING, RunState.RUNNING, RunState.PAUSED, RunState.WAITING, RunState.STOPPING}
+)
+
+
+class IllegalTransition(ValueError):
+    """A run-state change the lifecycle does not allow (a controller bug, never operator input)."""
+
+
+def check_transition(old: RunState, new: RunState) -> None:
+    """Raise ``IllegalTransition`` unless the lifecycle allows ``old -> new``."""
+    if new in (RunState.ESTOPPED, RunState.FAULTED) or new is old:
+        return
+    if new not in RUN_TRANSITIONS[old]:
+        raise IllegalTransition(f"run state {old.value} -> {new.value} is not allowed")
 
 
 class TargetState(StrEnum):
@@ -139,6 +195,7 @@ class Counters:
     sunlight: float | None = None
     thresholds: dict[str, float] = field(default_factory=dict)
     image_areas: int = 0
+    interrupted: int = 0  # attempts a stop cut short (not in the rates)
 
 
 @dataclass(frozen=True, slots=True)
@@ -165,6 +222,9 @@ class Snapshot:
     # time.monotonic() when the snapshot was taken (``time_s`` is on the controller's clock, which
     # in simulation runs faster than real time): observers measure their latency against it.
     sampled_at_s: float | None = None
+    run_id: int | None = None  # the records' run id of the current (or last) run
+    # What Start would resume ("run 3: 12 of 40 image areas done"), None when Start begins anew.
+    resumable: str | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -242,7 +242,7 @@ async def _harvest(
             reports += 1
             await sink(report)
             if on_pick is not None:
-                on_pick(rig.coordinator.tracker.picked)
+                on_pick(rig.coordinator.tracker.counters().picked)
 
         rig.coordinator.area.sink = counting_sink
 
@@ -281,7 +281,8 @@ async def _harvest(
         tracker = rig.coordinator.tracker
         run_id = rig.coordinator.run_id
         state, message = tracker.run_state.value, tracker.message
-        picked, attempts = tracker.picked, tracker.attempts
+        counted = tracker.counters()
+        picked, attempts = counted.picked, counted.attempts
         ripe = farm.ripe_berries()
     real_s = time.perf_counter() - t0
     cpu_s = time.process_time() - cpu0

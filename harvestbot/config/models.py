@@ -206,6 +206,9 @@ class PunnetStationConfig(Section):
     down_mm: Mm = 0.0
     position_x_mm: Mm = -150.0
     capacity_punnets: Annotated[int, Field(ge=1, le=100)] = 8
+    # Before an image area, with fewer empty punnets left than active arms, drive back to the
+    # station node and wait there for a restock (false: wait wherever the punnets run out).
+    return_to_restock: bool = True
 
     @model_validator(mode="after")
     def _check(self) -> PunnetStationConfig:

@@ -34,6 +34,8 @@ from harvestbot.vision.pipeline import Perception, PerceptionResult
 
 #: A detection within this distance (mm) of a target in a new frame is the same berry.
 MATCH_RADIUS_MM = 30.0
+#: Failure causes an attempt reports when a stop's quick stop failed its moves.
+_STOP_CAUSES = (FailureCause.DEVICE_FAULT, None)
 #: At most this many attempts per berry (more would damage the fruit, section 11.2).
 MAX_ATTEMPTS = 2
 #: A target that moved more than this (mm) since its last frame was disturbed by a pick nearby.
@@ -242,6 +244,8 @@ class AreaHarvester:
         # Observers of the area's progress (the coordinator's tracker); they must not block.
         self.on_targets: Callable[[dict[str, Target]], None] | None = None
         self.on_active: Callable[[str, ArmId], None] | None = None
+        # True while the operator's stop or emergency stop is under way (the coordinator's).
+        self.stopping: Callable[[], bool] | None = None
 
     def _active(self) -> list[ArmId]:
         ids = sorted(self.workers)
@@ -405,12 +409,30 @@ class AreaHarvester:
         interrupted is reported too (cause device_fault) before the fault goes on up."""
         if self.on_active is not None:
             self.on_active(target.target_id, arm_id)
+        worker = self.workers[arm_id]
+        started_s = self.clock.now()
         try:
-            result = await self.workers[arm_id].pick(target, attempt)
+            result = await worker.pick(target, attempt)
         except DeviceError as e:
             interrupted = getattr(e, "pick_result", None)
             if isinstance(interrupted, PickResult):
                 await self._report(area, target, interrupted)
+            raise
+        except asyncio.CancelledError:  # the run was stopped mid-attempt: record it as such
+            cut_short = PickResult(
+                arm_id,
+                target.target_id,
+                attempt,
+                PickOutcome.INTERRUPTED,
+                None,
+                started_s,
+                self.clock.now(),
+                worker.arm.status().position,
+                reason="cut short: the run stopped or another device faulted",
+            )
+            report = AttemptReport(cut_short, target, None, PickOutcome.INTERRUPTED, None)
+            area.reports.append(report)
+            await self.sink(report)
             raise
         await self._report(area, target, result)
 
@@ -484,6 +506,12 @@ class AreaHarvester:
 
     async def _report(self, area: AreaResult, target: Target, result: PickResult) -> None:
         v = self.judge.judge(target, result)
-        report = AttemptReport(result, target, v.berry_id, v.outcome, v.cause)
+        outcome, cause = v.outcome, v.cause
+        stopped = self.stopping is not None and self.stopping()
+        if stopped and outcome is PickOutcome.FAILED and cause in _STOP_CAUSES:
+            # The operator's stop cut this attempt short (its moves failed with "quick stop"):
+            # not a failure of the method, kept apart from Tables 2-3.
+            outcome, cause = PickOutcome.INTERRUPTED, None
+        report = AttemptReport(result, target, v.berry_id, outcome, cause)
         area.reports.append(report)
         await self.sink(report)

@@ -4,16 +4,23 @@ Start-up and homing; punnets from the station with sensor verification; then for
 area of the tour: drive there, read sunlight, perceive, order, pick with both arms concurrently
 (``AreaHarvester``), and drive on; at the end park the arms and return to the station.
 
-Operator commands arrive on ``commands`` (console, CLI, signals) and are handled concurrently:
-pause/continue halt and resume every axis; stop ends the run safely; emergency stop quick-stops
-every axis and the base. A device fault stops the run, halts everything that still answers and
+Operator commands arrive through ``submit`` (console, CLI, signals). The emergency stop never
+waits: it is carried out at once, from any state, and cancels a Home, Reset or jog in progress;
+every other command is queued and carried out in order. Pause/continue halt and resume every axis;
+stop ends the run safely. A device fault stops the run, halts everything that still answers and
 says why; every record written so far stays written.
+
+The run lifecycle (``state.RUN_TRANSITIONS``, docs/harvest.md): idle -> starting -> running <->
+paused, waiting (for a restock of the punnet station) -> stopping -> stopped | completed |
+faulted, and estopped. After a run has ended, Start begins a new run or resumes the stopped one
+(``Command.resume``); a new records row either way, never a finished run's rows.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field, replace
 from typing import Protocol
@@ -27,6 +34,7 @@ from harvestbot.control.area import (
     Perceiver,
 )
 from harvestbot.control.events import EventLog
+from harvestbot.control.manual import JOG_SPEED_MM_S, jog_target
 from harvestbot.control.picker import ArmWorker
 from harvestbot.control.punnets import PunnetHandler
 from harvestbot.control.rail_guard import RailGuard, watch
@@ -35,11 +43,19 @@ from harvestbot.core.clock import Clock
 from harvestbot.core.errors import DeviceError, HarvestbotError, PlanningError, SafetyError
 from harvestbot.core.types import ArmId, DeviceHealth
 from harvestbot.devices import Arm, Camera, Gripper, Platform, PunnetStation
-from harvestbot.navigation.routing import Leg
+from harvestbot.navigation.routing import Leg, Route
 from harvestbot.navigation.tour import ImageStop, Tour
 from harvestbot.records.store import AsyncHarvestStore, AttemptRecord, ResumePoint
-from harvestbot.state import Command, CommandKind, RunState, Snapshot
+from harvestbot.state import (
+    ACTIVE_STATES,
+    Command,
+    CommandKind,
+    RunState,
+    Snapshot,
+)
 from harvestbot.vision.pipeline import Perception
+
+_LOG = logging.getLogger(__name__)
 
 
 class Driver(Protocol):
@@ -56,6 +72,10 @@ class Driver(Protocol):
 
     async def go_to(self, goal: str) -> object:
         """Drive the shortest route to ``goal``."""
+        ...
+
+    def plan(self, goal: str) -> Route:
+        """The route from where the base is to ``goal``."""
         ...
 
 
@@ -81,6 +101,10 @@ class RunOptions:
     robot: str = "harvestbot"
     max_areas: int | None = None  # stop after this many image areas (tests, demos)
     hooks: list[Callable[[ImageStop], Awaitable[None]]] = field(default_factory=list)
+    # Called when the robot starts waiting for a restock (the simulated farm hand listens).
+    restock_hooks: list[Callable[[], None]] = field(default_factory=list)
+    # Called when the station is restocked (the simulated world loads its empty punnets).
+    on_restock: Callable[[], None] | None = None
 
 
 class Coordinator:
@@ -137,17 +161,32 @@ class Coordinator:
         )
         self.area.on_targets = self.tracker.new_area
         self.area.on_active = self.tracker.active
+        self.area.stopping = lambda: self._estop_reason is not None or self._stop_reason is not None
         self.punnet_fill: dict[ArmId, float] = {}
         self.punnet_ids: dict[ArmId, int] = {}
         self.punnet_berries: dict[ArmId, int] = {}
         self.run_id: int | None = None
         self.area_id: int | None = None
-        self.done_seqs: set[int] = set(options.resume.done_seqs) if options.resume else set()
+        self.done_seqs: set[int] = set()
         self.areas_done = 0
         self._run_task: asyncio.Task[None] | None = None
+        self._command_task: asyncio.Task[None] | None = None
+        self._estop_task: asyncio.Task[None] | None = None
         self._estop_reason: str | None = None
         self._stopped_early = False
         self._stop_reason: str | None = None
+        self._final_state = RunState.STOPPED
+        self._paused_from = RunState.RUNNING
+        self._resume_from: int | None = None
+        self._closed_abandoned = False
+        self._closing = False
+        # The run Start would resume: (its records id, the tour positions done); set whenever a
+        # run ends unfinished, cleared when one completes.
+        self._resumable: tuple[int | None, frozenset[int]] | None = (
+            (options.resume.run_id, frozenset(options.resume.done_seqs)) if options.resume else None
+        )
+        self.punnets.on_wait = self._waiting_for_restock
+        self.punnets.on_restocked = self._restock_done
         self.finished = asyncio.Event()
 
     # Observers ----------------------------------------------------------------------------------
@@ -161,7 +200,8 @@ class Coordinator:
                 f"faulted: {s.fault_reason}" if s.health is DeviceHealth.FAULTED else s.health.value
             )
         h = self.devices.station.health
-        out["station"] = h.value
+        stock = self.punnets.stock
+        out["station"] = h.value if stock is None else f"{h.value}, {stock} empty punnets"
         return out
 
     def snapshot(self) -> Snapshot:
@@ -173,7 +213,18 @@ class Coordinator:
             self.devices.platform,
             self.config.rail.safety_distance_mm,
             self.punnet_fill,
+            run_id=self.run_id,
+            resumable=self.resumable(),
         )
+
+    def resumable(self) -> str | None:
+        """What Start would resume, in words (None: Start begins a new run)."""
+        if self._resumable is None or self._run_active():
+            return None
+        run_id, done = self._resumable
+        areas = len(self.tour.stops)
+        name = f"run {run_id}" if run_id is not None else "the stopped run"
+        return f"{name}: {len(done)} of {areas} image areas done"
 
     # The session --------------------------------------------------------------------------------
 
@@ -182,54 +233,110 @@ class Coordinator:
         commands = asyncio.create_task(self._command_loop(), name="commands")
         try:
             if self.options.autostart:
-                self._start()
+                self._start(resume=self._resumable is not None)
             await self.finished.wait()
         finally:
             commands.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await commands
+            await asyncio.wait({commands})
+            await self._cancel_command("the controller is shutting down")
             await self._cancel_run("the controller is shutting down")
+            if self._estop_task is not None:
+                await asyncio.wait({self._estop_task})
+
+    def submit(self, cmd: Command) -> None:
+        """Take an operator command (call on the controller's loop; the console's link does so
+        with ``call_soon_threadsafe``). An emergency stop starts at once, overtaking whatever
+        command is being carried out; everything else is queued."""
+        if cmd.kind is CommandKind.EMERGENCY_STOP:
+            self._begin_emergency_stop(f"emergency stop by {cmd.source}")
+        else:
+            self.commands.put_nowait(cmd)
 
     def request_shutdown(self, reason: str) -> None:
         """End the session (SIGINT, SIGTERM, the console's quit): the run stops safely first."""
 
         async def shutdown() -> None:
+            await self._cancel_command(reason)
             await self._cancel_run(reason)
             self.finished.set()
 
         self._shutdown = asyncio.get_running_loop().create_task(shutdown(), name="shutdown")
 
-    def _start(self) -> None:
-        if self._run_task is not None and not self._run_task.done():
+    def _run_active(self) -> bool:
+        return self._run_task is not None and not self._run_task.done()
+
+    def _start(self, resume: bool | None) -> None:
+        """Begin a run: a new one, or the stopped one continued (``resume``; None: continue one
+        when there is one). Refused, with the reason, while a run is active or a reset is due."""
+        state = self.tracker.run_state
+        if self._run_active():
+            self.events.warning("commands", "start: a run is already in progress")
             return
-        self._stop_reason = None
+        if state in (RunState.ESTOPPED, RunState.FAULTED):
+            self.events.warning("commands", f"start: the robot is {state.value}: reset it first")
+            return
+        if state is RunState.MANUAL:
+            self.events.warning("commands", "start: leave manual mode first")
+            return
+        resumed = self._resumable if (resume is not False) else None
+        if resume and resumed is None:
+            self.events.warning("commands", "start: there is no stopped run to resume")
+            return
+        self._resume_from, done = resumed if resumed is not None else (None, frozenset())
+        self.done_seqs = set(done)
+        self.run_id = self.area_id = None
+        self.areas_done = 0
+        self._stop_reason = self._estop_reason = None
+        self._stopped_early = False
+        self._final_state = RunState.STOPPED
+        self.tracker.new_run()
+        self.tracker.set_state(
+            RunState.STARTING,
+            f"resuming {self.resumable()}" if resumed is not None else "starting a new run",
+        )
         self._run_task = asyncio.create_task(self._harvest(), name="harvest")
         if self.options.autostart:
             self._run_task.add_done_callback(lambda _task: self.finished.set())
 
     async def _command_loop(self) -> None:
+        """Carry out queued commands one at a time, each in a task of its own that the
+        emergency stop can cancel; no exception ends the loop."""
         while True:
             cmd = await self.commands.get()
-            try:
-                await self.handle(cmd)
-            except HarvestbotError as e:
-                self.events.error("commands", f"{cmd.kind.value}: {e}")
+            if cmd.kind is CommandKind.EMERGENCY_STOP:  # queued directly, not through submit
+                self._begin_emergency_stop(f"emergency stop by {cmd.source}")
+                continue
+            task = asyncio.create_task(self._carry_out(cmd), name=f"command-{cmd.kind.value}")
+            self._command_task = task
+            await asyncio.wait({task})
+            self._command_task = None
+
+    async def _carry_out(self, cmd: Command) -> None:
+        try:
+            await self.handle(cmd)
+        except asyncio.CancelledError:
+            self.events.warning("commands", f"{cmd.kind.value}: cancelled")
+            raise
+        except HarvestbotError as e:
+            self.events.error("commands", f"{cmd.kind.value}: {e}")
+        except Exception as e:  # a bug must not kill the command loop: say so and go on
+            _LOG.debug("command %s failed", cmd.kind.value, exc_info=True)
+            self.events.error("commands", f"{cmd.kind.value}: internal error: {e!r}")
 
     async def handle(self, cmd: Command) -> None:
         """Carry out one operator command."""
         kind = cmd.kind
         self.events.info("commands", f"{kind.value} from {cmd.source}")
+        state = self.tracker.run_state
         if kind is CommandKind.START:
-            self._start()
+            self._start(cmd.resume)
         elif kind is CommandKind.PAUSE:
-            await self._all_arms(lambda a: a.pause())
-            if self.devices.platform is not None:
-                await self.devices.platform.stop()
-            self.tracker.set_state(RunState.PAUSED, f"paused by {cmd.source}")
+            await self._pause(cmd.source)
         elif kind is CommandKind.CONTINUE:
-            await self._all_arms(lambda a: a.resume())
-            self.tracker.set_state(RunState.RUNNING)
+            await self._continue()
         elif kind is CommandKind.STOP:
+            if not self._run_active():
+                self.events.warning("commands", "stop: no run in progress")
             await self._cancel_run(f"stopped by {cmd.source}")
         elif kind is CommandKind.EMERGENCY_STOP:
             await self.emergency_stop(f"emergency stop by {cmd.source}")
@@ -240,9 +347,72 @@ class Coordinator:
         elif kind is CommandKind.RESET:
             await self._reset(cmd.device)
         elif kind is CommandKind.HOME:
+            if state in ACTIVE_STATES:
+                self.events.warning("commands", "home: not while a run is in progress")
+                return
             await self._home()
+        elif kind is CommandKind.RESTOCK:
+            self.punnets.restock(cmd.source)
+            if self.options.on_restock is not None:
+                self.options.on_restock()
+        elif kind is CommandKind.MANUAL:
+            self._manual(bool(cmd.on))
+        elif kind is CommandKind.JOG and cmd.arm is not None and cmd.delta_mm is not None:
+            await self._jog(cmd.arm, cmd.delta_mm)
+        elif kind is CommandKind.DRIVE_EDGE and cmd.node is not None:
+            await self._drive_edge(cmd.node)
         else:
             self.events.warning("commands", f"{kind.value} is not available in this mode")
+
+    async def _pause(self, source: str) -> None:
+        state = self.tracker.run_state
+        if state not in (RunState.STARTING, RunState.RUNNING, RunState.WAITING):
+            self.events.warning("commands", f"pause: nothing to pause (the robot is {state})")
+            return
+        self._paused_from = state
+        await self._all_arms(lambda a: a.pause())
+        if self.devices.platform is not None:
+            await self.devices.platform.stop()
+        self.tracker.set_state(RunState.PAUSED, f"paused by {source}")
+
+    async def _continue(self) -> None:
+        if self.tracker.run_state is not RunState.PAUSED:
+            self.events.warning("commands", "continue: the run is not paused")
+            return
+        await self._all_arms(lambda a: a.resume())
+        self.tracker.set_state(self._paused_from)
+
+    def _manual(self, on: bool) -> None:
+        state = self.tracker.run_state
+        if on and state in (RunState.IDLE, RunState.STOPPED, RunState.COMPLETED):
+            self.tracker.set_state(RunState.MANUAL, "manual mode: jog an arm, drive one edge")
+        elif not on and state is RunState.MANUAL:
+            self.tracker.set_state(RunState.IDLE, "manual mode left")
+        else:
+            self.events.warning(
+                "commands", f"manual {'on' if on else 'off'}: not possible while {state.value}"
+            )
+
+    async def _jog(self, arm_id: ArmId, delta_mm: tuple[float, float, float]) -> None:
+        if self.tracker.run_state is not RunState.MANUAL:
+            self.events.warning("commands", "jog: enter manual mode first")
+            return
+        target = jog_target(self.config, self.devices.arms, arm_id, delta_mm)
+        worker = self.workers[arm_id]
+        worker.activity = "jog"
+        try:
+            await self.devices.arms[arm_id].move_to(target, JOG_SPEED_MM_S)
+        finally:
+            worker.activity = "idle"
+            self.guard.place(arm_id, self.devices.arms[arm_id].status().position.x)
+
+    async def _drive_edge(self, goal: str) -> None:
+        if self.tracker.run_state is not RunState.MANUAL or self.driver is None:
+            self.events.warning("commands", "drive edge: enter manual mode first")
+            return
+        legs = self.driver.plan(goal).legs
+        if legs:
+            await self.driver.follow(legs[:1])
 
     async def _all_arms(self, action: Callable[[Arm], Awaitable[None]]) -> None:
         results = await asyncio.gather(
@@ -252,36 +422,63 @@ class Coordinator:
             if isinstance(r, Exception):
                 self.events.error("arms", str(r))
 
+    def _begin_emergency_stop(self, reason: str) -> None:
+        if self._estop_task is not None and not self._estop_task.done():
+            return  # one is under way; a second press changes nothing
+        self._estop_task = asyncio.get_running_loop().create_task(
+            self.emergency_stop(reason), name="emergency-stop"
+        )
+
     async def emergency_stop(self, reason: str) -> None:
-        """Quick stop of every axis and the base, then end the run; reset needed afterwards."""
+        """Quick stop of every axis and the base at once, whatever the robot is doing, then
+        cancel the command in progress (Home, Reset, a jog) and end the run; reset needed."""
         # Set first: moves in flight now fail with "quick stop" and must not read as a fault.
         self._estop_reason = reason
-        await self._all_arms(lambda a: a.quick_stop())
-        if self.devices.platform is not None:
-            with contextlib.suppress(HarvestbotError):
-                await self.devices.platform.stop()
+        platform = self.devices.platform
+        stops: list[Awaitable[object]] = [self._all_arms(lambda a: a.quick_stop())]
+        if platform is not None:
+            stops.append(platform.stop())
+        await asyncio.gather(*stops, return_exceptions=True)
         self.tracker.set_state(RunState.ESTOPPED, reason)
         self.events.error("safety", reason)
+        await self._cancel_command(reason)
         await self._cancel_run(reason, final=RunState.ESTOPPED)
+
+    async def _cancel_command(self, reason: str) -> None:
+        task = self._command_task
+        if task is not None and not task.done():
+            self.events.warning("commands", f"command in progress cancelled: {reason}")
+            task.cancel()
+            await asyncio.wait({task})
 
     async def _cancel_run(self, reason: str, final: RunState = RunState.STOPPED) -> None:
         task = self._run_task
         if task is None or task.done():
             return
+        if self._closing:  # the run is ending already: let it write its records
+            await asyncio.wait({task})
+            return
         self._stop_reason = reason
         self._final_state = final
+        if final is RunState.STOPPED:
+            self.tracker.set_state(RunState.STOPPING, reason)
         task.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await task
+        await asyncio.wait({task})
 
     async def _reset(self, device: str | None) -> None:
+        if self._run_active():
+            self.events.warning("commands", "reset: stop the run first")
+            return
         for arm_id, arm in self.devices.arms.items():
             if device in (None, arm_id.label):
                 await arm.reset()
                 await arm.home()
         if device in (None, "station"):
             await self.devices.station.home()
+        for arm_id, arm in self.devices.arms.items():
+            self.guard.place(arm_id, arm.status().position.x)
         if self.tracker.run_state in (RunState.ESTOPPED, RunState.FAULTED):
+            self._estop_reason = None
             self.tracker.set_state(RunState.IDLE, "reset: ready to start")
 
     async def _home(self) -> None:
@@ -291,13 +488,42 @@ class Coordinator:
         for arm_id, arm in self.devices.arms.items():
             self.guard.place(arm_id, arm.status().position.x)
 
+    # Waiting for punnets ------------------------------------------------------------------------
+
+    def _waiting_for_restock(self, reason: str) -> None:
+        if self.tracker.run_state in (RunState.STARTING, RunState.RUNNING):
+            self._paused_from = self.tracker.run_state
+            self.tracker.set_state(RunState.WAITING, f"{reason}: restock the punnet station")
+        for hook in self.options.restock_hooks:
+            hook()
+
+    def _restock_done(self) -> None:
+        if self.tracker.run_state is RunState.WAITING:
+            self.tracker.set_state(self._paused_from)
+
+    async def _restock_if_low(self) -> None:
+        """Before an image area: with fewer empty punnets on the station than active arms (a
+        punnet may fill in the area), drive back to the station and wait there for a restock,
+        when the config asks for it; the tour then goes on where it was."""
+        stock = self.punnets.stock
+        if (
+            stock is None
+            or stock >= len(self._active_arms())
+            or not self.config.punnet_station.return_to_restock
+            or self.driver is None
+        ):
+            return
+        station = self.tour.finish
+        self.events.info("station", f"{stock} empty punnet(s) left: back to {station} to restock")
+        await self.driver.go_to(station)
+        self.tracker.base_node = station
+        if self.punnets.stock == stock:
+            await self.punnets.wait_for_restock(f"{stock} empty punnet(s) left")
+
     # The harvest --------------------------------------------------------------------------------
 
     async def _harvest(self) -> None:
         status, reason = "completed", None
-        self._estop_reason = None
-        self._stopped_early = False
-        self._final_state = RunState.STOPPED
         try:
             await self._open_run()
             self.tracker.set_state(RunState.STARTING, "homing and picking punnets")
@@ -322,23 +548,37 @@ class Coordinator:
                 self.tracker.set_state(RunState.COMPLETED, "tour completed")
         except asyncio.CancelledError:
             status, reason = "stopped", self._stop_reason or "cancelled"
-            self.tracker.set_state(self._final_state, reason)
+            self.tracker.set_state(
+                RunState.STOPPED if self._final_state is RunState.STOPPED else self._final_state,
+                reason,
+            )
             await self._safe_halt()
             raise
-        except (DeviceError, SafetyError, PlanningError, ExceptionGroup) as caught:
-            err = first_fault(caught)
-            if err is None:
-                raise
-            if self._estop_reason is not None:
-                status, reason = "stopped", self._estop_reason
-                self.tracker.set_state(RunState.ESTOPPED, reason)
-            else:
-                status, reason = "faulted", str(err)
-                self.tracker.set_state(RunState.FAULTED, reason)
-                self.events.error("coordinator", f"run stopped: {reason}")
+        except Exception as caught:
+            status, reason = self._ended_by(caught)
             await self._safe_halt()
         finally:
-            await self._close_run(status, reason)
+            self._closing = True  # a stop arriving now waits for the records instead of cutting
+            try:
+                await self._close_run(status, reason)
+            finally:
+                self._closing = False
+
+    def _ended_by(self, caught: Exception) -> tuple[str, str]:
+        """How an exception ended the run: the emergency stop (its failed moves), a device,
+        safety or planning fault, or a bug; the state and event say which."""
+        if self._estop_reason is not None:
+            self.tracker.set_state(RunState.ESTOPPED, self._estop_reason)
+            return "stopped", self._estop_reason
+        err = first_fault(caught)
+        if err is not None:
+            reason = str(err)
+        else:  # anything else is a bug: the run still ends as faulted, with the reason
+            _LOG.debug("the harvest task failed", exc_info=caught)
+            reason = f"internal error: {type(caught).__name__}: {caught}"
+        self.tracker.set_state(RunState.FAULTED, reason)
+        self.events.error("coordinator", f"run stopped: {reason}")
+        return "faulted", reason
 
     def _active_arms(self) -> list[ArmId]:
         return sorted(self.devices.arms)[: self.settings.arms]
@@ -354,17 +594,29 @@ class Coordinator:
                 await self.devices.platform.stop()
 
     async def _open_run(self) -> None:
-        if self.store is None or self.run_id is not None:
+        if self.store is None:
             return
-        resumed = self.options.resume.run_id if self.options.resume else None
+        if not self._closed_abandoned:  # once per process: runs a killed process left open
+            self._closed_abandoned = True
+            closed = await self.store.call(self.store.store.close_abandoned_runs)
+            for run_id in closed:
+                self.events.warning(
+                    "records", f"run {run_id} was left running by a killed process: stopped"
+                )
         self.run_id = await self.store.call(
             self.store.store.start_run,
             robot=self.options.robot,
             source=self.options.source,
             arms=self.settings.arms,
             seed=self.options.seed,
-            resumed_from=resumed,
+            resumed_from=self._resume_from,
         )
+        # Punnets a stopped run left on the grippers are carried into this run's records.
+        for arm_id in list(self.punnet_ids):
+            self.punnet_ids[arm_id] = await self.store.call(
+                self.store.store.punnet_attached, self.run_id, arm_id, self.clock.now()
+            )
+            self.punnet_berries[arm_id] = 0
 
     async def _close_run(self, status: str, reason: str | None) -> None:
         if self.store is not None and self.run_id is not None:
@@ -377,7 +629,12 @@ class Coordinator:
                     status="aborted",
                 )
                 self.area_id = None
+            for pid in self.punnet_ids.values():  # still on a gripper: released from this run
+                await self.store.call(self.store.store.punnet_released, pid, self.clock.now())
             await self.store.call(self.store.store.end_run, self.run_id, status, reason)
+        self._resumable = (
+            None if status == "completed" else (self.run_id, frozenset(self.done_seqs))
+        )
         self.events.info("coordinator", f"run {status}" + (f": {reason}" if reason else ""))
 
     async def _fetch_punnet(self, arm_id: ArmId) -> None:
@@ -402,6 +659,8 @@ class Coordinator:
             if self.options.max_areas is not None and self.areas_done >= self.options.max_areas:
                 self._stopped_early = True
                 break
+            if stop is not None:
+                await self._restock_if_low()
             self.tracker.tour_ahead = tuple(s.node for s in stops[seq:])
             await self._drive(segment.legs, stop.node if stop is not None else self.tour.finish)
             if stop is None:
@@ -432,6 +691,7 @@ class Coordinator:
                 offset_mm=stop.offset_mm,
                 time_s=self.clock.now(),
             )
+        self.tracker.area_started(seq)
         result = await self.area.harvest(f"a{seq}")
         if result.perception is not None:
             self.tracker.sunlight = result.sunlight

@@ -15,7 +15,16 @@ from harvestbot.control.rail_guard import rail_gap_mm
 from harvestbot.core.clock import Clock
 from harvestbot.core.types import ArmId, BlockName, PickOutcome, Target
 from harvestbot.devices import Arm, Platform
-from harvestbot.state import ArmView, Counters, RunState, Snapshot, TargetState, TargetView
+from harvestbot.records.summary import tally
+from harvestbot.state import (
+    ArmView,
+    Counters,
+    RunState,
+    Snapshot,
+    TargetState,
+    TargetView,
+    check_transition,
+)
 
 #: Cycle times kept for the console's time plot.
 CYCLE_HISTORY = 300
@@ -38,10 +47,6 @@ class Tracker:
     run_state: RunState = RunState.IDLE
     message: str = ""
     arms_mode: int = 2
-    picked: int = 0
-    attempts: int = 0
-    first_attempt_picked: int = 0
-    targets_total: int = 0
     image_areas: int = 0
     punnets_filled: int = 0
     sunlight: float | None = None
@@ -49,22 +54,36 @@ class Tracker:
     base_node: str | None = None
     tour_ahead: tuple[str, ...] = ()
     frame_id: int | None = None
-    _time_by_arm: dict[int, float] = field(default_factory=dict)
-    _picked_by_arm: dict[int, int] = field(default_factory=dict)
+    # This run's attempts as the records hold them: the counters are their ``tally``.
+    _rows: list[dict[str, object]] = field(default_factory=list)
+    _area: int | None = None
     _cycles: deque[tuple[float, int, float]] = field(
         default_factory=lambda: deque(maxlen=CYCLE_HISTORY)
     )
     _targets: dict[str, _TargetRecord] = field(default_factory=dict)
 
     def set_state(self, state: RunState, message: str = "") -> None:
-        """Change the run state (and say why)."""
+        """Change the run state (and say why); the lifecycle's rules are checked."""
+        check_transition(self.run_state, state)
         self.run_state = state
         self.message = message
 
-    def new_area(self, targets: dict[str, Target]) -> None:
-        """A new image area with these targets."""
+    def new_run(self) -> None:
+        """A run begins: its counters start from zero."""
+        self._rows.clear()
+        self._cycles.clear()
+        self._targets = {}
+        self.image_areas = 0
+        self.punnets_filled = 0
+        self._area = None
+
+    def area_started(self, seq: int) -> None:
+        """The run arrived at the image area at tour position ``seq`` (a records row)."""
         self.image_areas += 1
-        self.targets_total += len(targets)
+        self._area = seq
+
+    def new_area(self, targets: dict[str, Target]) -> None:
+        """The current image area's targets from its newest frame (drawn by the console)."""
         self._targets = {k: _TargetRecord(t) for k, t in targets.items()}
 
     def active(self, target_id: str, arm: ArmId) -> None:
@@ -76,42 +95,47 @@ class Tracker:
     def report(self, report: AttemptReport) -> None:
         """Count a finished attempt."""
         r = report.result
-        self.attempts += 1
-        arm = int(r.arm)
-        self._time_by_arm[arm] = self._time_by_arm.get(arm, 0.0) + r.duration_s
+        self._rows.append(
+            {
+                "area": self._area,
+                "target_key": r.target_id,
+                "arm": int(r.arm),
+                "attempt": r.attempt,
+                "outcome": report.outcome.value,
+                "failure_cause": report.cause.value if report.cause else None,
+                "duration_s": r.duration_s,
+                "cut_verified": r.cut_verified,
+            }
+        )
         rec = self._targets.setdefault(r.target_id, _TargetRecord(report.target))
         rec.arm, rec.attempts = r.arm, max(rec.attempts, r.attempt)
         rec.target = report.target
         if report.outcome is PickOutcome.PICKED:
-            self.picked += 1
-            self._picked_by_arm[arm] = self._picked_by_arm.get(arm, 0) + 1
-            if r.attempt == 1:
-                self.first_attempt_picked += 1
             rec.state = TargetState.PICKED
-            self._cycles.append((self.clock.now(), arm, r.duration_s))
+            self._cycles.append((self.clock.now(), int(r.arm), r.duration_s))
         elif report.outcome is PickOutcome.SKIPPED:
             rec.state = TargetState.SKIPPED
+        elif report.outcome is PickOutcome.INTERRUPTED:
+            rec.state = TargetState.PENDING
         else:
             rec.state = TargetState.RETRY if r.attempt < 2 else TargetState.FAILED
 
     def counters(self) -> Counters:
-        """The counters as the console shows them."""
-        targets = self.targets_total
+        """The counters as the console shows them: the same ``tally`` of the same attempts as
+        the run's summary and ``records summary``."""
+        t = tally(self._rows)
         return Counters(
-            picked=self.picked,
-            targets=targets,
-            attempts=self.attempts,
-            first_attempt_rate=round(self.first_attempt_picked / targets, 3) if targets else None,
-            two_attempt_rate=round(self.picked / targets, 3) if targets else None,
-            seconds_per_berry={
-                f"arm{a}": round(self._time_by_arm[a] / n, 2)
-                for a, n in sorted(self._picked_by_arm.items())
-                if n
-            },
+            picked=t["picked"],
+            targets=t["targets"],
+            attempts=t["attempts"],
+            first_attempt_rate=_fraction(t["first_attempt_rate"]),
+            two_attempt_rate=_fraction(t["two_attempt_rate"]),
+            seconds_per_berry=t["seconds_per_berry"],
             punnets_filled=self.punnets_filled,
             sunlight=self.sunlight,
             thresholds=dict(self.thresholds),
             image_areas=self.image_areas,
+            interrupted=t["interrupted_attempts"],
         )
 
     def snapshot(
@@ -122,6 +146,8 @@ class Tracker:
         platform: Platform | None,
         safety_distance_mm: float,
         punnet_fill: dict[ArmId, float],
+        run_id: int | None = None,
+        resumable: str | None = None,
     ) -> Snapshot:
         """Freeze the current state for observers."""
         views = []
@@ -161,6 +187,8 @@ class Tracker:
             events=self.events.recent(40),
             frame_id=self.frame_id,
             sampled_at_s=time.monotonic(),
+            run_id=run_id,
+            resumable=resumable,
         )
 
     def _target_views(self, workers: dict[ArmId, ArmWorker]) -> list[TargetView]:
@@ -184,3 +212,8 @@ class Tracker:
                 )
             )
         return out
+
+
+def _fraction(percent: float | None) -> float | None:
+    """The tally's percentage as the console's fraction 0-1."""
+    return None if percent is None else round(percent / 100.0, 3)

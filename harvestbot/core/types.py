@@ -239,6 +239,9 @@ class PickOutcome(StrEnum):
     PICKED = "picked"
     FAILED = "failed"
     SKIPPED = "skipped"  # not attempted (unreachable, out of time, mode)
+    # An operator's stop or emergency stop cut it short: neither a success nor a failure of the
+    # method, so it is kept out of Tables 2-3 (records show it apart).
+    INTERRUPTED = "interrupted"
 
 
 class FailureCause(StrEnum):

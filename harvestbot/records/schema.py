@@ -3,7 +3,33 @@ change and add a migration in ``store.py``."""
 
 from __future__ import annotations
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+
+_PICK_ATTEMPTS = """
+CREATE TABLE IF NOT EXISTS {name} (
+    attempt_id    INTEGER PRIMARY KEY,
+    run_id        INTEGER NOT NULL REFERENCES runs(run_id),
+    area_id       INTEGER NOT NULL REFERENCES image_areas(area_id),
+    arm           INTEGER NOT NULL CHECK (arm IN (1, 2)),
+    target_key    TEXT NOT NULL,         -- stable id of the perceived target within the area
+    berry_id      TEXT,                  -- scene berry id (simulation ground truth), else NULL
+    attempt       INTEGER NOT NULL CHECK (attempt IN (1, 2)),
+    outcome       TEXT NOT NULL CHECK (outcome IN ('picked', 'failed', 'skipped', 'interrupted')),
+    failure_cause TEXT,                  -- Table 3 category (FailureCause) when not picked
+    x_mm REAL, y_mm REAL, z_mm REAL,     -- perceived target, arm frame
+    diameter_mm   REAL,
+    started_s     REAL NOT NULL,
+    ended_s       REAL NOT NULL,
+    duration_s    REAL NOT NULL,         -- manipulation time: pick plus travel to the next target
+    detail        TEXT                   -- JSON: phase durations, swallowed ids, ...
+);
+"""
+
+
+def pick_attempts_table(name: str = "pick_attempts") -> str:
+    """The DDL of the attempts table (the migration to version 2 rebuilds it under a new name)."""
+    return _PICK_ATTEMPTS.format(name=name)
+
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (
@@ -36,24 +62,7 @@ CREATE TABLE IF NOT EXISTS image_areas (
     status       TEXT NOT NULL CHECK (status IN ('started', 'done', 'aborted')),
     UNIQUE (run_id, seq)
 );
-CREATE TABLE IF NOT EXISTS pick_attempts (
-    attempt_id    INTEGER PRIMARY KEY,
-    run_id        INTEGER NOT NULL REFERENCES runs(run_id),
-    area_id       INTEGER NOT NULL REFERENCES image_areas(area_id),
-    arm           INTEGER NOT NULL CHECK (arm IN (1, 2)),
-    target_key    TEXT NOT NULL,         -- stable id of the perceived target within the area
-    berry_id      TEXT,                  -- scene berry id (simulation ground truth), else NULL
-    attempt       INTEGER NOT NULL CHECK (attempt IN (1, 2)),
-    outcome       TEXT NOT NULL CHECK (outcome IN ('picked', 'failed', 'skipped')),
-    failure_cause TEXT,                  -- Table 3 category (FailureCause) when not picked
-    x_mm REAL, y_mm REAL, z_mm REAL,     -- perceived target, arm frame
-    diameter_mm   REAL,
-    started_s     REAL NOT NULL,
-    ended_s       REAL NOT NULL,
-    duration_s    REAL NOT NULL,         -- manipulation time: pick plus travel to the next target
-    detail        TEXT                   -- JSON: phase durations, swallowed ids, ...
-);
-CREATE TABLE IF NOT EXISTS punnets (
+{pick_attempts}CREATE TABLE IF NOT EXISTS punnets (
     punnet_id     INTEGER PRIMARY KEY,
     run_id        INTEGER NOT NULL REFERENCES runs(run_id),
     arm           INTEGER NOT NULL CHECK (arm IN (1, 2)),
@@ -73,4 +82,4 @@ CREATE TABLE IF NOT EXISTS events (
 );
 CREATE INDEX IF NOT EXISTS attempts_by_run ON pick_attempts(run_id);
 CREATE INDEX IF NOT EXISTS areas_by_run ON image_areas(run_id);
-"""
+""".replace("{pick_attempts}", pick_attempts_table())

@@ -21,7 +21,7 @@ from typing import Any, TypeVar
 from harvestbot.core.clock import Clock, SystemClock
 from harvestbot.core.errors import ConfigurationError
 from harvestbot.core.types import ArmId, FailureCause, PickOutcome
-from harvestbot.records.schema import SCHEMA, SCHEMA_VERSION
+from harvestbot.records.schema import SCHEMA, SCHEMA_VERSION, pick_attempts_table
 
 T = TypeVar("T")
 
@@ -103,6 +103,22 @@ class HarvestStore:
                 f"({SCHEMA_VERSION})",
                 source=source,
             )
+        elif int(version) == 1:
+            self._migrate_1_to_2()
+
+    def _migrate_1_to_2(self) -> None:
+        """Version 2 allows the ``interrupted`` outcome: SQLite cannot alter a CHECK constraint,
+        so the attempts table is rebuilt, in one transaction, rows and ids kept."""
+        self._db.executescript(
+            "BEGIN;"
+            + pick_attempts_table("pick_attempts_v2")
+            + "INSERT INTO pick_attempts_v2 SELECT * FROM pick_attempts;"
+            "DROP TABLE pick_attempts;"
+            "ALTER TABLE pick_attempts_v2 RENAME TO pick_attempts;"
+            "CREATE INDEX IF NOT EXISTS attempts_by_run ON pick_attempts(run_id);"
+            "UPDATE meta SET value = '2' WHERE key = 'schema_version';"
+            "COMMIT;"
+        )
 
     def close(self) -> None:
         """Close the connection (a checkpoint folds the WAL into the main file)."""
@@ -141,6 +157,37 @@ class HarvestStore:
             "UPDATE runs SET ended_utc = ?, status = ?, stop_reason = ? WHERE run_id = ?",
             (_utc_now(), status, reason, run_id),
         )
+
+    def close_abandoned_runs(self) -> list[int]:
+        """Close the runs a killed process left ``running`` (one process owns a database at a
+        time, so at the start of a run every other running run is dead): status ``stopped``,
+        reason "process killed", their open image areas aborted and the punnets they held
+        released. Returns the run ids closed."""
+        rows = self._db.execute("SELECT run_id FROM runs WHERE status = 'running'").fetchall()
+        closed = [int(r["run_id"]) for r in rows]
+        for run_id in closed:
+            self._db.executescript("BEGIN;")
+            try:
+                self._db.execute(
+                    "UPDATE image_areas SET status = 'aborted' WHERE run_id = ? AND "
+                    "status = 'started'",
+                    (run_id,),
+                )
+                self._db.execute(
+                    "UPDATE punnets SET status = 'released' WHERE run_id = ? AND "
+                    "status != 'released'",
+                    (run_id,),
+                )
+                self._db.execute(
+                    "UPDATE runs SET status = 'stopped', stop_reason = 'process killed' "
+                    "WHERE run_id = ?",
+                    (run_id,),
+                )
+                self._db.execute("COMMIT")
+            except BaseException:
+                self._db.execute("ROLLBACK")
+                raise
+        return closed
 
     # Image areas --------------------------------------------------------------------------------
 
@@ -235,12 +282,12 @@ class HarvestStore:
     # Reading ------------------------------------------------------------------------------------
 
     def resume_point(self) -> ResumePoint | None:
-        """The newest run that did not complete, with the tour positions it finished."""
+        """The newest run, when it did not complete, with the tour positions it and the runs it
+        resumed finished (a completed newest run leaves nothing to resume)."""
         row = self._db.execute(
-            "SELECT run_id, source, arms, seed FROM runs WHERE status != 'completed' "
-            "ORDER BY run_id DESC LIMIT 1"
+            "SELECT run_id, source, arms, seed, status FROM runs ORDER BY run_id DESC LIMIT 1"
         ).fetchone()
-        if row is None:
+        if row is None or row["status"] == "completed":
             return None
         chain = self._run_chain(int(row["run_id"]))
         marks = ",".join("?" * len(chain))

@@ -2,45 +2,100 @@
 
 from __future__ import annotations
 
+import json
 from collections import Counter
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 from harvestbot.records.store import HarvestStore
 
 
-def summarise(store: HarvestStore, run_id: int | None = None) -> dict[str, Any]:
-    """Targets, first- and two-attempt success, seconds per berry per arm, punnets, causes.
+def tally(attempts: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
+    """The run's figures from its attempt rows: the one computation behind the console's
+    counters, ``run``'s summary, ``records summary`` and the evaluation (docs/records.md).
 
-    A *target* is one perceived berry in one image area (``area_id``, ``target_key``). Seconds per
-    berry is each arm's total manipulation time (every attempt, including travel to the next
-    target) divided by the berries it picked, as the paper's Table 4 reports manipulation time.
+    Each row has ``area`` (any key unique per image area), ``target_key``, ``arm``, ``attempt``,
+    ``outcome``, ``failure_cause``, ``duration_s`` and ``cut_verified``. A *target* is one
+    perceived berry in one image area. Interrupted attempts (an operator's stop or emergency stop
+    cut them short) are counted apart and left out of the targets and rates, as the paper's
+    Tables 2-3 count only attempts that ran to their end. Seconds per berry is each arm's total
+    manipulation time (every attempt, including travel to the next target) over the berries it
+    picked, as Table 4.
     """
-    where, params = ("WHERE run_id = ?", (run_id,)) if run_id is not None else ("", ())
-    attempts = store.query(
-        f"SELECT area_id, target_key, arm, attempt, outcome, failure_cause, duration_s "
-        f"FROM pick_attempts {where} ORDER BY attempt_id",
-        params,
-    )
-    first: dict[tuple[int, str], str] = {}
-    final: dict[tuple[int, str], str] = {}
+    first: dict[tuple[Any, str], str] = {}
+    final: dict[tuple[Any, str], str] = {}
     causes: Counter[str] = Counter()
     time_by_arm: Counter[int] = Counter()
     picked_by_arm: Counter[int] = Counter()
+    counted = interrupted = cut_in_failures = 0
     for a in attempts:
-        key = (int(a["area_id"]), str(a["target_key"]))
+        outcome = str(a["outcome"])
+        if outcome == "interrupted":
+            interrupted += 1
+            continue
+        counted += 1
+        key = (a["area"], str(a["target_key"]))
         if int(a["attempt"]) == 1:
-            first.setdefault(key, str(a["outcome"]))
+            first.setdefault(key, outcome)
         if final.get(key) != "picked":
-            final[key] = str(a["outcome"])
+            final[key] = outcome
         if a["failure_cause"]:
             causes[str(a["failure_cause"])] += 1
+        if outcome != "picked" and a.get("cut_verified"):
+            cut_in_failures += 1
         arm = int(a["arm"])
         time_by_arm[arm] += float(a["duration_s"])
-        if a["outcome"] == "picked":
+        if outcome == "picked":
             picked_by_arm[arm] += 1
     targets = len(final)
     picked_first = sum(1 for v in first.values() if v == "picked")
     picked_total = sum(1 for v in final.values() if v == "picked")
+    return {
+        "targets": targets,
+        "attempts": counted,
+        "interrupted_attempts": interrupted,
+        "picked": picked_total,
+        "picked_first_attempt": picked_first,
+        "first_attempt_rate": _rate(picked_first, targets),
+        "two_attempt_rate": _rate(picked_total, targets),
+        "unpicked": targets - picked_total,
+        "cut_in_failed_attempts": cut_in_failures,
+        "seconds_per_berry": {
+            f"arm{arm}": round(time_by_arm[arm] / picked_by_arm[arm], 2)
+            for arm in sorted(time_by_arm)
+            if picked_by_arm[arm]
+        },
+        "failure_causes": dict(causes.most_common()),
+    }
+
+
+def attempt_rows(store: HarvestStore, run_id: int | None = None) -> list[dict[str, Any]]:
+    """A run's (or the database's) attempts as ``tally`` reads them."""
+    where, params = ("WHERE run_id = ?", (run_id,)) if run_id is not None else ("", ())
+    rows = store.query(
+        "SELECT area_id, target_key, arm, attempt, outcome, failure_cause, duration_s, detail "
+        f"FROM pick_attempts {where} ORDER BY attempt_id",
+        params,
+    )
+    return [
+        {
+            "area": int(r["area_id"]),
+            "target_key": r["target_key"],
+            "arm": r["arm"],
+            "attempt": r["attempt"],
+            "outcome": r["outcome"],
+            "failure_cause": r["failure_cause"],
+            "duration_s": r["duration_s"],
+            "cut_verified": bool(json.loads(r["detail"] or "{}").get("cut_verified")),
+        }
+        for r in rows
+    ]
+
+
+def summarise(store: HarvestStore, run_id: int | None = None) -> dict[str, Any]:
+    """Tables 2-4 figures of a run (or of every run in the database) from its records: the
+    attempts' ``tally`` plus image areas, punnets and the runs' statuses."""
+    where, params = ("WHERE run_id = ?", (run_id,)) if run_id is not None else ("", ())
     punnets = store.query(
         f"SELECT COUNT(*) AS n, COALESCE(SUM(berries), 0) AS berries FROM punnets {where}"
         f"{' AND' if where else ' WHERE'} berries > 0",
@@ -53,21 +108,9 @@ def summarise(store: HarvestStore, run_id: int | None = None) -> dict[str, Any]:
     return {
         "runs": [dict(r) for r in runs],
         "image_areas": int(areas["n"]),
-        "targets": targets,
-        "attempts": len(attempts),
-        "picked": picked_total,
-        "picked_first_attempt": picked_first,
-        "first_attempt_rate": _rate(picked_first, targets),
-        "two_attempt_rate": _rate(picked_total, targets),
-        "unpicked": targets - picked_total,
-        "seconds_per_berry": {
-            f"arm{arm}": round(time_by_arm[arm] / picked_by_arm[arm], 2)
-            for arm in sorted(time_by_arm)
-            if picked_by_arm[arm]
-        },
+        **tally(attempt_rows(store, run_id)),
         "punnets_used": int(punnets["n"]),
         "berries_in_punnets": int(punnets["berries"]),
-        "failure_causes": dict(causes.most_common()),
     }
 
 
@@ -81,8 +124,10 @@ def format_summary(s: dict[str, Any]) -> str:
     def pct(v: float | None) -> str:
         return "n/a" if v is None else f"{v:.1f} %"
 
+    interrupted = s.get("interrupted_attempts", 0)
     lines = [
-        f"image areas {s['image_areas']}, targets {s['targets']}, attempts {s['attempts']}",
+        f"image areas {s['image_areas']}, targets {s['targets']}, attempts {s['attempts']}"
+        + (f" (and {interrupted} interrupted by a stop, not counted)" if interrupted else ""),
         f"picked {s['picked']} (first attempt {s['picked_first_attempt']}: "
         f"{pct(s['first_attempt_rate'])}; within two attempts {pct(s['two_attempt_rate'])}), "
         f"unpicked {s['unpicked']}",
@@ -92,7 +137,15 @@ def format_summary(s: dict[str, Any]) -> str:
             "seconds per berry: "
             + ", ".join(f"{arm} {v:.1f} s" for arm, v in s["seconds_per_berry"].items())
         )
-    lines.append(f"punnets used {s['punnets_used']} holding {s['berries_in_punnets']} berries")
+    punnets = f"punnets used {s['punnets_used']} holding {s['berries_in_punnets']} cut berries"
+    if s.get("cut_in_failed_attempts"):
+        # A punnet holds what was cut into it: a target whose attempt failed after the cut (an
+        # unripe neighbour swallowed with it, also in the punnet) is there too.
+        punnets += (
+            f" ({s['picked']} picked targets and {s['cut_in_failed_attempts']} cut in attempts "
+            "that failed, with the unripe berries swallowed alongside them)"
+        )
+    lines.append(punnets)
     if s["failure_causes"]:
         lines.append(
             "failure causes: " + ", ".join(f"{k} {v}" for k, v in s["failure_causes"].items())

@@ -266,6 +266,7 @@ class World:
         self.station_up = False
         self.station_empty = self.config.punnet_station.capacity_punnets
         self.station_full: list[Punnet] = []
+        self.collected_punnets: list[Punnet] = []  # full punnets taken off at restocks
         self.dropped_punnets: list[Punnet] = []
         self._punnet_serial = 0
         self._cut_counts: dict[str, int] = {}
@@ -833,6 +834,13 @@ class World:
         """The fingers finished opening or closing."""
         self.sync()
         self._gripper(arm).fingers_open = open_
+
+    def restock_station(self) -> None:
+        """A farm hand took the full punnets off the station and loaded it with empty ones."""
+        self.sync()
+        self.collected_punnets.extend(self.station_full)
+        self.station_full = []
+        self.station_empty = self.config.punnet_station.capacity_punnets
 
     def set_station_up(self, up: bool) -> None:
         """The punnet station reached its upper (True) or lower (False) position."""

@@ -11,7 +11,7 @@ from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from harvestbot.app import SimOptions, SimRig, simulated_robot
+from harvestbot.app import RESTOCK_DELAY_S, SimOptions, SimRig, simulated_robot
 from harvestbot.config import RobotConfig, load_config
 from harvestbot.control.area import AttemptReport, HarvestSettings
 from harvestbot.control.picker import ArmWorker
@@ -96,6 +96,7 @@ async def rig_with_watch(
     speed: float | None = None,
     max_areas: int | None = None,
     autostart: bool = True,
+    restock_delay_s: float | None = RESTOCK_DELAY_S,
 ) -> AsyncIterator[tuple[SimRig, Watch]]:
     """A simulated robot whose attempt reports are recorded and arm statuses sampled.
 
@@ -111,6 +112,7 @@ async def rig_with_watch(
         autostart=autostart,
         settings=HarvestSettings(arms=arms),
         max_areas=max_areas,
+        restock_delay_s=restock_delay_s,
     )
     async with simulated_robot(config, farm, options) as rig:
         watch = Watch()

@@ -61,7 +61,7 @@ async def test_two_arm_run_completes_with_every_attempt_recorded_and_rail_kept(t
         summary = summarise(store, run_id)
     finally:
         store.close()
-    assert summary["picked"] == coordinator.tracker.picked
+    assert summary["picked"] == coordinator.tracker.counters().picked
     assert summary["attempts"] == len(watch.reports)
     assert summary["picked"] > 0
 
@@ -85,21 +85,3 @@ async def test_one_arm_run_leaves_the_second_arm_parked(tmp_path):
     assert {p["arm"] for p in punnets} == {1}
 
 
-async def test_a_station_out_of_empty_punnets_stops_the_run_naming_the_station(tmp_path):
-    config = sim_config()
-    station = config.punnet_station.model_copy(update={"capacity_punnets": 1})
-    config = config.model_copy(update={"punnet_station": station})
-    farm = row_farm(config, ROW_MM, ROW_SEED)
-    db = tmp_path / "stock.sqlite"
-    async with rig_with_watch(config, farm, wire=False, db=db, arms=2) as (rig, _watch):
-        await run_to_end(rig)
-        tracker = rig.coordinator.tracker
-        # Arm 1 takes the only punnet; arm 2 finds none and the run says why, without blaming
-        # arm 2's gripper after futile lifts of an empty station.
-        assert tracker.run_state is RunState.FAULTED
-        assert tracker.message.startswith("station: no empty punnet left")
-        assert not [e for e in rig.events.recent(500) if "not attached" in e.message]
-        assert rig.world.station_empty == 0
-    (row,) = db_rows(db, "SELECT status, stop_reason FROM runs")
-    assert row["status"] == "faulted" and "restock" in row["stop_reason"]
-    assert [p["arm"] for p in db_rows(db, "SELECT arm FROM punnets")] == [1]

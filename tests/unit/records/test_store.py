@@ -78,7 +78,7 @@ def test_resume_point_follows_resumed_runs(tmp_path):
     rp2 = store.resume_point()
     assert rp2 is not None and rp2.run_id == again and rp2.next_seq == 4
     store.end_run(again, "completed")
-    assert store.resume_point() is not None  # the first, killed run is still unfinished
+    assert store.resume_point() is None  # the chain completed: nothing is left to resume
     store.close()
 
 
