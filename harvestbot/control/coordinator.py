@@ -575,7 +575,8 @@ class Coordinator:
             reason = str(err)
         else:  # anything else is a bug: the run still ends as faulted, with the reason
             _LOG.debug("the harvest task failed", exc_info=caught)
-            reason = f"internal error: {type(caught).__name__}: {caught}"
+            leaf = _first_leaf(caught)
+            reason = f"internal error: {type(leaf).__name__}: {leaf}"
         self.tracker.set_state(RunState.FAULTED, reason)
         self.events.error("coordinator", f"run stopped: {reason}")
         return "faulted", reason
@@ -782,3 +783,10 @@ def first_fault(error: BaseException) -> HarvestbotError | None:
             if found is not None:
                 return found
     return None
+
+
+def _first_leaf(error: BaseException) -> BaseException:
+    """The first exception inside ``error`` that is not a group (the one that says what broke)."""
+    while isinstance(error, BaseExceptionGroup) and error.exceptions:
+        error = error.exceptions[0]
+    return error

@@ -9,15 +9,12 @@ from scenario_kit import (
     assert_no_rail_violation,
     completed_run,
     db_rows,
-    rig_with_watch,
     row_farm,
-    run_to_end,
     sim_config,
 )
 
 from harvestbot.core.types import ArmId
 from harvestbot.records import HarvestStore, summarise
-from harvestbot.state import RunState
 
 #: A 2.4 m row segment (two image areas) with enough ripe berries for both arms to work side by
 #: side (seed 5: eight ripe berries, some failures and second attempts).
@@ -83,5 +80,3 @@ async def test_one_arm_run_leaves_the_second_arm_parked(tmp_path):
     assert run["status"] == "completed" and run["arms"] == 1
     punnets = db_rows(db, "SELECT arm FROM punnets")
     assert {p["arm"] for p in punnets} == {1}
-
-

@@ -51,9 +51,10 @@ async def test_without_a_farm_hand_the_run_waits_until_the_operator_restocks(tmp
     config = _config(1, return_to_restock=False)
     farm = row_farm(config, ROW_MM, ROW_SEED)
     db = tmp_path / "stock.sqlite"
-    async with rig_with_watch(
-        config, farm, wire=False, db=db, arms=2, restock_delay_s=None
-    ) as (rig, _watch):
+    async with rig_with_watch(config, farm, wire=False, db=db, arms=2, restock_delay_s=None) as (
+        rig,
+        _watch,
+    ):
         coordinator = rig.coordinator
         run = asyncio.create_task(coordinator.run())
         for _ in range(2000):
