@@ -129,6 +129,10 @@ async def simulated_robot(
                 key="--resume",
             )
         store = AsyncHarvestStore(sync_store, clock)
+        if resume is not None:
+            # A fresh world hangs every berry again: take off what the runs being resumed cut.
+            gone = sync_store.cut_berries(sync_store.run_chain(resume.run_id))
+            world.harvested_before(set(gone))
     async with contextlib.AsyncExitStack() as stack:
         if isinstance(clock, VirtualClock):
             free = asyncio.create_task(run_free(clock), name="virtual-clock")

@@ -112,6 +112,9 @@ async def _run_sim(config: RobotConfig, args: argparse.Namespace) -> int:
     t0 = time.monotonic()
     async with simulated_robot(config, farm, options) as rig:
         coordinator = rig.coordinator
+        if args.resume:
+            offer = coordinator.resumable()
+            say(f"resuming {offer}" if offer else f"nothing to resume in {db}: a new run")
         if not args.json:
             rig.events.add_listener(_progress)
         _stop_on_signals(coordinator)
@@ -139,6 +142,8 @@ async def _run_sim(config: RobotConfig, args: argparse.Namespace) -> int:
         summary = summarise(store, run_id)
     finally:
         store.close()
+    if run_id is not None:
+        say(f"run {run_id} in {db}:")
     summary.update(
         simulated_s=round(sim_s, 1),
         real_s=round(real_s, 1),

@@ -302,6 +302,25 @@ class HarvestStore:
             frozenset(int(r["seq"]) for r in done),
         )
 
+    def cut_berries(self, run_ids: tuple[int, ...]) -> frozenset[str]:
+        """Scene berries (simulation truth) these runs cut off their plants: every picked
+        target and every target whose cut was verified in a failed attempt."""
+        marks = ",".join("?" * len(run_ids))
+        rows = self._db.execute(
+            f"SELECT berry_id, outcome, detail FROM pick_attempts WHERE run_id IN ({marks}) "
+            "AND berry_id IS NOT NULL",
+            run_ids,
+        ).fetchall()
+        return frozenset(
+            str(r["berry_id"])
+            for r in rows
+            if r["outcome"] == "picked" or json.loads(r["detail"] or "{}").get("cut_verified")
+        )
+
+    def run_chain(self, run_id: int) -> tuple[int, ...]:
+        """A run and every run it resumed, newest first."""
+        return self._run_chain(run_id)
+
     def _run_chain(self, run_id: int) -> tuple[int, ...]:
         """A run and every run it resumed, newest first."""
         chain = [run_id]

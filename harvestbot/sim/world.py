@@ -346,6 +346,25 @@ class World:
             offset += scene.table.x_end_mm - scene.table.x_start_mm
         return _Row(segments, plants, leaves, crowns, offset)
 
+    def harvested_before(self, berry_ids: set[str]) -> int:
+        """Take off the plants the berries an earlier run of this farm picked (a resumed run
+        after a crash: the records say what is gone); returns how many were taken."""
+        taken = 0
+        for bid in sorted(berry_ids & self._berries.keys()):
+            e = self._berries[bid]
+            if e.picked:
+                continue
+            r = self._rows[e.row]
+            if r.built:
+                r.slices[e.slice_index].remove_berry(bid)
+                self._removals += 1
+            else:
+                inits = r.plants[e.slice_index][1]
+                inits[:] = [i for i in inits if i.id != bid]
+            e.picked = True
+            taken += 1
+        return taken
+
     def _built(self, row: int) -> _Row:
         """A row with its physics (built now if this is its first use)."""
         r = self._rows[row]
