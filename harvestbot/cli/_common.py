@@ -6,10 +6,12 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from harvestbot.config import RobotConfig, load_config
 from harvestbot.core.errors import ConfigurationError
+
+if TYPE_CHECKING:
+    from harvestbot.config import RobotConfig
 
 
 def add_config_option(parser: argparse.ArgumentParser) -> None:
@@ -29,6 +31,8 @@ def add_json_option(parser: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace) -> RobotConfig:
     """Load the config named by ``--config`` (or the default)."""
+    from harvestbot.config import load_config
+
     return load_config(getattr(args, "config", None))
 
 
@@ -49,16 +53,26 @@ def _json_default(value: Any) -> Any:
 
 
 def output_path(path: str, what: str) -> Path:
-    """A path to write to, its folder created; ConfigurationError when that is impossible."""
+    """The path to write the ``what`` to, checked before any work is done.
+
+    Its folder must exist: a mistyped folder is an error, never created (a stray ``--png
+    /tmp/rpts/x.png`` would otherwise leave folders anywhere, even at the file system's root). Every
+    command that writes a file takes its path through here and then calls ``say_written``.
+    """
     p = Path(path)
-    try:
-        p.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise ConfigurationError(
-            f"cannot create the folder for the {what}: {e}", source=path
-        ) from None
     if p.is_dir():
+        raise ConfigurationError(f"is a folder; expected a file path for the {what}", source=path)
+    folder = p.parent
+    if not folder.is_dir():
+        problem = "is not a folder" if folder.exists() else "does not exist"
         raise ConfigurationError(
-            f"is a directory; expected a file path for the {what}", source=path
+            f"cannot write the {what}: the folder {str(folder)!r} {problem} (it is not created; "
+            "make it first or choose another path)",
+            source=path,
         )
     return p
+
+
+def say_written(path: Path | str, what: str) -> None:
+    """Tell the user where the ``what`` went (on stderr, so stdout stays the command's result)."""
+    print(f"wrote the {what} to {path}", file=sys.stderr)

@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import math
 from enum import StrEnum
-from typing import Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
-import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from harvestbot.core.geometry import RigidTransform, rotation_from_rpy
 from harvestbot.core.types import ArmId, CameraIntrinsics
+
+if TYPE_CHECKING:
+    from harvestbot.core.geometry import RigidTransform
 
 Mm = Annotated[float, Field(ge=-10_000.0, le=10_000.0)]
 PositiveMm = Annotated[float, Field(gt=0.0, le=10_000.0)]
@@ -44,6 +45,11 @@ class ExtrinsicConfig(Section):
 
     def arm_from_camera(self) -> RigidTransform:
         """The rigid transform from camera coordinates to arm coordinates."""
+        # numpy only here: ``config check`` and the CLI's start do not need it.
+        import numpy as np
+
+        from harvestbot.core.geometry import RigidTransform, rotation_from_rpy
+
         r, p, y = (math.radians(a) for a in self.rpy_deg)
         return RigidTransform(rotation_from_rpy(r, p, y), np.asarray(self.translation_mm, float))
 

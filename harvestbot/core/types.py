@@ -7,11 +7,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
 from enum import IntEnum, StrEnum
+from typing import TYPE_CHECKING
 
-import numpy as np
-import numpy.typing as npt
+if TYPE_CHECKING:
+    # Annotations only (this module is imported by the config, which must load without numpy).
+    import numpy as np
+    import numpy.typing as npt
 
-from harvestbot.core.geometry import Vec3
+    from harvestbot.core.geometry import Vec3
 
 
 class ArmId(IntEnum):

@@ -51,7 +51,7 @@ def test_config_check_missing_file(capsys):
 
 def test_scene_new_check_draw(tmp_path, capsys):
     scene = tmp_path / "c.yaml"
-    png = tmp_path / "out" / "c.png"
+    png = tmp_path / "c.png"
     assert run(capsys, "scene", "new", "--type", "C", "--seed", "3", "--out", str(scene))[0] == 0
     code, out, _ = run(capsys, "scene", "check", str(scene), "--json")
     assert code == 0 and json.loads(out)["growth_type"] == "C"

@@ -24,7 +24,7 @@ def _render(tmp_path):
 
 def test_detect_json_with_depth_and_overlay(tmp_path, capsys):
     r, img, depth = _render(tmp_path)
-    overlay = tmp_path / "out" / "ov.png"
+    overlay = tmp_path / "ov.png"
     code = main(["detect", str(img), "--depth", str(depth), "--light", "200", "--json",
                  "--overlay", str(overlay)])  # fmt: skip
     assert code == 0
