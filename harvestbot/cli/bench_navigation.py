@@ -31,6 +31,7 @@ from harvestbot.navigation import (
     Tour,
     harvest_tour,
     load_map,
+    reachability_warnings,
     route,
     synthetic_farm,
     validate_map,
@@ -103,7 +104,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         for _ in range(max(3, repeat // 5)):
             t0, c0 = time.perf_counter(), time.process_time()
             report = load_tmap2(path, spacing_m=1.2)
-            validate_map(report.tmap, robot_type=robot)
+            validate_map(report.tmap)
+            reachability_warnings(report.tmap, robot)
             import_s.append(time.perf_counter() - t0)
             import_cpu_s.append(time.process_time() - c0)
         size = path.stat().st_size

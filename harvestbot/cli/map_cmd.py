@@ -31,12 +31,16 @@ from harvestbot.navigation import (
     harvest_tour,
     image_spacing_m,
     load_map,
+    reachability_warnings,
+    robot_types_named,
     route,
     save_map,
     validate_map,
 )
 from harvestbot.navigation.draw import draw_map
+from harvestbot.navigation.restrictions import normalise_robot_type
 from harvestbot.navigation.tmap2 import ImportReport, load_tmap2
+from harvestbot.navigation.validate import round_trip_nodes
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -54,12 +58,19 @@ def register(sub: Any) -> None:
             q.add_argument("file", metavar="FILE", nargs="?", help="default: navigation.map_file")
         add_config_option(q)
         q.add_argument("--robot-type", help="default: platform.robot_type of the config")
+        q.add_argument(
+            "--station",
+            metavar="NODE",
+            help="for a .tmap2 FILE: its charging-station node (default: the tagged one)",
+        )
         add_json_option(q)
         return q
 
-    common("check", "validate a map (exit 2 with one line naming the problem)").set_defaults(
-        handler=_check
-    )
+    common(
+        "check",
+        "validate a map (exit 2 with one line naming the problem); warn of the parts each "
+        "robot type cannot reach",
+    ).set_defaults(handler=_check)
     common("info", "node, edge, row and action counts").set_defaults(handler=_info)
     r = common("route", "the shortest route between two nodes")
     r.add_argument("start", metavar="A")
@@ -74,7 +85,6 @@ def register(sub: Any) -> None:
     d.set_defaults(handler=_draw)
     i = common("import", "convert an LCAS tmap2 file to our format", file_required=True)
     i.add_argument("--out", required=True, metavar="MAP.yaml")
-    i.add_argument("--station", help="the charging-station node (default: the tagged one)")
     i.add_argument(
         "--action",
         action="append",
@@ -105,15 +115,33 @@ def _robot_type(args: argparse.Namespace, config: RobotConfig) -> str:
 
 
 def _load(args: argparse.Namespace) -> tuple[TopoMap, RobotConfig, str]:
+    """The map named by FILE, validated (reachability is not checked here: see ``_check``)."""
     config = config_from_args(args)
     path = _map_path(args, config)
     robot = _robot_type(args, config)
     if path.suffix == ".tmap2":
-        tmap = load_tmap2(path, spacing_m=image_spacing_m(config)).tmap
-        validate_map(tmap, robot_type=robot)
+        report = load_tmap2(path, station=args.station, spacing_m=image_spacing_m(config))
+        tmap = validate_map(report.tmap)
     else:
-        tmap = load_map(path, robot_type=robot)
+        if args.station is not None:
+            raise ConfigurationError(
+                "--station is for .tmap2 files; a harvestbot map names its station itself",
+                source=str(path),
+            )
+        tmap = load_map(path)
     return tmap, config, robot
+
+
+def _robot_types(args: argparse.Namespace, tmap: TopoMap, robot: str) -> list[str]:
+    """--robot-type, else every type the map's restrictions name and the configured one."""
+    if args.robot_type:
+        return [robot]
+    return sorted({*robot_types_named(tmap), normalise_robot_type(robot)})
+
+
+def _warn(lines: list[str]) -> None:
+    for line in lines:
+        print(f"harvestbot: warning: {line}", file=sys.stderr)
 
 
 def summary(tmap: TopoMap, robot_type: str) -> dict[str, Any]:
@@ -138,16 +166,25 @@ def summary(tmap: TopoMap, robot_type: str) -> dict[str, Any]:
 
 def _check(args: argparse.Namespace) -> None:
     tmap, config, robot = _load(args)
-    spacing = image_spacing_m(config)
-    validate_map(tmap, robot_type=robot, max_image_spacing_m=spacing)
+    validate_map(tmap, max_image_spacing_m=image_spacing_m(config))
     s = summary(tmap, robot)
+    types = _robot_types(args, tmap, robot)
+    warnings = [f"{tmap.source}: {w}" for t in types for w in reachability_warnings(tmap, t)]
     if args.json:
-        print_json({"file": tmap.source, "valid": True, **s})
-    else:
-        print(
-            f"{tmap.source}: valid map {s['name']}: {s['nodes']} nodes, {s['edges']} edges, "
-            f"{s['rows']} rows, {s['image_areas']} image areas (robot type {robot})"
+        print_json(
+            {"file": tmap.source, "valid": True, **s, "robot_types": types, "warnings": warnings}
         )
+        return
+    print(
+        f"{tmap.source}: valid map {s['name']}: {s['nodes']} nodes, {s['edges']} edges, "
+        f"{s['rows']} rows, {s['image_areas']} image areas"
+    )
+    for t in types:
+        print(
+            f"  robot type {t}: {len(round_trip_nodes(tmap, t))} of {s['nodes']} nodes within "
+            f"reach of {tmap.station.name} and back"
+        )
+    _warn(warnings)
 
 
 def _info(args: argparse.Namespace) -> None:
@@ -179,7 +216,14 @@ def _route(args: argparse.Namespace) -> None:
 
 def _tour(args: argparse.Namespace) -> None:
     tmap, _, robot = _load(args)
-    tour = harvest_tour(tmap, robot, start=args.start)
+    tour = harvest_tour(tmap, robot, start=args.start, partial=True)
+    left_out: dict[str, list[str]] = {}
+    for row, why in tour.skipped:
+        left_out.setdefault(why, []).append(row)
+    skipped = [
+        f"{'row' if len(rows) == 1 else 'rows'} {', '.join(rows)} left out of the tour: {why}"
+        for why, rows in left_out.items()
+    ]
     stops = [
         {
             "node": s.node,
@@ -200,6 +244,7 @@ def _tour(args: argparse.Namespace) -> None:
                 "actions": {
                     a.value: sum(1 for x in tour.legs if x.action is a) for a in EdgeAction
                 },
+                "skipped_rows": [{"row": row, "reason": why} for row, why in tour.skipped],
             }
         )
         return
@@ -207,8 +252,10 @@ def _tour(args: argparse.Namespace) -> None:
         print(f"{i:4d}  {s.node:<24} row {s.row:<10} offset {s.offset_mm:9.1f} mm")
     print(
         f"{len(tour.stops)} image areas in rows {', '.join(tour.rows)}; "
-        f"{len(tour.legs)} edges, {tour.length_m:.1f} m, back to {tour.finish}"
+        f"{len(tour.legs)} edges, {tour.length_m:.1f} m, back to {tour.finish} "
+        f"(robot type {normalise_robot_type(robot)})"
     )
+    _warn(skipped)
 
 
 def _draw(args: argparse.Namespace) -> None:
@@ -257,8 +304,8 @@ def _import(args: argparse.Namespace) -> None:
         station=args.station,
         spacing_m=spacing or None,
     )
-    validate_map(report.tmap, robot_type=robot)
     out = output_path(args.out, "map")
+    validate_map(report.tmap)
     save_map(
         report.tmap,
         out,
@@ -281,3 +328,4 @@ def _import(args: argparse.Namespace) -> None:
         )
         for note in report.notes:
             print(f"note: {note}", file=sys.stderr)
+    _warn([f"{args.out}: {w}" for w in reachability_warnings(report.tmap, robot)])

@@ -12,7 +12,12 @@ from harvestbot.navigation.model import Edge, EdgeAction, Node, NodeKind, Row, T
 from harvestbot.navigation.restrictions import Restriction, parse_restriction
 from harvestbot.navigation.routing import Leg, Route, admissible_graph, route
 from harvestbot.navigation.tour import ImageStop, Tour, TourSegment, harvest_tour
-from harvestbot.navigation.validate import map_problems, validate_map
+from harvestbot.navigation.validate import (
+    map_problems,
+    reachability_warnings,
+    robot_types_named,
+    validate_map,
+)
 
 __all__ = [
     "Edge",
@@ -37,6 +42,8 @@ __all__ = [
     "paper_tunnel",
     "parse_map",
     "parse_restriction",
+    "reachability_warnings",
+    "robot_types_named",
     "route",
     "save_map",
     "synthetic_farm",

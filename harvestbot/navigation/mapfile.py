@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -20,6 +21,7 @@ from harvestbot.navigation.model import EdgeAction, Node, NodeKind, Row, TopoMap
 from harvestbot.navigation.restrictions import RestrictionSyntaxError, parse_restriction
 
 MAP_FORMAT = "harvestbot-map/1"
+_LOG = logging.getLogger("harvestbot.navigation")
 
 Name = Annotated[str, Field(min_length=1, max_length=128)]
 Metres = Annotated[float, Field(ge=-100_000.0, le=100_000.0)]
@@ -187,15 +189,19 @@ def read_yaml(path: str | Path, what: str) -> Any:
 
 
 def load_map(path: str | Path, *, validate: bool = True, robot_type: str | None = None) -> TopoMap:
-    """Load a map file of our format and (by default) validate it for ``robot_type``.
+    """Load a map file of our format and (by default) validate it.
 
-    ``robot_type`` None checks reachability ignoring restrictions.
+    With ``robot_type``, the parts of the map that robot may use but cannot reach from the station
+    are logged as warnings (``harvestbot.navigation``); they are not errors.
     """
-    from harvestbot.navigation.validate import validate_map
+    from harvestbot.navigation.validate import reachability_warnings, validate_map
 
     tmap = parse_map(read_yaml(path, "map"), str(path))
     if validate:
-        validate_map(tmap, robot_type=robot_type)
+        validate_map(tmap)
+    if robot_type is not None:
+        for line in reachability_warnings(tmap, robot_type):
+            _LOG.warning("%s: %s", tmap.source, line)
     return tmap
 
 

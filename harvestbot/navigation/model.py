@@ -8,6 +8,7 @@ frame in metres and radians (docs/conventions.md); row offsets for the harvest a
 
 from __future__ import annotations
 
+import difflib
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -196,6 +197,16 @@ class TopoMap:
     def has_node(self, name: str) -> bool:
         """True if a node is called ``name``."""
         return name in self.graph
+
+    def unknown_node(self, name: str) -> str:
+        """ "no node 'X'" with the nearest names the map has (for a mistyped node name)."""
+        names = [str(n) for n in self.graph.nodes]
+        close = difflib.get_close_matches(name, names, n=5, cutoff=0.6)
+        if not close:  # a part of a name: "dock" for dock-0, dock-1, ...
+            close = sorted(n for n in names if name.lower() in n.lower())[:5]
+        if close:
+            return f"no node {name!r} (nearest names: {', '.join(close)})"
+        return f"no node {name!r}, nor one with a similar name ({len(names)} nodes)"
 
     @property
     def station(self) -> Node:

@@ -105,9 +105,11 @@ def route(tmap: TopoMap, start: str, goal: str, robot_type: str | None) -> Route
     graph = admissible_graph(tmap, robot_type)
     for name in (start, goal):
         if not tmap.has_node(name):
-            raise PlanningError(f"map {tmap.name}: no node {name!r}")
+            raise PlanningError(f"map {tmap.name}: {tmap.unknown_node(name)}")
         if name not in graph:
-            raise PlanningError(f"map {tmap.name}: node {name} is restricted for {robot_type}")
+            raise PlanningError(
+                f"map {tmap.name}: node {name} is restricted for robot type {robot_type}"
+            )
     nodes = graph.nodes
 
     def distance(a: str, b: str) -> float:
@@ -118,7 +120,8 @@ def route(tmap: TopoMap, start: str, goal: str, robot_type: str | None) -> Route
         path: list[str] = nx.astar_path(graph, start, goal, heuristic=distance, weight="length")
     except nx.NetworkXNoPath:
         raise PlanningError(
-            f"map {tmap.name}: no route from {start} to {goal} for robot type {robot_type}"
+            f"map {tmap.name}: node {goal} cannot be reached from {start} by robot type "
+            f"{robot_type} (no route over the edges it may use)"
         ) from None
     return route_along(tmap, path)
 

@@ -126,7 +126,8 @@ def _position(node: dict[str, Any], source: str, key: str) -> tuple[float, float
 
 
 def _row_id_for(names: list[str], taken: set[str], index: int) -> str:
-    prefixes = {re.split(r"[-_]", n, maxsplit=1)[0] for n in names}
+    # The part before the last separator: ``r1.5`` for ``r1.5-ca``, ``t1-r2`` for ``t1-r2-c3``.
+    prefixes = {re.split(r"[-_](?=[^-_]*$)", n, maxsplit=1)[0] for n in names}
     if len(prefixes) == 1:
         (prefix,) = prefixes
         if prefix and prefix not in taken and prefix not in names:

@@ -53,6 +53,9 @@ class Tour:
     rows: tuple[str, ...]
     legs: tuple[Leg, ...]
     stops: tuple[ImageStop, ...]
+    #: With ``partial``: the rows with image areas left out, each with the reason (which names
+    #: no row, so that rows left out for the same reason are listed together).
+    skipped: tuple[tuple[str, str], ...] = ()
 
     @property
     def length_m(self) -> float:
@@ -109,18 +112,28 @@ def _traversals(tmap: TopoMap, graph: nx.DiGraph, row_id: str) -> list[_Traversa
     return found
 
 
-def harvest_tour(tmap: TopoMap, robot_type: str | None, *, start: str | None = None) -> Tour:
+def harvest_tour(
+    tmap: TopoMap, robot_type: str | None, *, start: str | None = None, partial: bool = False
+) -> Tour:
     """The harvest tour from ``start`` (default: the station) back to the station.
 
     Raises PlanningError naming the row or node when a row with image areas cannot be driven end
-    to end, or a row or the station cannot be reached.
+    to end, or a row or the station cannot be reached. With ``partial`` the tour covers the rows
+    the robot can drive and reach from ``start`` and lists the others in ``Tour.skipped`` (a farm
+    map used in part); it still fails when it cannot start or get back to the station.
     """
     graph = admissible_graph(tmap, robot_type)
     station = tmap.station.name
     here = start or station
+    if not tmap.has_node(here):
+        raise PlanningError(f"map {tmap.name}: start: {tmap.unknown_node(here)}")
     if here not in graph:
-        raise PlanningError(f"map {tmap.name}: start node {here} is restricted or unknown")
+        raise PlanningError(
+            f"map {tmap.name}: start node {here} is restricted for robot type {robot_type}"
+        )
+    reachable = nx.descendants(graph, here) | {here}
     options: dict[str, list[_Traversal]] = {}
+    skipped: list[tuple[str, str]] = []
     for row_id in tmap.rows:
         has_stops = any(
             n.kind is NodeKind.IMAGE_AREA and n.name in graph for n in tmap.row_nodes(row_id)
@@ -129,10 +142,20 @@ def harvest_tour(tmap: TopoMap, robot_type: str | None, *, start: str | None = N
             continue
         found = _traversals(tmap, graph, row_id)
         if not found:
-            raise PlanningError(
-                f"map {tmap.name}: row {row_id} cannot be driven end to end past all its image "
-                f"areas for robot type {robot_type}"
+            reason = (
+                f"cannot be driven end to end past all its image areas by robot type {robot_type}"
             )
+            if not partial:
+                raise PlanningError(f"map {tmap.name}: row {row_id} {reason}")
+            if not any(d["edge"].row == row_id for _, _, d in graph.edges(data=True)):
+                reason = f"no in-row edge is open to robot type {robot_type}"
+            skipped.append((row_id, reason))
+            continue
+        if partial and not any(t.entry in reachable for t in found):
+            entries = sorted({t.entry for t in found})
+            what = "its end" if len(entries) == 1 else "neither of its ends"
+            skipped.append((row_id, f"{what} {' nor '.join(entries)} can be reached from {here}"))
+            continue
         options[row_id] = found
     path: list[str] = [here]
     stops: list[ImageStop] = []
@@ -171,4 +194,4 @@ def harvest_tour(tmap: TopoMap, robot_type: str | None, *, start: str | None = N
             ) from None
         path += home[1:]
     legs = route_along(tmap, path).legs
-    return Tour(start or station, station, tuple(order), legs, tuple(stops))
+    return Tour(start or station, station, tuple(order), legs, tuple(stops), tuple(skipped))

@@ -7,18 +7,24 @@ file is parsed):
   in-row edges join nodes of their row;
 - a row whose one-way edges make it a dead end (a node inside it that its edges lead into but not
   on, or no way to drive it from one end to the other);
-- every node usable by the robot type can be reached from the station and can return to it;
 - optionally, image areas spaced no wider than the camera's view (no unseen strip of plants).
+
+Reachability is not an error: a farm map is often used in part, each robot type on the rows its
+restrictions leave it (a real LCAS farm restricts most edges to ``robot_short`` or ``robot_tall``).
+``reachability_warnings`` names, per robot type, the parts of the map the robot cannot reach from
+the station or cannot return from; routes and tours fail only for what they cannot reach.
 """
 
 from __future__ import annotations
 
 import itertools
+from collections.abc import Iterable
 
 import networkx as nx
 
 from harvestbot.core.errors import ConfigurationError
 from harvestbot.navigation.model import NodeKind, TopoMap
+from harvestbot.navigation.restrictions import normalise_robot_type
 from harvestbot.navigation.routing import admissible_graph
 
 #: Map files store coordinates to 0.1 mm; spacing within a millimetre of the view is not a gap.
@@ -30,9 +36,10 @@ def _err(tmap: TopoMap, key: str, message: str) -> ConfigurationError:
 
 
 def map_problems(
-    tmap: TopoMap, *, robot_type: str | None = None, max_image_spacing_m: float | None = None
+    tmap: TopoMap, *, max_image_spacing_m: float | None = None
 ) -> list[ConfigurationError]:
-    """Every problem found, in a stable order (station, rows, reachability, spacing)."""
+    """Every problem found, in a stable order (station, rows, spacing); what a robot type can
+    reach is not a problem of the map (``reachability_warnings``)."""
     problems: list[ConfigurationError] = []
     stations = [n.name for n in tmap.nodes() if n.kind is NodeKind.STATION]
     if not stations:
@@ -43,21 +50,93 @@ def map_problems(
             _err(tmap, f"node {stations[1]}", f"a second charging station (first: {stations[0]})")
         )
     problems += _row_problems(tmap)
-    graph = admissible_graph(tmap, robot_type)
-    station = stations[0]
-    if station not in graph:
-        problems.append(_err(tmap, f"node {station}", "the station is restricted for this robot"))
-        return problems
-    reach = nx.descendants(graph, station) | {station}
-    back = nx.ancestors(graph, station) | {station}
-    for name in graph.nodes:
-        if name not in reach:
-            problems.append(_err(tmap, f"node {name}", f"cannot be reached from {station}"))
-        elif name not in back:
-            problems.append(_err(tmap, f"node {name}", f"cannot return to {station}"))
     if max_image_spacing_m is not None:
         problems += _spacing_problems(tmap, max_image_spacing_m)
     return problems
+
+
+def robot_types_named(tmap: TopoMap) -> list[str]:
+    """The robot types the map's restrictions name (``robot_short`` -> ``short``), sorted."""
+    found: set[str] = set()
+    restrictions = [n.restriction for n in tmap.nodes()] + [e.restriction for e in tmap.edges()]
+    for restriction in set(restrictions):
+        for atom in restriction.atoms():
+            if atom.lower().startswith("robot_"):
+                found.add(normalise_robot_type(atom))
+    return sorted(found)
+
+
+def reachability_warnings(tmap: TopoMap, robot_type: str | None) -> list[str]:
+    """One line per part of the map that ``robot_type`` may use but cannot reach from the station
+    (or cannot return from), naming its rows and nodes; empty when it can use all of its part."""
+    who = "any robot" if robot_type is None else f"robot type {normalise_robot_type(robot_type)}"
+    try:
+        station = tmap.station.name
+    except KeyError:
+        return []  # map_problems reports the missing station
+    graph = admissible_graph(tmap, robot_type)
+    if station not in graph:
+        return [f"{who}: the station {station} is restricted for it, so it can use none of the map"]
+    reach, back = _reach_and_back(graph, station)
+    lines: list[str] = []
+    for nodes, what in (
+        (set(graph.nodes) - reach, f"cannot be reached from {station}"),
+        (reach - back, f"can be reached from {station} but cannot return to it"),
+    ):
+        for part in _parts(tmap.graph, nodes):
+            lines.append(f"{who}: {_describe(tmap, part)} {what}")
+    return lines
+
+
+def round_trip_nodes(tmap: TopoMap, robot_type: str | None) -> set[str]:
+    """The nodes ``robot_type`` can drive to from the station and back (the part it can use)."""
+    graph = admissible_graph(tmap, robot_type)
+    station = tmap.station.name
+    if station not in graph:
+        return set()
+    reach, back = _reach_and_back(graph, station)
+    return reach & back
+
+
+def _reach_and_back(graph: nx.DiGraph, station: str) -> tuple[set[str], set[str]]:
+    reach: set[str] = nx.descendants(graph, station) | {station}
+    back: set[str] = nx.ancestors(graph, station) | {station}
+    return reach, back
+
+
+def _parts(graph: nx.DiGraph, nodes: set[str]) -> list[list[str]]:
+    """The pieces of ``nodes`` joined by any of the map's edges (whichever robot may use them,
+    so a tunnel is one piece), largest first."""
+    pieces = nx.weakly_connected_components(graph.subgraph(nodes))
+    return sorted((sorted(p) for p in pieces), key=lambda p: (-len(p), p[0]))
+
+
+#: At most this many node names in one warning (then "and N more").
+_NAMES_SHOWN = 6
+
+
+def _describe(tmap: TopoMap, part: list[str]) -> str:
+    rows: dict[str, int] = {}
+    loose: list[str] = []
+    for name in part:
+        row = tmap.node(name).row
+        if row is None:
+            loose.append(name)
+        else:
+            rows[row] = rows.get(row, 0) + 1
+    bits = []
+    for row_id, count in sorted(rows.items()):
+        total = len(tmap.row_nodes(row_id))
+        bits.append(f"row {row_id}" + ("" if count == total else f" ({count} of {total} nodes)"))
+    bits += _names(loose)
+    return f"{len(part)} node{'s' if len(part) != 1 else ''} ({', '.join(bits)})"
+
+
+def _names(names: Iterable[str]) -> list[str]:
+    names = list(names)
+    if len(names) <= _NAMES_SHOWN:
+        return names
+    return [*names[:_NAMES_SHOWN], f"and {len(names) - _NAMES_SHOWN} more"]
 
 
 def _row_problems(tmap: TopoMap) -> list[ConfigurationError]:
@@ -161,11 +240,9 @@ def _spacing_problems(tmap: TopoMap, max_spacing_m: float) -> list[Configuration
     return problems
 
 
-def validate_map(
-    tmap: TopoMap, *, robot_type: str | None = None, max_image_spacing_m: float | None = None
-) -> TopoMap:
+def validate_map(tmap: TopoMap, *, max_image_spacing_m: float | None = None) -> TopoMap:
     """Raise the first problem of ``map_problems`` as a ConfigurationError; returns the map."""
-    problems = map_problems(tmap, robot_type=robot_type, max_image_spacing_m=max_image_spacing_m)
+    problems = map_problems(tmap, max_image_spacing_m=max_image_spacing_m)
     if problems:
         first = problems[0]
         if len(problems) > 1:

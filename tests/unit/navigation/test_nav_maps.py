@@ -19,6 +19,7 @@ from harvestbot.navigation import (
     map_problems,
     paper_tunnel,
     parse_map,
+    reachability_warnings,
     validate_map,
 )
 
@@ -86,7 +87,6 @@ BAD = {
     "duplicate_node.yaml": "node r1_ia1: duplicate node name",
     "duplicate_edge.yaml": "edge e1 (r1_ia1->r1_ia2): duplicate edge id 'e1'",
     "unknown_action.yaml": "edge r1_s_r1_ia1 (r1_s->r1_ia1): unknown action 'fly'",
-    "unreachable.yaml": "node island: cannot be reached from station",
     "no_return.yaml": "row r1: dead end at r1_n",
     "dead_end_row.yaml": "row r1: dead end at node r1_ia2",
 }
@@ -102,6 +102,17 @@ def test_bad_maps_exit_2_with_one_line_naming_the_node_or_edge(capsys, name, exp
     assert str(path) in err and expected in err, err
 
 
+def test_an_unreachable_node_is_a_warning_naming_it(capsys):
+    path = MAPS / "bad" / "unreachable.yaml"
+    assert main(["map", "check", str(path)]) == 0
+    out, err = capsys.readouterr()
+    assert f"{path}: valid map" in out
+    assert err == (
+        f"harvestbot: warning: {path}: robot type short: 1 node (island) cannot be reached "
+        "from station\n"
+    )
+
+
 def test_a_node_that_cannot_return_is_named():
     text = (MAPS / "bad" / "unreachable.yaml").read_text()
     data = yaml.safe_load(text)
@@ -109,8 +120,11 @@ def test_a_node_that_cannot_return_is_named():
     for e in data["edges"]:
         if e["from"] == "island":
             e["from"], e["to"] = "gw", "island"
-    problems = map_problems(parse_map(data, "m.yaml"))
-    assert [str(p) for p in problems] == ["m.yaml: node island: cannot return to station"]
+    m = parse_map(data, "m.yaml")
+    assert map_problems(m) == []
+    assert reachability_warnings(m, None) == [
+        "any robot: 1 node (island) can be reached from station but cannot return to it"
+    ]
 
 
 def test_restricted_nodes_need_not_be_reachable_for_other_robots():
@@ -119,9 +133,10 @@ def test_restricted_nodes_need_not_be_reachable_for_other_robots():
         if n["name"] == "island":
             n["restrictions"] = "robot_tall"
     m = parse_map(data, "m.yaml")
-    validate_map(m, robot_type="robot_short")
-    with pytest.raises(ConfigurationError, match="node island: cannot be reached"):
-        validate_map(m, robot_type="robot_tall")
+    assert reachability_warnings(m, "robot_short") == []
+    assert reachability_warnings(m, "robot_tall") == [
+        "robot type tall: 1 node (island) cannot be reached from station"
+    ]
 
 
 @pytest.mark.parametrize(

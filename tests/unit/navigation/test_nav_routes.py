@@ -82,7 +82,7 @@ def test_routes_honour_one_way_edges_and_restrictions():
     r = route(m, "a", "c", "robot_short")
     assert r.length_m == pytest.approx(2.0)
     assert [leg.action for leg in r.legs] == [EdgeAction.FORWARD, EdgeAction.FORWARD]
-    with pytest.raises(PlanningError, match="node d is restricted for robot_short"):
+    with pytest.raises(PlanningError, match="node d is restricted for robot type robot_short"):
         route(m, "a", "d", "robot_short")
     with pytest.raises(PlanningError, match="no node 'zz'"):
         route(m, "a", "zz", None)

@@ -9,7 +9,14 @@ import yaml
 
 from harvestbot.cli import main
 from harvestbot.core.errors import ConfigurationError
-from harvestbot.navigation import EdgeAction, NodeKind, harvest_tour, load_map, validate_map
+from harvestbot.navigation import (
+    EdgeAction,
+    NodeKind,
+    harvest_tour,
+    load_map,
+    reachability_warnings,
+    validate_map,
+)
 from harvestbot.navigation.tmap2 import import_tmap2, load_tmap2, synthesize_tmap2
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -100,7 +107,8 @@ def test_the_hand_written_lcas_file_imports_with_rows_kinds_and_restrictions():
     )
     assert m.node("r1-c0").restriction.text == "robot_short"  # from restrictions.robot_type
     assert report.lcas_actions == {"move_base": 1, "row_traversal": 4, "NavigateToPose": 1}
-    validate_map(m, robot_type="robot_short")
+    validate_map(m)
+    assert reachability_warnings(m, "robot_short") == []
     # A tall robot may not use the row at all, so there is nothing to harvest.
     assert harvest_tour(m, "robot_tall").stops == ()
     assert [s.node for s in harvest_tour(m, "robot_short").stops] == ["r1-c0"]
@@ -114,7 +122,8 @@ def test_long_in_row_links_get_image_areas_at_the_view_width():
     stops = harvest_tour(m, "robot_short").stops
     offsets = [s.offset_mm for s in stops]
     assert offsets == pytest.approx([1000, 2000, 3000, 4000, 5000])
-    validate_map(m, robot_type="short", max_image_spacing_m=1.2)
+    validate_map(m, max_image_spacing_m=1.2)
+    assert reachability_warnings(m, "short") == []
 
 
 @pytest.mark.parametrize(
