@@ -76,3 +76,20 @@ def output_path(path: str, what: str) -> Path:
 def say_written(path: Path | str, what: str) -> None:
     """Tell the user where the ``what`` went (on stderr, so stdout stays the command's result)."""
     print(f"wrote the {what} to {path}", file=sys.stderr)
+
+
+def png_path(path: str, what: str) -> Path:
+    """``output_path`` for a PNG: the name must end in .png (checked before any work is done)."""
+    out = output_path(path, what)
+    if out.suffix.lower() != ".png":
+        raise ConfigurationError(f"the {what} is written as PNG; use a .png name", source=path)
+    return out
+
+
+def write_png(out: Path, image: Any, what: str) -> None:
+    """Write ``image`` (BGR) to ``out`` (from ``png_path``) and say where it went."""
+    import cv2  # only commands that draw pay for OpenCV
+
+    if not cv2.imwrite(str(out), image):
+        raise ConfigurationError(f"could not write the {what}", source=str(out))
+    say_written(out, f"{what} ({image.shape[1]}x{image.shape[0]} px)")

@@ -23,6 +23,7 @@ from harvestbot.cli._common import (
     config_from_args,
     output_path,
     print_json,
+    say_written,
 )
 from harvestbot.config.models import RobotConfig
 from harvestbot.core.clock import Clock, ScaledClock, SystemClock
@@ -329,6 +330,7 @@ async def _repeat(args: argparse.Namespace) -> dict[str, Any]:
                 p = hw.gripper_position(arm_id) if hw is not None else arm.status().position
                 rows.append((trial, "yes" if homing else "no", p.x, p.y, p.z))
     _write_log(path, rows)
+    say_written(path, f"repeatability log ({len(rows)} trials)")
     return {"log": str(path), "trials": len(rows), "point_mm": list(point.as_tuple())}
 
 

@@ -12,14 +12,15 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-import cv2
-
 from harvestbot.cli._common import (
     add_config_option,
     add_json_option,
     config_from_args,
     output_path,
+    png_path,
     print_json,
+    say_written,
+    write_png,
 )
 from harvestbot.config import RobotConfig
 from harvestbot.core.errors import ConfigurationError
@@ -261,20 +262,15 @@ def _tour(args: argparse.Namespace) -> None:
 def _draw(args: argparse.Namespace) -> None:
     if not 1 <= args.scale <= 500:
         raise ConfigurationError("must be between 1 and 500 pixels per metre", key="--scale")
+    out = png_path(args.png, "map drawing")
     tmap, _, _ = _load(args)
-    out = output_path(args.png, "drawing")
-    if out.suffix.lower() != ".png":
-        raise ConfigurationError("the drawing is written as PNG; use a .png name", source=args.png)
     try:
         img = draw_map(tmap, args.scale)
     except ValueError as e:
         raise ConfigurationError(str(e), key="--scale") from None
-    if not cv2.imwrite(str(out), img):
-        raise ConfigurationError("could not write the PNG", source=args.png)
+    write_png(out, img, "map drawing")
     if args.json:
         print_json({"png": str(out), "width": img.shape[1], "height": img.shape[0]})
-    else:
-        print(f"wrote {args.png}: {img.shape[1]}x{img.shape[0]} px")
 
 
 def _parse_actions(pairs: list[str]) -> dict[str, EdgeAction]:
@@ -321,11 +317,11 @@ def _import(args: argparse.Namespace) -> None:
     }
     if args.json:
         print_json(result)
-    else:
-        print(
-            f"wrote {args.out}: {s['nodes']} nodes ({report.inserted_image_areas} image areas "
-            f"added), {s['edges']} edges, {s['rows']} rows"
-        )
-        for note in report.notes:
-            print(f"note: {note}", file=sys.stderr)
+    say_written(
+        out,
+        f"map ({s['nodes']} nodes, {report.inserted_image_areas} image areas added, "
+        f"{s['edges']} edges, {s['rows']} rows)",
+    )
+    for note in report.notes:
+        print(f"note: {note}", file=sys.stderr)
     _warn([f"{args.out}: {w}" for w in reachability_warnings(report.tmap, robot)])

@@ -23,8 +23,9 @@ from harvestbot.cli._common import (
     add_config_option,
     add_json_option,
     config_from_args,
-    output_path,
+    png_path,
     print_json,
+    write_png,
 )
 from harvestbot.config.models import RobotConfig
 from harvestbot.core.errors import ConfigurationError
@@ -137,6 +138,7 @@ def plan_to_dict(plan: OrderPlan, targets: list[Target]) -> dict[str, Any]:
 
 def _run(args: argparse.Namespace) -> None:
     config = config_from_args(args)
+    out = png_path(args.png, "plan drawing") if args.png else None
     scene = load_scene(args.scene)
     if args.truth:
         targets = truth_targets(
@@ -153,14 +155,8 @@ def _run(args: argparse.Namespace) -> None:
     data["source"] = "truth" if args.truth else "perception"
     data["scene"] = scene.name
     data["unreachable"] += [{"target": u.target_id, "reason": u.reason} for u in extra]
-    if args.png:
-        out = output_path(args.png, "drawing")
-        if out.suffix.lower() != ".png":
-            raise ConfigurationError(
-                "the drawing is written as PNG; use a .png name", source=args.png
-            )
-        if not cv2.imwrite(str(out), draw_plan(scene, targets, plan, config)):
-            raise ConfigurationError("could not write the PNG", source=args.png)
+    if out is not None:
+        write_png(out, draw_plan(scene, targets, plan, config), "plan drawing")
     if args.json:
         print_json(data)
         return

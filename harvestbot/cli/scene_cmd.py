@@ -7,9 +7,14 @@ import sys
 from collections import Counter
 from typing import Any
 
-import cv2
-
-from harvestbot.cli._common import add_json_option, output_path, print_json
+from harvestbot.cli._common import (
+    add_json_option,
+    output_path,
+    png_path,
+    print_json,
+    say_written,
+    write_png,
+)
 from harvestbot.core.errors import ConfigurationError
 from harvestbot.core.types import GrowthType
 from harvestbot.sim.draw import draw_scene
@@ -50,8 +55,9 @@ def _new(args: argparse.Namespace) -> None:
     else:
         scene = generate_type_scene(args.type, args.seed)
     if args.out:
-        save_scene(scene, output_path(args.out, "scene"))
-        print(f"wrote {args.out}: {summary_line(scene)}", file=sys.stderr)
+        out = output_path(args.out, "scene")
+        save_scene(scene, out)
+        say_written(out, f"scene ({summary_line(scene)})")
     else:
         sys.stdout.write(dump_scene(scene))
 
@@ -97,10 +103,6 @@ def _check(args: argparse.Namespace) -> None:
 def _draw(args: argparse.Namespace) -> None:
     if not 0.05 <= args.scale <= 5:
         raise ConfigurationError("must be between 0.05 and 5 pixels per mm", key="--scale")
+    out = png_path(args.png, "scene drawing")
     scene = load_scene(args.file)
-    out = output_path(args.png, "drawing")
-    if out.suffix.lower() != ".png":
-        raise ConfigurationError("the drawing is written as PNG; use a .png name", source=args.png)
-    if not cv2.imwrite(str(out), draw_scene(scene, args.scale)):
-        raise ConfigurationError("could not write the PNG", source=args.png)
-    print(f"wrote {args.png}: {summary_line(scene)}")
+    write_png(out, draw_scene(scene, args.scale), "scene drawing")

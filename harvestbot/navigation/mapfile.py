@@ -17,6 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from harvestbot.config.loader import validate_mapping
 from harvestbot.core.errors import ConfigurationError
+from harvestbot.core.filekind import file_kind, wrong_kind
 from harvestbot.navigation.model import EdgeAction, Node, NodeKind, Row, TopoMap
 from harvestbot.navigation.restrictions import RestrictionSyntaxError, parse_restriction
 
@@ -196,6 +197,11 @@ def load_map(path: str | Path, *, validate: bool = True, robot_type: str | None 
     """
     from harvestbot.navigation.validate import reachability_warnings, validate_map
 
+    problem = wrong_kind(path, "a map file (YAML, format: harvestbot-map/1)", ("a map file",))
+    if problem is not None:
+        if file_kind(path) == "an LCAS tmap2 map":
+            problem += ": give it a .tmap2 name or convert it with `harvestbot map import`"
+        raise ConfigurationError(problem, source=str(path))
     tmap = parse_map(read_yaml(path, "map"), str(path))
     if validate:
         validate_map(tmap)

@@ -29,6 +29,7 @@ from typing import Any
 import networkx as nx
 
 from harvestbot.core.errors import ConfigurationError
+from harvestbot.core.filekind import wrong_kind
 from harvestbot.navigation.layouts import TILE_SLACK_M
 from harvestbot.navigation.mapfile import read_yaml
 from harvestbot.navigation.model import EdgeAction, Node, NodeKind, Row, TopoMap
@@ -326,6 +327,9 @@ def load_tmap2(
     spacing_m: float | None = None,
 ) -> ImportReport:
     """Read and convert a tmap2 file (the explicit loader); see ``import_tmap2``."""
+    problem = wrong_kind(path, "an LCAS tmap2 map", ("an LCAS tmap2 map",))
+    if problem is not None:
+        raise ConfigurationError(problem, source=str(path))
     data = read_yaml(path, "tmap2 map")
     return import_tmap2(data, str(path), actions=actions, station=station, spacing_m=spacing_m)
 

@@ -20,6 +20,7 @@ import yaml
 
 from harvestbot.config.models import RobotConfig
 from harvestbot.core.errors import ConfigurationError
+from harvestbot.core.filekind import file_kind, wrong_kind
 from harvestbot.navigation.layouts import (
     PAPER_ROW_END_CLEARANCE_M,
     PAPER_TABLE_LENGTH_M,
@@ -34,6 +35,17 @@ from harvestbot.sim.scene import Scene, load_scene
 from harvestbot.sim.scenegen import generate_row
 
 FARM_FORMAT = "harvestbot-farm/1"
+#: How to run a simulation on a file of another kind.
+_NOT_A_FARM = {
+    "a map file": (
+        ": a map alone has no plants; name it in a farm file (`map: FILE` with its `rows:`, "
+        "docs/simulation.md) and pass that to --sim"
+    ),
+    "an LCAS tmap2 map": (
+        ": import it with `harvestbot map import`, then name the map in a farm file "
+        "(docs/simulation.md)"
+    ),
+}
 
 
 @dataclass(frozen=True)
@@ -109,6 +121,10 @@ def load_farm(path: str | Path, config: RobotConfig) -> SimFarm:
     p = Path(path)
     if not p.is_file():
         raise ConfigurationError("file not found", source=str(p))
+    problem = wrong_kind(p, "a scene or farm file", ("a scene file", "a farm file"))
+    if problem is not None:
+        hint = _NOT_A_FARM.get(file_kind(p) or "", "")
+        raise ConfigurationError(problem + hint, source=str(p))
     try:
         data = yaml.safe_load(p.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as e:

@@ -16,10 +16,18 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from harvestbot.config.loader import read_text_file, validate_mapping
 from harvestbot.core.errors import ConfigurationError
+from harvestbot.core.filekind import file_kind, wrong_kind
 from harvestbot.core.geometry import Vec3
 from harvestbot.core.types import RIPE_THRESHOLD, GrowthType
 
 SCENE_FORMAT = "harvestbot-scene/1"
+SCENE_KINDS = ("a scene file",)
+#: What to do with a file of another kind given where a scene (or farm) is expected.
+_KIND_HINTS = {
+    "a map file": " (maps go to the map commands, or to a farm file's `map:` key; docs/maps.md)",
+    "a farm file": " (farm files are for `run --sim`)",
+    "an LCAS tmap2 map": " (import it with `harvestbot map import`; docs/maps.md)",
+}
 
 Coord = Annotated[float, Field(ge=-100_000.0, le=1_000_000.0)]
 Point = tuple[Coord, Coord, Coord]
@@ -183,6 +191,11 @@ def parse_scene(data: Any, source: str) -> Scene:
 def load_scene(path: str | Path) -> Scene:
     """Read and validate a scene file."""
     source = str(path)
+    problem = wrong_kind(path, "a scene file (YAML, format: harvestbot-scene/1)", SCENE_KINDS)
+    if problem is not None:
+        raise ConfigurationError(
+            problem + _KIND_HINTS.get(file_kind(path) or "", ""), source=source
+        )
     text = read_text_file(path, "a YAML scene")
     try:
         data = yaml.safe_load(text)
