@@ -29,6 +29,7 @@ from typing import Any
 import networkx as nx
 
 from harvestbot.core.errors import ConfigurationError
+from harvestbot.core.filekind import wrong_kind
 from harvestbot.navigation.layouts import TILE_SLACK_M
 from harvestbot.navigation.mapfile import read_yaml
 from harvestbot.navigation.model import EdgeAction, Node, NodeKind, Row, TopoMap
@@ -126,7 +127,8 @@ def _position(node: dict[str, Any], source: str, key: str) -> tuple[float, float
 
 
 def _row_id_for(names: list[str], taken: set[str], index: int) -> str:
-    prefixes = {re.split(r"[-_]", n, maxsplit=1)[0] for n in names}
+    # The part before the last separator: ``r1.5`` for ``r1.5-ca``, ``t1-r2`` for ``t1-r2-c3``.
+    prefixes = {re.split(r"[-_](?=[^-_]*$)", n, maxsplit=1)[0] for n in names}
     if len(prefixes) == 1:
         (prefix,) = prefixes
         if prefix and prefix not in taken and prefix not in names:
@@ -325,6 +327,9 @@ def load_tmap2(
     spacing_m: float | None = None,
 ) -> ImportReport:
     """Read and convert a tmap2 file (the explicit loader); see ``import_tmap2``."""
+    problem = wrong_kind(path, "an LCAS tmap2 map", ("an LCAS tmap2 map",))
+    if problem is not None:
+        raise ConfigurationError(problem, source=str(path))
     data = read_yaml(path, "tmap2 map")
     return import_tmap2(data, str(path), actions=actions, station=station, spacing_m=spacing_m)
 
