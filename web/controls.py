@@ -118,11 +118,19 @@ class ClientControls:
                 hint="quick stop of every axis",
             )  # fmt: skip
             run = gui.add_button_group("Run", ("Start", "Pause", "Continue", "Stop"))
+            fresh = gui.add_button(
+                "Start a new run", icon=viser.Icon.PLAYER_PLAY,
+                hint="Start continues a stopped run (the status says which); this begins anew",
+            )  # fmt: skip
+            restocked = gui.add_button(
+                "Station restocked", icon=viser.Icon.BOX,
+                hint="empty punnets loaded on the station: a waiting run goes on",
+            )  # fmt: skip
             home = gui.add_button("Home", icon=viser.Icon.HOME)
             arms = gui.add_button_group("Arms", ("One arm", "Two arms"))
             device = gui.add_dropdown("Device", (RESET_ALL, *self._devices()))
             reset = gui.add_button("Reset device", icon=viser.Icon.REFRESH)
-            added += [estop, run, home, arms, device, reset]
+            added += [estop, run, fresh, restocked, home, arms, device, reset]
         manual_folder = gui.add_folder("Manual", order=ORDER_CONTROLS + 1, expand_by_default=False)
         added.append(manual_folder)
         with manual_folder:
@@ -145,13 +153,16 @@ class ClientControls:
         self._controls = added
         self._guard.give(self.client_id, *added)
         self.buttons.update(
-            estop=estop, run=run, home=home, arms=arms, reset=reset, device=device,
+            estop=estop, run=run, fresh=fresh, restocked=restocked, home=home, arms=arms,
+            reset=reset, device=device,
             manual=manual, jog_arm=arm, step=step, jog=jog, node=node, drive=drive,
             path=path, load=load, lock=lock,
         )  # fmt: skip
 
         estop.on_click(self._cb(lambda: Command(CommandKind.EMERGENCY_STOP)))
         home.on_click(self._cb(lambda: Command(CommandKind.HOME)))
+        fresh.on_click(self._cb(lambda: Command(CommandKind.START, resume=False)))
+        restocked.on_click(self._cb(lambda: Command(CommandKind.RESTOCK)))
         run.on_click(self._cb(lambda: _run_command(str(run.value))))
         arms.on_click(self._cb(lambda: Command(CommandKind.SET_ARMS, arms=_arms_of(arms.value))))
         reset.on_click(self._cb(lambda: _reset_command(str(device.value))))

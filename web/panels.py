@@ -17,6 +17,7 @@ STATE_COLOURS: dict[RunState, str] = {
     RunState.STARTING: "#2563eb",
     RunState.RUNNING: "#16a34a",
     RunState.PAUSED: "#d97706",
+    RunState.WAITING: "#d97706",
     RunState.MANUAL: "#7c3aed",
     RunState.STOPPING: "#d97706",
     RunState.STOPPED: "#6b7280",
@@ -53,9 +54,22 @@ def state_html(s: Snapshot) -> str:
         f'style="background:{colour};color:white;padding:6px 10px;border-radius:6px;'
         f'font-weight:700;font-size:1.1em">RUN: {s.run_state.value.upper()}</div>'
         f'<div style="margin-top:4px">{_html(s.message)}</div>'
-        f'<div style="font-size:0.85em;color:#555">{s.arms_mode}-arm mode · base at '
+        + _run_line(s)
+        + f'<div style="font-size:0.85em;color:#555">{s.arms_mode}-arm mode · base at '
         f"{_html(s.base_node or '?')} · tour ahead: {_html(ahead) or 'none'}</div>"
     )
+
+
+def _run_line(s: Snapshot) -> str:
+    """Which records run this is, and what Start would do next."""
+    parts = []
+    if s.run_id is not None:
+        parts.append(f"run {s.run_id}")
+    if s.resumable is not None:
+        parts.append(f"Start resumes {_html(s.resumable)}; \u201cStart a new run\u201d begins anew")
+    if not parts:
+        return ""
+    return f'<div id="hb-run-line" style="font-size:0.85em">{" · ".join(parts)}</div>'
 
 
 def _dot(colour: str) -> str:

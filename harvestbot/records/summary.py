@@ -139,11 +139,11 @@ def format_summary(s: dict[str, Any]) -> str:
         )
     punnets = f"punnets used {s['punnets_used']} holding {s['berries_in_punnets']} cut berries"
     if s.get("cut_in_failed_attempts"):
-        # A punnet holds what was cut into it: a target whose attempt failed after the cut (an
-        # unripe neighbour swallowed with it, also in the punnet) is there too.
+        # A punnet holds what was cut into it, not only picked targets: a target whose attempt
+        # failed after its cut (an unripe neighbour swallowed with it) is in there too.
         punnets += (
-            f" ({s['picked']} picked targets and {s['cut_in_failed_attempts']} cut in attempts "
-            "that failed, with the unripe berries swallowed alongside them)"
+            f"; {s['cut_in_failed_attempts']} attempts that failed also cut their target into a "
+            "punnet, with the unripe berries swallowed alongside"
         )
     lines.append(punnets)
     if s["failure_causes"]:
