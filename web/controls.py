@@ -119,17 +119,18 @@ class ClientControls:
             )  # fmt: skip
             run = gui.add_button_group("Run", ("Start", "Pause", "Continue", "Stop"))
             fresh = gui.add_button(
-                "Start a new run", icon=viser.Icon.PLAYER_PLAY,
+                "Start a new run", icon=viser.Icon.PLAYER_PLAY, color="gray",
                 hint="Start continues a stopped run (the status says which); this begins anew",
             )  # fmt: skip
             restocked = gui.add_button(
-                "Station restocked", icon=viser.Icon.BOX,
+                "Station restocked", icon=viser.Icon.BOX, color="gray",
                 hint="empty punnets loaded on the station: a waiting run goes on",
             )  # fmt: skip
-            home = gui.add_button("Home", icon=viser.Icon.HOME)
+            # Only the emergency stop is red (viser's default colour): the others are grey.
+            home = gui.add_button("Home", icon=viser.Icon.HOME, color="gray")
             arms = gui.add_button_group("Arms", ("One arm", "Two arms"))
             device = gui.add_dropdown("Device", (RESET_ALL, *self._devices()))
-            reset = gui.add_button("Reset device", icon=viser.Icon.REFRESH)
+            reset = gui.add_button("Reset device", icon=viser.Icon.REFRESH, color="gray")
             added += [estop, run, fresh, restocked, home, arms, device, reset]
         manual_folder = gui.add_folder("Manual", order=ORDER_CONTROLS + 1, expand_by_default=False)
         added.append(manual_folder)
