@@ -164,7 +164,7 @@ def test_kill_9_then_resume_continues_from_the_next_unvisited_area(row_scene, tm
     assert after_kill[: len(committed)] == committed
     assert after_kill, "the killed run recorded no attempt"
     (run,) = db_rows(db, "SELECT status FROM runs")
-    assert run["status"] == "running"  # nobody could close it
+    assert run["status"] == "running"  # nobody could close it: the next start does
     done_before = {
         a["seq"]
         for a in db_rows(
@@ -179,8 +179,20 @@ def test_kill_9_then_resume_continues_from_the_next_unvisited_area(row_scene, tm
     finally:
         second.close()
     assert code == 0, out
-    runs = db_rows(db, "SELECT run_id, status, resumed_from FROM runs ORDER BY run_id")
+    assert f"resuming run {killed_run}: {len(done_before)} of 3 image areas done" in out
+    assert f"run {killed_run} was left running by a killed process: stopped" in out
+    runs = db_rows(db, "SELECT run_id, status, stop_reason, resumed_from FROM runs ORDER BY run_id")
     assert len(runs) == 2
+    assert (runs[0]["status"], runs[0]["stop_reason"]) == ("stopped", "process killed")
+    assert not db_rows(db, "SELECT * FROM punnets WHERE status != 'released' AND run_id = ?",
+                       (killed_run,))  # fmt: skip
+    # The resumed world no longer hangs what the killed run cut: no berry is picked twice.
+    picked = db_rows(
+        db,
+        "SELECT berry_id, COUNT(*) AS n FROM pick_attempts WHERE outcome = 'picked' "
+        "AND berry_id IS NOT NULL GROUP BY berry_id",
+    )
+    assert picked and all(r["n"] == 1 for r in picked)
     resumed = runs[1]
     assert resumed["resumed_from"] == killed_run and resumed["status"] == "completed"
     new_seqs = [
