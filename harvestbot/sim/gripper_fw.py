@@ -23,6 +23,7 @@ import errno
 import fcntl
 import os
 import random
+import shutil
 import tempfile
 import tty
 from collections.abc import AsyncIterator, Callable, Coroutine
@@ -421,6 +422,34 @@ class SerialLine:
         return self.busy_until - now
 
 
+#: The emulator's pty link lives in a temporary folder named after the process that made it.
+LINK_FOLDER_PREFIX = "harvestbot-gripper-"
+
+
+def remove_stale_link_folders(tmp_root: str | None = None) -> list[Path]:
+    """Remove the link folders of processes that no longer run (a ``kill -9`` leaves them
+    behind: nothing else would); returns those removed."""
+    root = Path(tmp_root or tempfile.gettempdir())
+    removed = []
+    for folder in root.glob(f"{LINK_FOLDER_PREFIX}*"):
+        pid_text = folder.name[len(LINK_FOLDER_PREFIX) :].split("-", 1)[0]
+        if not folder.is_dir() or not pid_text.isdigit() or _alive(int(pid_text)):
+            continue
+        shutil.rmtree(folder, ignore_errors=True)
+        removed.append(folder)
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # somebody else's process: alive
+        return True
+    return True
+
+
 class PtyLink:
     """Serves a ``GripperFirmware`` on a pty pair under a stable path (a symlink to the slave).
 
@@ -448,7 +477,8 @@ class PtyLink:
         self._generation = 0  # bumps on every plug/unplug so delayed bytes of an old port vanish
         self._tmpdir: str | None = None
         if path is None:
-            self._tmpdir = tempfile.mkdtemp(prefix="harvestbot-gripper-")
+            remove_stale_link_folders()
+            self._tmpdir = tempfile.mkdtemp(prefix=f"{LINK_FOLDER_PREFIX}{os.getpid()}-")
             path = Path(self._tmpdir) / "ttyGRIPPER"
         self.path = Path(path)
         self._master: int | None = None
