@@ -445,11 +445,15 @@ class Coordinator:
         await self._cancel_run(reason, final=RunState.ESTOPPED)
 
     async def _cancel_command(self, reason: str) -> None:
+        """Cancel the command being carried out (Home, Reset, a jog) and halt every axis: a
+        drive goes on homing or moving by itself when only its coroutine is cancelled."""
         task = self._command_task
         if task is not None and not task.done():
             self.events.warning("commands", f"command in progress cancelled: {reason}")
             task.cancel()
             await asyncio.wait({task})
+            if self._estop_reason is None:  # the emergency stop quick-stopped them already
+                await self._safe_halt()
 
     async def _cancel_run(self, reason: str, final: RunState = RunState.STOPPED) -> None:
         task = self._run_task

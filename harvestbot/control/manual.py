@@ -31,11 +31,11 @@ def jog_target(
     SafetyError for one that would bring the carriages closer than the safety distance.
     """
     if arm_id not in arms:
-        raise PlanningError(f"jog: no arm {int(arm_id)}")
+        raise PlanningError(f"no arm {int(arm_id)}")
     if len(delta_mm) != 3 or not all(math.isfinite(d) for d in delta_mm):
-        raise PlanningError(f"jog: the step must be three finite numbers (mm), got {delta_mm!r}")
+        raise PlanningError(f"the step must be three finite numbers (mm), got {delta_mm!r}")
     if math.hypot(*delta_mm) > JOG_MAX_MM:
-        raise PlanningError(f"jog: a step may be at most {JOG_MAX_MM:.0f} mm long")
+        raise PlanningError(f"a step may be at most {JOG_MAX_MM:.0f} mm long")
     here = arms[arm_id].status().position
     target = Vec3(here.x + delta_mm[0], here.y + delta_mm[1], here.z + delta_mm[2])
     cfg = config.arm(arm_id)
@@ -46,7 +46,7 @@ def jog_target(
     ):
         if not axis.min_mm <= value <= axis.max_mm:
             raise PlanningError(
-                f"jog: arm {int(arm_id)} {name} = {value:.1f} mm is outside "
+                f"arm {int(arm_id)} {name} = {value:.1f} mm is outside "
                 f"[{axis.min_mm:.0f}, {axis.max_mm:.0f}] mm"
             )
     safety = config.rail.safety_distance_mm
@@ -56,7 +56,7 @@ def jog_target(
         gap = abs(target.x - other.status().position.x)
         if gap < safety:
             raise SafetyError(
-                f"jog: arm {int(arm_id)} would come {gap:.0f} mm from arm {int(other_id)} "
+                f"arm {int(arm_id)} would come {gap:.0f} mm from arm {int(other_id)} "
                 f"(safety distance {safety:.0f} mm)"
             )
     return target

@@ -52,6 +52,14 @@ def _still(rig) -> bool:
     return all(arm.status().speed_mm_s == 0.0 for arm in rig.coordinator.devices.arms.values())
 
 
+async def _until_moving(rig, limit_s: float = 2.0) -> None:
+    """Let simulated time pass until an axis moves (at most ``limit_s``)."""
+    deadline = rig.clock.now() + limit_s
+    while _still(rig):
+        assert rig.clock.now() < deadline, "nothing moved"
+        await rig.clock.sleep(0.005)
+
+
 @pytest.mark.parametrize("resume", [True, False])
 async def test_start_after_an_emergency_stop_and_reset_begins_a_new_records_run(tmp_path, resume):
     config = sim_config()
@@ -169,14 +177,10 @@ async def test_the_emergency_stop_overtakes_home_and_reset(tmp_path, command):
         _send(rig, CommandKind.MANUAL, on=False)
         await rig.clock.sleep(0.2)
         _send(rig, command)
-        for _ in range(400):  # until the homing move is under way
-            await rig.clock.sleep(0.005)
-            if not _still(rig):
-                break
-        assert not _still(rig), "homing never moved"
+        await _until_moving(rig)
         pressed = rig.clock.now()
         _send(rig, CommandKind.EMERGENCY_STOP)
-        while not _still(rig):
+        while not _still(rig) and rig.clock.now() - pressed < 2.0:
             await rig.clock.sleep(0.002)
         halted = rig.clock.now() - pressed
         assert halted <= HALT_BOUND_S, f"halted {halted * 1000:.0f} ms after the press"
@@ -206,13 +210,10 @@ async def test_the_emergency_stop_halts_a_jog(tmp_path):
         await rig.clock.sleep(0.1)
         assert coordinator.tracker.run_state is RunState.MANUAL
         _send(rig, CommandKind.JOG, arm=ArmId.ARM1, delta_mm=(0.0, 45.0, 0.0))
-        for _ in range(400):
-            await rig.clock.sleep(0.005)
-            if not _still(rig):
-                break
+        await _until_moving(rig)
         pressed = rig.clock.now()
         _send(rig, CommandKind.EMERGENCY_STOP)
-        while not _still(rig):
+        while not _still(rig) and rig.clock.now() - pressed < 2.0:
             await rig.clock.sleep(0.002)
         assert rig.clock.now() - pressed <= HALT_BOUND_S
         y = coordinator.devices.arms[ArmId.ARM1].status().position.y
@@ -279,3 +280,37 @@ async def test_a_bug_in_the_harvest_ends_the_run_faulted_with_the_reason(tmp_pat
     assert message == "internal error: ZeroDivisionError: division by zero in a test"
     (row,) = db_rows(db, "SELECT status, stop_reason FROM runs")
     assert (row["status"], row["stop_reason"]) == ("faulted", message)
+
+
+async def test_a_shutdown_during_home_cancels_it_and_halts_every_axis(tmp_path):
+    """Ctrl-C (SIGINT) while homing: the homing stops at once, not when it is done."""
+    config = sim_config()
+    farm = row_farm(config, ROW_MM, ROW_SEED)
+    async with (
+        rig_with_watch(config, farm, wire=False, db=tmp_path / "h.sqlite", autostart=False) as (
+            rig,
+            _watch,
+        ),
+        running(rig) as session,
+    ):
+        coordinator = rig.coordinator
+        _send(rig, CommandKind.HOME)
+        await rig.clock.sleep(30.0)
+        _send(rig, CommandKind.MANUAL, on=True)
+        await rig.clock.sleep(0.1)
+        _send(rig, CommandKind.JOG, arm=ArmId.ARM1, delta_mm=(0.0, 35.0, 35.0))
+        await rig.clock.sleep(3.0)
+        _send(rig, CommandKind.MANUAL, on=False)
+        await rig.clock.sleep(0.1)
+        _send(rig, CommandKind.HOME)
+        await _until_moving(rig)
+        pressed = rig.clock.now()
+        coordinator.request_shutdown("stopped by SIGINT")
+        while not _still(rig) and rig.clock.now() - pressed < 2.0:
+            await rig.clock.sleep(0.002)
+        assert rig.clock.now() - pressed <= HALT_BOUND_S
+        await asyncio.wait_for(session, RUN_TIMEOUT_S)
+        here = coordinator.devices.arms[ArmId.ARM1].status().position
+        assert (here.y, here.z) != (0.0, 0.0)  # the homing stopped part of the way
+        await rig.clock.sleep(30.0)
+        assert coordinator.devices.arms[ArmId.ARM1].status().position == here
