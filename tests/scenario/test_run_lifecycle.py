@@ -9,12 +9,14 @@ import asyncio
 import pytest
 from scenario_kit import (
     RUN_TIMEOUT_S,
+    arm_positions,
     db_rows,
     mid_pick,
     rig_with_watch,
     row_farm,
     running,
     sim_config,
+    wire_config,
 )
 
 from harvestbot.core.types import ArmId
@@ -314,3 +316,27 @@ async def test_a_shutdown_during_home_cancels_it_and_halts_every_axis(tmp_path):
         assert (here.y, here.z) != (0.0, 0.0)  # the homing stopped part of the way
         await rig.clock.sleep(30.0)
         assert coordinator.devices.arms[ArmId.ARM1].status().position == here
+
+
+async def test_a_shutdown_during_homing_halts_the_wire_drives(tmp_path):
+    """On the wire path the drive homes by itself once told to: cancelling the driver's
+    coroutine alone would leave it moving. The shutdown halts it."""
+    config = wire_config()
+    farm = row_farm(config, ROW_MM, ROW_SEED)
+    async with (
+        rig_with_watch(config, farm, wire=True, db=tmp_path / "w.sqlite", autostart=False) as (
+            rig,
+            _watch,
+        ),
+        running(rig) as session,
+    ):
+        coordinator = rig.coordinator
+        _send(rig, CommandKind.HOME)
+        await _until_moving(rig, limit_s=10.0)
+        await rig.clock.sleep(0.5)
+        coordinator.request_shutdown("stopped by SIGINT")
+        await asyncio.wait_for(session, RUN_TIMEOUT_S)
+        await rig.clock.sleep(0.5)  # the halt ramp and a status period
+        here = arm_positions(rig)
+        await rig.clock.sleep(5.0)
+        assert arm_positions(rig) == here, "an axis went on homing after the shutdown"

@@ -627,7 +627,13 @@ class DriveEmulator:
         if not cw & Cw.NEW_SET_POINT:
             self.ack = False  # the acknowledge follows bit 4 down, whatever the mode
         if mode == OpMode.HOMING:
-            if rising and not self.homing:
+            if cw & Cw.HALT and not old & Cw.HALT and self.homing:
+                # CiA 402 homing mode, bit 8: halt stops the axle with the homing acceleration;
+                # the homing is abandoned (not attained) and needs a new start.
+                self.homing = False
+                self.stop_requested_s = now
+                self._ramp_down(now, float(max(1, self.values[(0x609A, 0)])))
+            elif rising and not self.homing and not cw & Cw.HALT:
                 self._start_homing(now)
             return
         if mode != OpMode.PROFILE_POSITION:
