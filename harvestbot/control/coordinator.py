@@ -176,7 +176,8 @@ class Coordinator:
         self._stopped_early = False
         self._stop_reason: str | None = None
         self._final_state = RunState.STOPPED
-        self._paused_from = RunState.RUNNING
+        self._paused_from = RunState.RUNNING  # the state Continue returns to
+        self._before_wait = RunState.RUNNING  # the state a restock returns to
         self._resume_from: int | None = None
         self._closed_abandoned = False
         self._closing = False
@@ -496,14 +497,17 @@ class Coordinator:
 
     def _waiting_for_restock(self, reason: str) -> None:
         if self.tracker.run_state in (RunState.STARTING, RunState.RUNNING):
-            self._paused_from = self.tracker.run_state
+            self._before_wait = self.tracker.run_state
             self.tracker.set_state(RunState.WAITING, f"{reason}: restock the punnet station")
         for hook in self.options.restock_hooks:
             hook()
 
     def _restock_done(self) -> None:
-        if self.tracker.run_state is RunState.WAITING:
-            self.tracker.set_state(self._paused_from)
+        state = self.tracker.run_state
+        if state is RunState.WAITING:
+            self.tracker.set_state(self._before_wait)
+        elif state is RunState.PAUSED and self._paused_from is RunState.WAITING:
+            self._paused_from = self._before_wait  # Continue goes back to work, not to waiting
 
     async def _restock_if_low(self) -> None:
         """Before an image area: with fewer empty punnets on the station than active arms (a
