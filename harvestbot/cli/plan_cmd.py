@@ -12,7 +12,6 @@ view, time downwards).
 from __future__ import annotations
 
 import argparse
-import math
 from typing import Any
 
 import cv2
@@ -28,6 +27,7 @@ from harvestbot.cli._common import (
     write_png,
 )
 from harvestbot.config.models import RobotConfig
+from harvestbot.core import figure
 from harvestbot.core.errors import ConfigurationError
 from harvestbot.core.types import ArmId, BlockName, Target
 from harvestbot.planning.blocks import Layer, block_boxes, size_from_diameter
@@ -193,30 +193,57 @@ def _text(d: dict[str, Any]) -> str:
 
 #: Drawing scale (pixels per mm) and the time axis (pixels per second) of the PNG.
 _PX_PER_MM = 0.8
-_PX_PER_S = 12.0
+_PX_PER_S = 14.0
+_LEFT, _TOP, _GAP, _BOTTOM = 70, 64, 70, 60
+_PUSH: figure.BGR = (0, 0, 200)
+_OFFSET: figure.BGR = (120, 0, 120)
+_TABLE: figure.BGR = (215, 215, 215)
+
+
+def _legend() -> list[figure.LegendEntry]:
+    return [
+        figure.LegendEntry("arm1: target ring, timeline", ARM_BGR[ArmId.ARM1], "ring"),
+        figure.LegendEntry("arm2: target ring, timeline", ARM_BGR[ArmId.ARM2], "ring"),
+        figure.LegendEntry("target no arm can reach", (0, 0, 255), "ring"),
+        figure.LegendEntry("berry (colour = ripeness)", ripeness_bgr(1.0), "dot"),
+        figure.LegendEntry("bottom block, occupied", (90, 170, 90), "outline"),
+        figure.LegendEntry("bottom block, free", (200, 200, 200), "outline"),
+        figure.LegendEntry("push vector (separation)", _PUSH, "arrow"),
+        figure.LegendEntry("offset approach point", _OFFSET, "dot"),
+        figure.LegendEntry("table edge (plants beyond)", _TABLE, "box"),
+        figure.LegendEntry("timeline: pick / separate", (90, 90, 90), "box"),
+        figure.LegendEntry("timeline: travel, waiting", (90, 90, 90), "outline"),
+    ]
 
 
 def draw_plan(scene: Scene, targets: list[Target], plan: OrderPlan, config: RobotConfig) -> Image:
-    """Top view (x-y) with berries, target blocks and push vectors, above both arms' timeline."""
+    """Top view (x-y) with berries, target blocks and push vectors, above both arms' timeline
+    (the x each arm occupies against time, time downwards); title, axes in mm and s, legend."""
     k = _PX_PER_MM
     x0, x1 = -50.0, config.rail.length_mm + 50.0
     y0, y1 = 150.0, scene.table.front_y_mm + scene.table.depth_mm
-    w = int((x1 - x0) * k)
-    top_h = int((y1 - y0) * k)
     t_end = max(plan.makespan_s, 1.0)
-    tl_h = int(t_end * _PX_PER_S) + 40
-    img = np.full((top_h + tl_h + 30, w, 3), 250, np.uint8)
-
-    def px(x: float, y: float) -> tuple[int, int]:
-        return round((x - x0) * k), round(top_h - (y - y0) * k)
-
+    plot_w, top_h, tl_h = round((x1 - x0) * k), round((y1 - y0) * k), round(t_end * _PX_PER_S)
+    entries = _legend()
+    legend_w, legend_h = figure.legend_size(entries)
+    w = _LEFT + plot_w + 20 + legend_w + 10
+    h = _TOP + max(top_h + _GAP + tl_h, legend_h) + _BOTTOM
+    img = figure.canvas(w, h)
+    top = figure.Axes(_LEFT, _TOP, plot_w, top_h, x0, x1, y0, y1)
+    timeline = figure.Axes(_LEFT, _TOP + top_h + _GAP, plot_w, tl_h, x0, x1, 0.0, t_end, y_up=False)
+    figure.draw_axes(img, top, "x (mm, arm frame)", "y (mm, towards the plants)")
+    figure.draw_axes(
+        img, timeline, "x (mm, arm frame)", "time (s, downwards): the x range each arm occupies"
+    )
+    px = top.px
     t = scene.table
-    cv2.rectangle(img, px(t.x_start_mm, t.front_y_mm), px(t.x_end_mm, y1), (180, 180, 180), -1)
+    cv2.rectangle(img, px(t.x_start_mm, t.front_y_mm), px(t.x_end_mm, y1), _TABLE, -1)
     for b in scene.berries():
         c = px(b.center_mm[0], b.center_mm[1])
         cv2.circle(img, c, max(2, round(b.diameter_mm / 2 * k)), ripeness_bgr(b.ripeness), -1)
     assigned = {tid: a.arm for a in plan.arms for tid in a.targets}
     number = {tid: i + 1 for a in plan.arms for i, tid in enumerate(a.targets)}
+    placer = figure.LabelPlacer(img)
     for tg in targets:
         boxes = block_boxes(tg.position, size_from_diameter(tg.diameter_mm))
         occupied = tg.blocks.bottom_occupied
@@ -228,8 +255,8 @@ def draw_plan(scene: Scene, targets: list[Target], plan: OrderPlan, config: Robo
         colour = ARM_BGR.get(arm, (0, 0, 0)) if arm is not None else (0, 0, 255)
         c = px(tg.position.x, tg.position.y)
         cv2.circle(img, c, max(3, round(tg.diameter_mm / 2 * k)), colour, 2)
-        label = str(number.get(tg.target_id, "x"))
-        cv2.putText(img, label, (c[0] + 8, c[1] - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.45, colour, 1)
+        label = f"#{number[tg.target_id]}" if tg.target_id in number else "x"
+        placer.place(label, (c[0] + 4, c[1]), figure.LABEL, colour)
     for a in plan.arms:
         for p in a.picks:
             sep = p.task.plan.separation
@@ -238,36 +265,27 @@ def draw_plan(scene: Scene, targets: list[Target], plan: OrderPlan, config: Robo
                     img,
                     px(sep.p.x, sep.p.y),
                     px(sep.origin.x, sep.origin.y),
-                    (0, 0, 200),
+                    _PUSH,
                     2,
                     tipLength=0.3,
                 )
             if sep.offset.norm() > 0:
-                m = sep.m
-                cv2.circle(img, px(m.x, m.y), 2, (120, 0, 120), -1)
-    # Timeline: x across (same axis as the top view), time downwards.
-    base = top_h + 30
-    cv2.line(img, (0, base - 5), (w, base - 5), (120, 120, 120), 1)
-    for s in range(0, math.ceil(t_end) + 1, 5):
-        yy = base + round(s * _PX_PER_S)
-        cv2.line(img, (0, yy), (8, yy), (80, 80, 80), 1)
-        cv2.putText(img, f"{s}s", (10, yy + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (80, 80, 80), 1)
+                cv2.circle(img, px(sep.m.x, sep.m.y), 3, _OFFSET, -1)
     for a in plan.arms:
         colour = ARM_BGR[a.arm]
         for span in a.spans:
             if span.t1_s <= span.t0_s:
                 continue
-            pa = (px(span.x_lo_mm, y0)[0], base + round(span.t0_s * _PX_PER_S))
-            pb = (px(span.x_hi_mm, y0)[0], base + round(span.t1_s * _PX_PER_S))
+            pa = timeline.px(span.x_lo_mm, span.t0_s)
+            pb = timeline.px(span.x_hi_mm, span.t1_s)
             fill = -1 if span.what in ("pick", "separate") else 1
             cv2.rectangle(img, pa, (max(pb[0], pa[0] + 1), max(pb[1], pa[1] + 1)), colour, fill)
-    cv2.putText(
+    figure.draw_legend(img, entries, (_LEFT + plot_w + 20, _TOP))
+    arms = ", ".join(f"arm{a.arm.value} {len(a.targets)}" for a in plan.arms)
+    figure.title(
         img,
-        f"{plan.method}: makespan {plan.makespan_s:.1f} s (arm1 blue, arm2 orange)",
-        (10, top_h + 18),
-        cv2.FONT_HERSHEY_SIMPLEX,
-        0.45,
-        (30, 30, 30),
-        1,
+        f"Harvest plan for {scene.name}: {plan.method}, makespan {plan.makespan_s:.1f} s",
+        f"{len(targets)} targets ({arms}); #k = k-th pick of that arm; top view above, "
+        "each arm's occupancy of the rail below",
     )
     return img

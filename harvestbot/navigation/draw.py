@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from harvestbot.core import figure
 from harvestbot.navigation.model import EdgeAction, NodeKind, TopoMap
 
 #: BGR colours.
@@ -26,27 +27,34 @@ KIND_COLOURS: dict[NodeKind, tuple[int, int, int]] = {
     NodeKind.IMAGE_AREA: (40, 170, 40),
     NodeKind.WAYPOINT: (120, 120, 120),
 }
-MARGIN_PX = 60
-LEGEND_PX = 130
+#: Margins around the plot: left (y ticks), top (title), bottom (x ticks and label), and the
+#: legend's column on the right.
+LEFT_PX, TOP_PX, BOTTOM_PX, RIGHT_PX = 70, 70, 55, 30
 
 
 def draw_map(tmap: TopoMap, px_per_m: float = 40.0, labels: bool = True) -> NDArray[np.uint8]:
-    """Draw ``tmap`` at ``px_per_m``; world +y points up in the image."""
+    """Draw ``tmap`` at ``px_per_m`` with a title, axes in metres and a legend; world +y up.
+
+    Labels (station, gateways and waypoints by name, each row by its id beside its start) are
+    placed where they do not collide; any left out for lack of room are counted in the subtitle.
+    """
     nodes = list(tmap.nodes())
     xs = [n.x_m for n in nodes]
     ys = [n.y_m for n in nodes]
-    x0, x1, y0, y1 = min(xs), max(xs), min(ys), max(ys)
-    w = int((x1 - x0) * px_per_m) + 2 * MARGIN_PX + LEGEND_PX
-    h = int((y1 - y0) * px_per_m) + 2 * MARGIN_PX
+    x0, x1, y0, y1 = min(xs) - 1.0, max(xs) + 1.0, min(ys) - 1.0, max(ys) + 1.0
+    entries = _legend_entries()
+    legend_w, legend_h = figure.legend_size(entries, "edges / nodes")
+    plot_w, plot_h = round((x1 - x0) * px_per_m), round((y1 - y0) * px_per_m)
+    w = LEFT_PX + plot_w + RIGHT_PX + legend_w + 10
+    h = TOP_PX + max(plot_h, legend_h) + BOTTOM_PX
     if w * h > 40_000_000:
         raise ValueError(f"drawing would be {w}x{h} px; use a smaller scale")
-    img = np.full((h, w, 3), 255, np.uint8)
+    img = figure.canvas(w, h)
+    ax = figure.Axes(LEFT_PX, TOP_PX, plot_w, plot_h, x0, x1, y0, y1)
+    figure.draw_axes(img, ax, "x (m, map frame)", "y (m)")
 
     def px(x_m: float, y_m: float) -> tuple[int, int]:
-        return (
-            round(MARGIN_PX + (x_m - x0) * px_per_m),
-            round(h - MARGIN_PX - (y_m - y0) * px_per_m),
-        )
+        return ax.px(x_m, y_m)
 
     for e in tmap.edges():
         a, b = tmap.node(e.source), tmap.node(e.target)
@@ -62,23 +70,42 @@ def draw_map(tmap: TopoMap, px_per_m: float = 40.0, labels: bool = True) -> NDAr
             mid = (pa + pb) / 2 + shift
             cv2.arrowedLine(img, _pt(pa + shift), _pt(mid), colour, 1, cv2.LINE_AA, tipLength=0.3)
             cv2.line(img, _pt(mid), _pt(pb + shift), colour, 1, cv2.LINE_AA)
+    placer = figure.LabelPlacer(img)
+    legend_at = (LEFT_PX + plot_w + RIGHT_PX, TOP_PX)
+    placer.taken.append(
+        (legend_at[0], legend_at[1], legend_at[0] + legend_w, legend_at[1] + legend_h)
+    )
     for n in nodes:
         radius = 7 if n.kind in (NodeKind.STATION, NodeKind.GATEWAY) else 4
-        cv2.circle(img, px(n.x_m, n.y_m), radius, KIND_COLOURS[n.kind], -1, cv2.LINE_AA)
-        if labels and n.kind is not NodeKind.IMAGE_AREA:
-            x, y = px(n.x_m, n.y_m)
-            cv2.putText(img, n.name, (x + 6, y - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 1)
-    lx = w - LEGEND_PX + 10
-    for i, (action, colour) in enumerate(ACTION_COLOURS.items()):
-        y = 20 + 18 * i
-        cv2.line(img, (lx, y), (lx + 24, y), colour, 2)
-        cv2.putText(img, action.value, (lx + 30, y + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, colour, 1)
-    for i, (kind, colour) in enumerate(KIND_COLOURS.items()):
-        y = 130 + 18 * i
-        cv2.circle(img, (lx + 12, y), 5, colour, -1)
-        cv2.putText(img, kind.value, (lx + 30, y + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, colour, 1)
-    cv2.putText(img, tmap.name, (10, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1)
+        x, y = px(n.x_m, n.y_m)
+        cv2.circle(img, (x, y), radius, KIND_COLOURS[n.kind], -1, cv2.LINE_AA)
+        placer.taken.append((x - radius, y - radius, x + radius, y + radius))
+    if labels:
+        for n in nodes:
+            if n.row is None:
+                placer.place(n.name, px(n.x_m, n.y_m), figure.LABEL)
+        for row in tmap.rows.values():
+            start = tmap.node(row.start)
+            placer.place(row.row_id, px(start.x_m, start.y_m), figure.LABEL, (0, 90, 0))
+    figure.draw_legend(img, entries, legend_at, "edges / nodes")
+    omitted = f"; {placer.left_out} labels left out for lack of room" if placer.left_out else ""
+    figure.title(
+        img,
+        f"Map {tmap.name}: {len(nodes)} nodes, {len(tmap.rows)} rows",
+        f"top view, {px_per_m:g} px per m; arrows: one-way (thick) and each way of a two-way edge"
+        f"{omitted}",
+    )
     return img
+
+
+def _legend_entries() -> list[figure.LegendEntry]:
+    edges = [figure.LegendEntry(f"{a.value} edge", c, "line") for a, c in ACTION_COLOURS.items()]
+    kinds = [figure.LegendEntry(k.value, c, "dot") for k, c in KIND_COLOURS.items()]
+    return [
+        *edges,
+        *kinds,
+        figure.LegendEntry("row1: a row's id, at its start", (0, 90, 0), "outline"),
+    ]
 
 
 def _pt(p: NDArray[np.float64]) -> tuple[int, int]:

@@ -1,5 +1,6 @@
 """Schematic drawings of a scene: a front view (x-z, as the camera sees it) above a top view (x-y),
-berries coloured by ripeness, leaves green, the gutter grey, peduncles as lines.
+berries coloured by ripeness, leaves green, the gutter grey, peduncles as lines; title, axes in mm
+and a legend (``harvestbot.core.figure``).
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from harvestbot.core import figure
 from harvestbot.sim.scene import BerrySpec, Scene
 
 Image = npt.NDArray[np.uint8]
@@ -30,103 +32,87 @@ def ripeness_bgr(ripeness: float) -> tuple[int, int, int]:
     return stops[-1][1]
 
 
-class _View:
-    """Maps two scene axes (mm) onto an image panel with a margin."""
+_LEAF: figure.BGR = (70, 140, 50)
+_STEM: figure.BGR = (40, 110, 40)
+_TANGLED: figure.BGR = (0, 140, 255)
+_LEFT, _TOP, _GAP, _BOTTOM = 70, 64, 78, 58
 
-    def __init__(
-        self,
-        lo: tuple[float, float],
-        hi: tuple[float, float],
-        px_per_mm: float,
-        flip_vertical: bool,
-    ) -> None:
-        self.lo, self.hi, self.k, self.flip = lo, hi, px_per_mm, flip_vertical
-        self.size = (int((hi[0] - lo[0]) * px_per_mm) + 1, int((hi[1] - lo[1]) * px_per_mm) + 1)
 
-    def px(self, a: float, b: float) -> tuple[int, int]:
-        u = (a - self.lo[0]) * self.k
-        v = (b - self.lo[1]) * self.k
-        if self.flip:
-            v = self.size[1] - 1 - v
-        return round(u), round(v)
+def _legend() -> list[figure.LegendEntry]:
+    return [
+        figure.LegendEntry("ripe berry (red)", ripeness_bgr(1.0), "dot"),
+        figure.LegendEntry("turning berry", ripeness_bgr(0.7), "dot"),
+        figure.LegendEntry("unripe berry (green/white)", ripeness_bgr(0.2), "dot"),
+        figure.LegendEntry("marked target (black ring)", (0, 0, 0), "ring"),
+        figure.LegendEntry("tangled with another", _TANGLED, "ring"),
+        figure.LegendEntry("peduncle", _STEM, "line"),
+        figure.LegendEntry("leaf", _LEAF, "box"),
+        figure.LegendEntry("table (gutter)", (160, 160, 160), "box"),
+    ]
 
 
 def draw_scene(scene: Scene, px_per_mm: float = 0.6) -> Image:
-    """Render the front view above the top view as one BGR image."""
+    """The front view (x-z, as the camera sees it) above the top view (x-y, the robot below),
+    with a title, axes in mm and a legend, as one BGR image."""
     t = scene.table
     x0, x1 = t.x_start_mm - 40, t.x_end_mm + 40
-    front = _View((x0, 100.0), (x1, t.top_z_mm + 120), px_per_mm, flip_vertical=True)
-    top = _View((x0, 150.0), (x1, t.front_y_mm + t.depth_mm + 20), px_per_mm, flip_vertical=True)
-    w = front.size[0]
-    title_h = 28
-    panel_front = np.full((front.size[1], w, 3), 245, np.uint8)
-    panel_top = np.full((top.size[1], w, 3), 245, np.uint8)
-
-    # Gutter.
+    fz0, fz1 = 100.0, t.top_z_mm + 120
+    ty0, ty1 = 150.0, t.front_y_mm + t.depth_mm + 20
+    k = px_per_mm
+    plot_w, front_h, top_h = round((x1 - x0) * k), round((fz1 - fz0) * k), round((ty1 - ty0) * k)
+    entries = _legend()
+    legend_w, legend_h = figure.legend_size(entries)
+    w = _LEFT + plot_w + 20 + legend_w + 10
+    h = _TOP + max(front_h + _GAP + top_h, legend_h) + _BOTTOM
+    img = figure.canvas(w, h)
+    front = figure.Axes(_LEFT, _TOP, plot_w, front_h, x0, x1, fz0, fz1)
+    top = figure.Axes(_LEFT, _TOP + front_h + _GAP, plot_w, top_h, x0, x1, ty0, ty1)
+    figure.draw_axes(img, front, "x (mm, along the row)", "front view: z (mm, up)")
+    figure.draw_axes(img, top, "x (mm, along the row)", "top view: y (mm, from the robot)")
     cv2.rectangle(
-        panel_front,
+        img,
         front.px(t.x_start_mm, t.top_z_mm),
         front.px(t.x_end_mm, t.top_z_mm - t.thickness_mm),
-        (150, 150, 150),
+        (160, 160, 160),
         -1,
     )
     cv2.rectangle(
-        panel_top,
-        top.px(t.x_start_mm, t.front_y_mm),
-        top.px(t.x_end_mm, t.front_y_mm + t.depth_mm),
-        (170, 170, 170),
-        -1,
+        img, top.px(t.x_start_mm, t.front_y_mm), top.px(t.x_end_mm, ty1 - 20), (175, 175, 175), -1
     )
     # Leaves first so berries stay visible on top of them.
     for leaf in scene.leaves():
         cx, cy, cz = leaf.center_mm
-        axes = (
-            max(1, int(leaf.size_mm[0] * px_per_mm / 2)),
-            max(1, int(leaf.size_mm[1] * px_per_mm / 2)),
-        )
-        cv2.ellipse(panel_top, top.px(cx, cy), axes, leaf.yaw_deg, 0, 360, (70, 140, 50), -1)
+        axes = (max(1, int(leaf.size_mm[0] * k / 2)), max(1, int(leaf.size_mm[1] * k / 2)))
+        cv2.ellipse(img, top.px(cx, cy), axes, leaf.yaw_deg, 0, 360, _LEAF, -1)
         flat = max(1, int(axes[1] * abs(np.sin(np.radians(leaf.pitch_deg))) + 2))
-        cv2.ellipse(panel_front, front.px(cx, cz), (axes[0], flat), 0, 0, 360, (70, 140, 50), -1)
+        cv2.ellipse(img, front.px(cx, cz), (axes[0], flat), 0, 0, 360, _LEAF, -1)
     # Far berries first in the front view (painter's order by y), near berries on top.
-    berries = sorted(scene.berries(), key=lambda b: -b.center_mm[1])
-    for berry in berries:
-        _draw_berry(panel_front, panel_top, front, top, berry, px_per_mm)
-    img = np.vstack(
-        [
-            _titled(
-                panel_front,
-                f"{scene.name}: front view (x-z)  sunlight {scene.sunlight:.0f}",
-                title_h,
-            ),
-            _titled(panel_top, "top view (x-y, robot at the bottom)", title_h),
-        ]
+    for berry in sorted(scene.berries(), key=lambda b: -b.center_mm[1]):
+        _draw_berry(img, front, top, berry, k)
+    figure.draw_legend(img, entries, (_LEFT + plot_w + 20, _TOP))
+    ripe = sum(1 for b in scene.berries() if b.ripe)
+    figure.title(
+        img,
+        f"Scene {scene.name}: {len(scene.berries())} berries ({ripe} ripe), sunlight "
+        f"{scene.sunlight:.0f}",
+        "front view as the camera sees it (above); top view with the robot below it",
     )
     return img
 
 
-def _draw_berry(pf: Image, pt: Image, front: _View, top: _View, b: BerrySpec, k: float) -> None:
+def _draw_berry(img: Image, front: figure.Axes, top: figure.Axes, b: BerrySpec, k: float) -> None:
     colour = ripeness_bgr(b.ripeness)
     cx, cy, cz = b.center_mm
     ax, ay, az = b.peduncle.anchor_mm
     top_of_berry = cz + 0.4 * b.length_mm
-    cv2.line(pf, front.px(ax, az), front.px(cx, top_of_berry), (40, 110, 40), 1, cv2.LINE_AA)
-    cv2.line(pt, top.px(ax, ay), top.px(cx, cy), (40, 110, 40), 1, cv2.LINE_AA)
+    cv2.line(img, front.px(ax, az), front.px(cx, top_of_berry), _STEM, 1, cv2.LINE_AA)
+    cv2.line(img, top.px(ax, ay), top.px(cx, cy), _STEM, 1, cv2.LINE_AA)
     r = max(2, int(b.diameter_mm * k / 2))
     half_len = max(2, int(b.length_mm * k / 2))
-    cv2.ellipse(
-        pf, front.px(cx, cz - 0.1 * b.length_mm), (r, half_len), 0, 0, 360, colour, -1, cv2.LINE_AA
-    )
-    cv2.circle(pt, top.px(cx, cy), r, colour, -1, cv2.LINE_AA)
+    centre = front.px(cx, cz - 0.1 * b.length_mm)
+    cv2.ellipse(img, centre, (r, half_len), 0, 0, 360, colour, -1, cv2.LINE_AA)
+    cv2.circle(img, top.px(cx, cy), r, colour, -1, cv2.LINE_AA)
     outline = (0, 0, 0) if b.target else (90, 90, 90)
-    thickness = 2 if b.target else 1
-    cv2.circle(pt, top.px(cx, cy), r, outline, thickness, cv2.LINE_AA)
+    cv2.circle(img, top.px(cx, cy), r, outline, 2 if b.target else 1, cv2.LINE_AA)
     if b.tangled_with:
-        cv2.circle(pt, top.px(cx, cy), r + 3, (0, 140, 255), 1, cv2.LINE_AA)
-
-
-def _titled(panel: Image, title: str, height: int) -> Image:
-    bar = np.full((height, panel.shape[1], 3), 255, np.uint8)
-    cv2.putText(
-        bar, title, (6, height - 9), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (30, 30, 30), 1, cv2.LINE_AA
-    )
-    return np.vstack([bar, panel])
+        cv2.circle(img, top.px(cx, cy), r + 3, _TANGLED, 1, cv2.LINE_AA)
