@@ -115,3 +115,13 @@ def test_commands_that_write_a_picture_say_where(tmp_path, capsys, argv, said):
 def test_writing_a_png_to_another_name_is_refused_before_any_work(tmp_path, capsys):
     err = _error(capsys, "plan", SCENE, "--truth", "--png", tmp_path / "p.jpg")
     assert err.endswith("the plan drawing is written as PNG; use a .png name")
+
+
+def test_package_metadata_uses_an_spdx_license_string():
+    """setuptools >= 77 reads ``license = "SPDX"``; the old ``{text = ...}`` table printed three
+    deprecation blocks on every install."""
+    import tomllib
+
+    data = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    assert data["project"]["license"] == "Apache-2.0"
+    assert "setuptools>=77" in data["build-system"]["requires"]
