@@ -199,7 +199,9 @@ def _printer(quiet: bool) -> Any:
 
 
 def _progress(event: Event) -> None:
-    if event.source in ("commands",) and event.level.value == "info":
+    # The event log also logs every event (logger ``harvestbot``), and the CLI shows warnings and
+    # errors on stderr: printing them here too made each appear twice. Info events are only here.
+    if event.level.value != "info" or event.source == "commands":
         return
     print(
         f"[{event.time_s:8.1f} s] {event.level.value:7s} {event.source}: {event.message}",

@@ -125,3 +125,21 @@ def test_a_bug_in_a_command_is_one_line_and_exit_1(capsys):
     err = capsys.readouterr().err
     assert code == 1 and len(err.splitlines()) == 1
     assert "internal error in 'plan'" in err and "RuntimeError: boom" in err
+
+
+def test_a_warning_of_a_run_prints_once(capsys):
+    """run --sim prints the event log's progress (stdout); the log shows warnings (stderr)."""
+    from harvestbot.cli.run_cmd import _progress
+    from harvestbot.control.events import EventLog
+    from harvestbot.core.clock import VirtualClock
+    from harvestbot.state import EventLevel
+
+    events = EventLog(VirtualClock(12.5))
+    events.add_listener(_progress)  # as run --sim does
+    with cli_logging(logging.WARNING):
+        for level in EventLevel:
+            events.emit(level, "arm1", f"a1-t5: {level.value} news")
+    out, err = capsys.readouterr()
+    for level in EventLevel:
+        assert (out + err).count(f"a1-t5: {level.value} news") == 1, out + err
+    assert "a1-t5: info news" in out and "WARNING harvestbot: arm1: a1-t5: warning news" in err
