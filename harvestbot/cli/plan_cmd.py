@@ -194,7 +194,6 @@ def _text(d: dict[str, Any]) -> str:
 #: Drawing scale (pixels per mm) and the time axis (pixels per second) of the PNG.
 _PX_PER_MM = 0.8
 _PX_PER_S = 14.0
-_LEFT, _TOP, _GAP, _BOTTOM = 70, 64, 70, 60
 _PUSH: figure.BGR = (0, 0, 200)
 _OFFSET: figure.BGR = (120, 0, 120)
 _TABLE: figure.BGR = (215, 215, 215)
@@ -223,14 +222,15 @@ def draw_plan(scene: Scene, targets: list[Target], plan: OrderPlan, config: Robo
     x0, x1 = -50.0, config.rail.length_mm + 50.0
     y0, y1 = 150.0, scene.table.front_y_mm + scene.table.depth_mm
     t_end = max(plan.makespan_s, 1.0)
-    plot_w, top_h, tl_h = round((x1 - x0) * k), round((y1 - y0) * k), round(t_end * _PX_PER_S)
-    entries = _legend()
-    legend_w, legend_h = figure.legend_size(entries)
-    w = _LEFT + plot_w + 20 + legend_w + 10
-    h = _TOP + max(top_h + _GAP + tl_h, legend_h) + _BOTTOM
-    img = figure.canvas(w, h)
-    top = figure.Axes(_LEFT, _TOP, plot_w, top_h, x0, x1, y0, y1)
-    timeline = figure.Axes(_LEFT, _TOP + top_h + _GAP, plot_w, tl_h, x0, x1, 0.0, t_end, y_up=False)
+    img, (top, timeline) = figure.stacked_figure(
+        round((x1 - x0) * k),
+        (x0, x1),
+        [
+            figure.Panel(round((y1 - y0) * k), y0, y1),
+            figure.Panel(max(90, round(t_end * _PX_PER_S)), 0.0, t_end, y_up=False),
+        ],
+        _legend(),
+    )
     figure.draw_axes(img, top, "x (mm, arm frame)", "y (mm, towards the plants)")
     figure.draw_axes(
         img, timeline, "x (mm, arm frame)", "time (s, downwards): the x range each arm occupies"
@@ -280,12 +280,11 @@ def draw_plan(scene: Scene, targets: list[Target], plan: OrderPlan, config: Robo
             pb = timeline.px(span.x_hi_mm, span.t1_s)
             fill = -1 if span.what in ("pick", "separate") else 1
             cv2.rectangle(img, pa, (max(pb[0], pa[0] + 1), max(pb[1], pa[1] + 1)), colour, fill)
-    figure.draw_legend(img, entries, (_LEFT + plot_w + 20, _TOP))
     arms = ", ".join(f"arm{a.arm.value} {len(a.targets)}" for a in plan.arms)
     figure.title(
         img,
         f"Harvest plan for {scene.name}: {plan.method}, makespan {plan.makespan_s:.1f} s",
-        f"{len(targets)} targets ({arms}); #k = k-th pick of that arm; top view above, "
-        "each arm's occupancy of the rail below",
+        f"{len(targets)} target{'' if len(targets) == 1 else 's'} ({arms}); #k = k-th pick of "
+        "that arm; top view above, each arm's occupancy of the rail below",
     )
     return img

@@ -10,6 +10,7 @@ from pydantic import BaseModel, ValidationError
 
 from harvestbot.config.models import RobotConfig
 from harvestbot.core.errors import ConfigurationError
+from harvestbot.core.filekind import file_kind
 
 ModelT = TypeVar("ModelT", bound=BaseModel)
 
@@ -62,7 +63,12 @@ def read_text_file(path: str | Path, expected: str) -> str:
         raise ConfigurationError("not a regular file", source=source)
     try:
         text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as e:
+    except UnicodeDecodeError:
+        kind = file_kind(p) or "not UTF-8 text"
+        raise ConfigurationError(
+            f"expected {expected}; {p.name} is {kind}", source=source
+        ) from None
+    except OSError as e:
         raise ConfigurationError(f"cannot read: {e}", source=source) from None
     if not text.strip():
         raise ConfigurationError(f"file is empty (expected {expected})", source=source)

@@ -173,6 +173,42 @@ def _mark(img: Image, e: LegendEntry, at: tuple[int, int]) -> None:
         cv2.rectangle(img, (x + 2, y - 6), (x + 18, y + 6), c, 1)
 
 
+#: Margins of ``stacked_figure``: left (y ticks), top (title), bottom (x ticks and label).
+LEFT_PX, TOP_PX, BOTTOM_PX = 70, 64, 58
+
+
+@dataclass(frozen=True)
+class Panel:
+    """One panel of a ``stacked_figure``: its height in pixels and its y range."""
+
+    height: int
+    y_lo: float
+    y_hi: float
+    y_up: bool = True
+
+
+def stacked_figure(
+    plot_width: int,
+    x_range: tuple[float, float],
+    panels: Sequence[Panel],
+    entries: Sequence[LegendEntry],
+    gap: int = 74,
+) -> tuple[Image, list[Axes]]:
+    """A canvas with panels stacked on one x axis (top to bottom) and the legend drawn in a column
+    on the right; returns the image and each panel's axes (``title`` and ``draw_axes`` are the
+    caller's)."""
+    legend_w, legend_h = legend_size(entries)
+    stack_h = sum(p.height for p in panels) + gap * (len(panels) - 1)
+    img = canvas(LEFT_PX + plot_width + 30 + legend_w, TOP_PX + max(stack_h, legend_h) + BOTTOM_PX)
+    axes: list[Axes] = []
+    top = TOP_PX
+    for p in panels:
+        axes.append(Axes(LEFT_PX, top, plot_width, p.height, *x_range, p.y_lo, p.y_hi, p.y_up))
+        top += p.height + gap
+    draw_legend(img, entries, (LEFT_PX + plot_width + 20, TOP_PX))
+    return img, axes
+
+
 @dataclass
 class LabelPlacer:
     """Places labels beside their anchors where they overlap neither each other nor the areas

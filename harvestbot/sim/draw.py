@@ -35,7 +35,6 @@ def ripeness_bgr(ripeness: float) -> tuple[int, int, int]:
 _LEAF: figure.BGR = (70, 140, 50)
 _STEM: figure.BGR = (40, 110, 40)
 _TANGLED: figure.BGR = (0, 140, 255)
-_LEFT, _TOP, _GAP, _BOTTOM = 70, 64, 78, 58
 
 
 def _legend() -> list[figure.LegendEntry]:
@@ -59,14 +58,15 @@ def draw_scene(scene: Scene, px_per_mm: float = 0.6) -> Image:
     fz0, fz1 = 100.0, t.top_z_mm + 120
     ty0, ty1 = 150.0, t.front_y_mm + t.depth_mm + 20
     k = px_per_mm
-    plot_w, front_h, top_h = round((x1 - x0) * k), round((fz1 - fz0) * k), round((ty1 - ty0) * k)
-    entries = _legend()
-    legend_w, legend_h = figure.legend_size(entries)
-    w = _LEFT + plot_w + 20 + legend_w + 10
-    h = _TOP + max(front_h + _GAP + top_h, legend_h) + _BOTTOM
-    img = figure.canvas(w, h)
-    front = figure.Axes(_LEFT, _TOP, plot_w, front_h, x0, x1, fz0, fz1)
-    top = figure.Axes(_LEFT, _TOP + front_h + _GAP, plot_w, top_h, x0, x1, ty0, ty1)
+    img, (front, top) = figure.stacked_figure(
+        round((x1 - x0) * k),
+        (x0, x1),
+        [
+            figure.Panel(round((fz1 - fz0) * k), fz0, fz1),
+            figure.Panel(round((ty1 - ty0) * k), ty0, ty1),
+        ],
+        _legend(),
+    )
     figure.draw_axes(img, front, "x (mm, along the row)", "front view: z (mm, up)")
     figure.draw_axes(img, top, "x (mm, along the row)", "top view: y (mm, from the robot)")
     cv2.rectangle(
@@ -89,7 +89,6 @@ def draw_scene(scene: Scene, px_per_mm: float = 0.6) -> Image:
     # Far berries first in the front view (painter's order by y), near berries on top.
     for berry in sorted(scene.berries(), key=lambda b: -b.center_mm[1]):
         _draw_berry(img, front, top, berry, k)
-    figure.draw_legend(img, entries, (_LEFT + plot_w + 20, _TOP))
     ripe = sum(1 for b in scene.berries() if b.ripe)
     figure.title(
         img,

@@ -51,6 +51,12 @@ def test_plan_given_a_png_names_it(capsys, png):
     )
 
 
+def test_config_check_given_a_png_names_it(capsys, png):
+    assert _error(capsys, "config", "check", png) == (
+        f"harvestbot: error: {png}: expected TOML; map.png is a PNG image"
+    )
+
+
 def test_run_given_a_map_file_says_how_to_simulate_it(capsys):
     assert _error(capsys, "run", "--sim", MAP, "--headless", "--direct", "--speed", "max") == (
         f"harvestbot: error: {MAP}: expected a scene or farm file; paper_tunnel.yaml is a map "
