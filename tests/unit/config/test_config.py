@@ -81,5 +81,5 @@ def test_missing_and_directory_paths(tmp_path):
 def test_binary_file_is_a_clear_error(tmp_path):
     p = tmp_path / "c.toml"
     p.write_bytes(b"\xff\xfe\x00garbage")
-    with pytest.raises(ConfigurationError, match="expected TOML; c.toml is a binary file"):
+    with pytest.raises(ConfigurationError, match=r"expected TOML; c\.toml is a binary file"):
         load_config(p)
