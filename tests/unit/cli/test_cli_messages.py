@@ -51,6 +51,12 @@ def test_plan_given_a_png_names_it(capsys, png):
     )
 
 
+def test_config_check_given_a_png_names_it(capsys, png):
+    assert _error(capsys, "config", "check", png) == (
+        f"harvestbot: error: {png}: expected TOML; map.png is a PNG image"
+    )
+
+
 def test_run_given_a_map_file_says_how_to_simulate_it(capsys):
     assert _error(capsys, "run", "--sim", MAP, "--headless", "--direct", "--speed", "max") == (
         f"harvestbot: error: {MAP}: expected a scene or farm file; paper_tunnel.yaml is a map "
@@ -115,3 +121,13 @@ def test_commands_that_write_a_picture_say_where(tmp_path, capsys, argv, said):
 def test_writing_a_png_to_another_name_is_refused_before_any_work(tmp_path, capsys):
     err = _error(capsys, "plan", SCENE, "--truth", "--png", tmp_path / "p.jpg")
     assert err.endswith("the plan drawing is written as PNG; use a .png name")
+
+
+def test_package_metadata_uses_an_spdx_license_string():
+    """setuptools >= 77 reads ``license = "SPDX"``; the old ``{text = ...}`` table printed three
+    deprecation blocks on every install."""
+    import tomllib
+
+    data = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    assert data["project"]["license"] == "Apache-2.0"
+    assert "setuptools>=77" in data["build-system"]["requires"]
