@@ -55,7 +55,7 @@ async def run_real(config: RobotConfig, args: argparse.Namespace) -> int:
     clock = SystemClock()
     events = EventLog(clock)
     tmap = load_map(config.navigation.map_file, robot_type=config.platform.robot_type)
-    tour = harvest_tour(tmap, config.platform.robot_type, start=tmap.station().name)
+    tour = harvest_tour(tmap, config.platform.robot_type, start=tmap.station.name)
     db = args.db or config.records.db_path
     sync_store = HarvestStore(db)
     resume = sync_store.resume_point() if args.resume else None
@@ -78,7 +78,7 @@ async def run_real(config: RobotConfig, args: argparse.Namespace) -> int:
             HarvestDevices(camera, dict(robot.arms), grippers, robot.station, platform),
             Perception(config.vision, config.camera, config.planning),
             tour,
-            Navigator(platform, tmap, clock, config, node=tmap.station().name),
+            Navigator(platform, tmap, clock, config, node=tmap.station.name),
             store,
             clock,
             events,

@@ -66,7 +66,7 @@ def main(out_dir: str = "out/screenshots") -> None:
             unlock(operator)
             operator.get_by_role("button", name="EMERGENCY STOP").wait_for()
             operator.get_by_role("button", name="Two arms").click()
-            operator.get_by_role("button", name="Start").click()
+            operator.get_by_role("button", name="Start", exact=True).click()
             while link.snapshot().counters.picked < 6:
                 time.sleep(0.1)
             _wait_active_targets(link)

@@ -44,7 +44,7 @@ def test_token_gives_controls_to_that_browser_only(open_page, artifact, console)
     operator.wait_for_timeout(1100)
     unlock(operator, TOKEN)
     expect(operator.get_by_role("button", name="EMERGENCY STOP")).to_be_visible()
-    expect(operator.get_by_role("button", name="Start")).to_be_visible()
+    expect(operator.get_by_role("button", name="Start", exact=True)).to_be_visible()
     expect(viewer.get_by_role("button", name="EMERGENCY STOP")).to_have_count(0)
     artifact(operator, "operator")
 
@@ -52,7 +52,7 @@ def test_token_gives_controls_to_that_browser_only(open_page, artifact, console)
 def test_start_makes_the_picked_counter_rise(open_page, artifact, fake_link):
     page = open_page()
     unlock(page)
-    page.get_by_role("button", name="Start").click()
+    page.get_by_role("button", name="Start", exact=True).click()
     expect(page.locator("#hb-run-state")).to_have_attribute(
         "data-state", re.compile("starting|running")
     )
@@ -64,7 +64,7 @@ def test_start_makes_the_picked_counter_rise(open_page, artifact, fake_link):
 def test_emergency_stop_halts_the_arms_and_shows_it(open_page, artifact, fake_link):
     page = open_page()
     unlock(page)
-    page.get_by_role("button", name="Start").click()
+    page.get_by_role("button", name="Start", exact=True).click()
     wait_for(lambda: any(a.speed_mm_s > 50 for a in fake_link.snapshot().arms))
     page.get_by_role("button", name="EMERGENCY STOP").click()
     expect(page.locator("#hb-run-state")).to_have_attribute("data-state", "estopped")
