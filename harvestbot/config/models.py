@@ -82,6 +82,9 @@ class CameraConfig(Section):
     replay_dir: str | None = None
     serial_number: str | None = None
     frame_timeout_s: Seconds = 2.0
+    # A camera that fails is retried with back-off for this long before the run faults (a USB
+    # reset or a driver hiccup takes 1-3 s); 0 faults at the first failed capture.
+    outage_timeout_s: Annotated[float, Field(ge=0, le=600)] = 30.0
 
     @model_validator(mode="after")
     def _check(self) -> CameraConfig:

@@ -23,6 +23,7 @@ from typing import Literal, Protocol
 
 from harvestbot.config.models import RobotConfig
 from harvestbot.control.events import EventLog
+from harvestbot.control.incidents import IncidentLog
 from harvestbot.control.picker import ArmWorker, PickResult
 from harvestbot.core.clock import Clock
 from harvestbot.core.errors import DeviceError
@@ -48,6 +49,10 @@ SWING_FRAME_INTERVAL_S = 0.24
 #: An arm's follow-up after its queue takes at most this many new frames (each may show berries
 #: that the berries it picked hid).
 FOLLOW_UP_FRAMES = 2
+#: A capture that fails is tried again after this pause, doubled each time up to the cap, until
+#: ``camera.outage_timeout_s`` has passed: a USB reset or a stalled driver takes 1-3 s.
+CAPTURE_RETRY_FIRST_S = 0.25
+CAPTURE_RETRY_MAX_S = 2.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -156,11 +161,16 @@ class Perceiver:
         perception: Perception,
         light_gripper: Gripper,
         clock: Clock,
+        *,
+        outage_s: float = 0.0,
+        incidents: IncidentLog | None = None,
     ) -> None:
         self.camera = camera
         self.perception = perception
         self.light_gripper = light_gripper
         self.clock = clock
+        self.outage_s = outage_s
+        self.incidents = incidents
         self._lock = asyncio.Lock()
         self.last: PerceptionResult | None = None
         self.last_sunlight: float | None = None
@@ -175,7 +185,7 @@ class Perceiver:
     async def perceive(self, sunlight: float | None) -> PerceptionResult:
         """One fresh frame through the pipeline."""
         async with self._lock:
-            frame = await self.camera.capture()
+            frame = await self._capture()
             self.frames += 1
             # A VirtualClock running free (--speed max) must not jump ahead while the worker
             # thread computes: that would make perception take arbitrary simulated time.
@@ -183,6 +193,40 @@ class Perceiver:
                 self.last = await asyncio.to_thread(self.perception.process, frame, sunlight)
             self.last_frame = frame
             return self.last
+
+    async def _capture(self) -> RgbdFrame:
+        """A frame, riding out a camera that is gone for up to ``outage_s`` (retries with
+        back-off); then the camera's error, saying how long it was tried."""
+        start = self.clock.now()
+        pause = CAPTURE_RETRY_FIRST_S
+        tries = 0
+        while True:
+            tries += 1
+            try:
+                frame = await self.camera.capture()
+            except DeviceError as e:
+                gone_s = self.clock.now() - start
+                if gone_s + pause > self.outage_s:
+                    if self.incidents is not None:
+                        await self.incidents.end(
+                            e.device, "camera_outage", recovered=False, detail=e.reason
+                        )
+                    if tries == 1:
+                        raise
+                    raise DeviceError(
+                        e.device,
+                        f"{e.reason}; still gone after {gone_s:.1f} s ({tries} tries, "
+                        f"camera.outage_timeout_s = {self.outage_s:g})",
+                        axis=e.axis,
+                    ) from None
+                if self.incidents is not None:
+                    self.incidents.note(e.device, "camera_outage", e.reason)
+                await self.clock.sleep(pause)
+                pause = min(pause * 2, CAPTURE_RETRY_MAX_S)
+                continue
+            if self.incidents is not None and tries > 1:
+                await self.incidents.end("camera", "camera_outage", recovered=True)
+            return frame
 
 
 def targets_from(detections: list[Detection], prefix: str) -> list[Target]:

@@ -35,6 +35,8 @@ from harvestbot.control.area import (
 )
 from harvestbot.control.events import EventLog
 from harvestbot.control.manual import JOG_SPEED_MM_S, jog_target
+from harvestbot.control.fault_watch import FaultWatch
+from harvestbot.control.incidents import Incident, IncidentLog
 from harvestbot.control.picker import ArmWorker
 from harvestbot.control.punnets import PunnetHandler
 from harvestbot.control.rail_guard import RailGuard, watch
@@ -45,6 +47,7 @@ from harvestbot.core.types import ArmId, DeviceHealth
 from harvestbot.devices import Arm, Camera, Gripper, Platform, PunnetStation
 from harvestbot.navigation.routing import Leg, Route
 from harvestbot.navigation.tour import ImageStop, Tour
+from harvestbot.records.incidents import IncidentRecord, record_incident
 from harvestbot.records.store import AsyncHarvestStore, AttemptRecord, ResumePoint
 from harvestbot.state import (
     ACTIVE_STATES,
@@ -154,8 +157,16 @@ class Coordinator:
         self.punnets = PunnetHandler(
             devices.station, clock, events, config.punnet_station.capacity_punnets
         )
+        self.incidents = IncidentLog(clock, events, self._record_incident)
         first = min(devices.grippers)
-        self.perceiver = Perceiver(devices.camera, perception, devices.grippers[first], clock)
+        self.perceiver = Perceiver(
+            devices.camera,
+            perception,
+            devices.grippers[first],
+            clock,
+            outage_s=config.camera.outage_timeout_s,
+            incidents=self.incidents,
+        )
         self.area = AreaHarvester(
             config, self.perceiver, self.workers, clock, events, judge, self._on_report, settings
         )
@@ -203,7 +214,10 @@ class Coordinator:
         h = self.devices.station.health
         stock = self.punnets.stock
         out["station"] = h.value if stock is None else f"{h.value}, {stock} empty punnets"
-        return out
+        # Incidents (recovered faults) of this run: devices without a health line get one.
+        for inc in self.incidents.open_incidents() + self.incidents.closed:
+            out.setdefault(inc.device, "normal")
+        return {name: text + self.incidents.health_note(name) for name, text in out.items()}
 
     def snapshot(self) -> Snapshot:
         """Freeze the current state (cheap; called at the console's rate)."""
@@ -532,6 +546,8 @@ class Coordinator:
 
     async def _harvest(self) -> None:
         status, reason = "completed", None
+        fault_device: str | None = None  # whose incidents did not recover
+        self._faults: FaultWatch | None = None
         try:
             await self._open_run()
             self.tracker.set_state(RunState.STARTING, "homing and picking punnets")
@@ -542,12 +558,18 @@ class Coordinator:
             async with asyncio.TaskGroup() as tg:
                 guard = tg.create_task(
                     watch(
-                        self.devices.arms, self.config.rail.safety_distance_mm, self._rail_violation
+                        self.devices.arms,
+                        self.config.rail.safety_distance_mm,
+                        self._rail_violation,
+                        max_speed_mm_s=self.config.motion.max_velocity_mm_s,
                     ),
                     name="rail-watch",
                 )
+                self._faults = self._fault_watch()
+                faults = tg.create_task(self._faults.run(), name="fault-watch")
                 await self._tour()
                 guard.cancel()
+                faults.cancel()
             await self._finish()
             if self._stopped_early:  # --max-areas: not the whole tour, so it can be resumed
                 status, reason = "stopped", f"stopped after {self.areas_done} image area(s)"
@@ -564,10 +586,15 @@ class Coordinator:
             raise
         except Exception as caught:
             status, reason = self._ended_by(caught)
+            if status == "faulted":
+                fault_device = getattr(first_fault(caught), "device", None)
             await self._safe_halt()
         finally:
             self._closing = True  # a stop arriving now waits for the records instead of cutting
             try:
+                if self._faults is not None:
+                    await self._faults.poll_once()  # what the drivers counted since the last poll
+                await self.incidents.finish(fault_device, reason or "")
                 await self._close_run(status, reason)
             finally:
                 self._closing = False
@@ -594,6 +621,41 @@ class Coordinator:
 
     async def _rail_violation(self, gap_mm: float) -> None:
         await self._all_arms(lambda a: a.quick_stop())
+
+    def _fault_watch(self) -> FaultWatch:
+        d = self.devices
+        sources = [*d.arms.values(), d.station, *d.grippers.values(), d.camera, d.platform]
+        return FaultWatch(
+            d.arms, d.station, self.clock, self.incidents, self._device_fault, sources
+        )
+
+    async def _device_fault(self, device: str, reason: str) -> None:
+        """A fault on any axis, moving or not: quick stop of the faulted arm, halt of the others
+        and the base, then the watch raises it into the run (which ends faulted)."""
+        arms = self.devices.arms
+        await asyncio.gather(
+            *(a.quick_stop() if i.label == device else a.pause() for i, a in arms.items()),
+            return_exceptions=True,
+        )
+        if self.devices.platform is not None:
+            with contextlib.suppress(HarvestbotError):
+                await self.devices.platform.stop()
+        self.events.error(device, f"fault: {reason}: arms and base halted", device=device)
+
+    async def _record_incident(self, inc: Incident) -> None:
+        if self.store is None or self.run_id is None or inc.ended_s is None:
+            return
+        rec = IncidentRecord(
+            self.run_id,
+            inc.device,
+            inc.kind,
+            inc.started_s,
+            inc.ended_s,
+            bool(inc.recovered),
+            inc.count,
+            inc.detail,
+        )
+        await asyncio.shield(self.store.call(record_incident, self.store.store, rec))
 
     async def _safe_halt(self) -> None:
         """Leave the hardware safe: halt every axis that still answers, stop the base."""

@@ -8,7 +8,9 @@ where its current move ends, widened by ``reserve_mm`` for pushes and scanning c
 
 Independently, ``watch`` follows both arms' 40 Hz status and quick-stops both when their carriages
 ever come closer than the safety distance: the last line of defence behind the lock (the
-collision frame on arm 2 tripping arm 1's end-stop is the mechanical one).
+collision frame on arm 2 tripping arm 1's end-stop is the mechanical one). A stale status (an
+axis whose drive did not report this cycle) is not trusted: that carriage may be anywhere it
+could have reached since its last sample at full speed, and the check uses that envelope.
 """
 
 from __future__ import annotations
@@ -19,14 +21,23 @@ from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 
 from harvestbot.core.errors import SafetyError
-from harvestbot.core.types import ArmId
+from harvestbot.core.types import ArmId, ArmStatus, DeviceHealth
 from harvestbot.devices import Arm
-from harvestbot.planning.rail import ArmRailState, RailAction, decide
+from harvestbot.planning.rail import (
+    ArmRailState,
+    RailAction,
+    decide,
+    stale_reach_mm,
+    worst_case_gap_mm,
+)
 
 #: Half-width reserved around a gripper for pushes (r = 50 mm) and scanning corrections.
 DEFAULT_RESERVE_MM = 75.0
 #: The live check trips this much inside the safety distance (status jitter, scanning moves).
 LIVE_TOLERANCE_MM = 25.0
+#: A stale carriage may have moved at this speed since its last sample when no speed is given:
+#: the default ``motion.max_velocity_mm_s`` (the drives' profile velocity never exceeds it).
+DEFAULT_MAX_SPEED_MM_S = 600.0
 
 Retreat = Callable[[float], Awaitable[None]]
 
@@ -178,26 +189,71 @@ def rail_gap_mm(arms: dict[ArmId, Arm]) -> float | None:
     return arms[ArmId.ARM2].status().position.x - arms[ArmId.ARM1].status().position.x
 
 
+def _reach_mm(status: ArmStatus, now_s: float, max_speed_mm_s: float) -> float:
+    if status.health is not DeviceHealth.STALE:
+        return 0.0
+    return stale_reach_mm(status.axis_age_at(now_s)[0], max_speed_mm_s)
+
+
+def rail_violation(
+    arm1: ArmStatus,
+    arm2: ArmStatus,
+    safety_distance_mm: float,
+    *,
+    max_speed_mm_s: float = DEFAULT_MAX_SPEED_MM_S,
+    tolerance_mm: float = LIVE_TOLERANCE_MM,
+) -> str | None:
+    """Why these two statuses break the safety distance (None when they do not). Fresh values
+    are compared with ``tolerance_mm`` of status jitter; a stale x is replaced by the envelope
+    of where it can be now (``worst_case_gap_mm``), which must keep the whole safety distance."""
+    now = max(arm1.timestamp_s, arm2.timestamp_s)
+    gap = arm2.position.x - arm1.position.x
+    if gap < safety_distance_mm - tolerance_mm:
+        return f"arms {gap:.0f} mm apart"
+    r1 = _reach_mm(arm1, now, max_speed_mm_s)
+    r2 = _reach_mm(arm2, now, max_speed_mm_s)
+    if r1 == 0.0 and r2 == 0.0:
+        return None
+    worst = worst_case_gap_mm(arm1.position.x, r1, arm2.position.x, r2)
+    if worst >= safety_distance_mm:
+        return None
+    stale = " and ".join(
+        f"{s.arm.label}.x {s.axis_age_at(now)[0] * 1000:.0f} ms old"
+        for s, r in ((arm1, r1), (arm2, r2))
+        if r > 0
+    )
+    return f"arms possibly {worst:.0f} mm apart ({stale}, last seen {gap:.0f} mm apart)"
+
+
 async def watch(
     arms: dict[ArmId, Arm],
     safety_distance_mm: float,
     on_violation: Callable[[float], Awaitable[None]],
     *,
     tolerance_mm: float = LIVE_TOLERANCE_MM,
+    max_speed_mm_s: float = DEFAULT_MAX_SPEED_MM_S,
 ) -> None:
-    """Follow arm 1's 40 Hz status; on a gap below the safety distance call ``on_violation(gap)``
-    (which quick-stops both arms) and raise SafetyError."""
+    """Follow arm 1's 40 Hz status; when ``rail_violation`` finds the carriages (or the envelope
+    of a stale one) closer than the safety distance, call ``on_violation(gap)`` (which
+    quick-stops both arms) and raise SafetyError."""
     if len(arms) < 2:
         await asyncio.Event().wait()  # nothing to guard with one arm; wait to be cancelled
         return
     stream = arms[ArmId.ARM1].subscribe()
     try:
-        async for _status in stream:
-            gap = rail_gap_mm(arms)
-            if gap is not None and gap < safety_distance_mm - tolerance_mm:
-                await on_violation(gap)
+        async for status in stream:
+            other = arms[ArmId.ARM2].status()
+            why = rail_violation(
+                status,
+                other,
+                safety_distance_mm,
+                max_speed_mm_s=max_speed_mm_s,
+                tolerance_mm=tolerance_mm,
+            )
+            if why is not None:
+                await on_violation(other.position.x - status.position.x)
                 raise SafetyError(
-                    f"rail: arms {gap:.0f} mm apart, closer than the safety distance "
+                    f"rail: {why}, closer than the safety distance "
                     f"{safety_distance_mm:.0f} mm: both arms quick-stopped"
                 )
     finally:

@@ -269,6 +269,9 @@ class DeviceHealth(StrEnum):
     PAUSED = "paused"
     FAULTED = "faulted"
     OFFLINE = "offline"
+    #: Some axis value is older than one status period plus the jitter allowance: the position
+    #: is where the axis was, not where it is (docs/protocols/can.md "Freshness").
+    STALE = "stale"
 
 
 @dataclass(frozen=True, slots=True)
@@ -283,6 +286,15 @@ class ArmStatus:
     health: DeviceHealth
     fault_reason: str | None = None
     timestamp_s: float = 0.0
+    #: Age (s, clock time) of each axis value (x, y, z) when the status was published: how long
+    #: ago the drive sampled it. Zero for a simulated arm that reads its state directly.
+    axis_age_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def axis_age_at(self, now_s: float) -> tuple[float, float, float]:
+        """Each axis value's age at clock time ``now_s`` (it keeps ageing after publication)."""
+        late = max(0.0, now_s - self.timestamp_s)
+        x, y, z = self.axis_age_s
+        return (x + late, y + late, z + late)
 
 
 @dataclass(frozen=True, slots=True)

@@ -211,3 +211,20 @@ def decide(
             )
         safe_x = limit
     return RailDecision(RailAction.RETREAT, safe_x, "primary has priority: retreat to a safe x")
+
+
+def worst_case_gap_mm(x1_mm: float, reach1_mm: float, x2_mm: float, reach2_mm: float) -> float:
+    """The smallest gap the carriages can have now when arm 1 was last seen at ``x1_mm`` and may
+    have gone ``reach1_mm`` since (towards arm 2), and arm 2 likewise from ``x2_mm`` (towards
+    arm 1): the rail check's envelope of a stale axis. ``reach`` is zero for a fresh value."""
+    if reach1_mm < 0 or reach2_mm < 0:
+        raise ValueError("reach must be >= 0")
+    return (x2_mm - reach2_mm) - (x1_mm + reach1_mm)
+
+
+def stale_reach_mm(age_s: float, max_speed_mm_s: float) -> float:
+    """How far an axis can have travelled along the rail since a sample ``age_s`` old, at
+    ``max_speed_mm_s`` (the whole rail when it was never seen)."""
+    if math.isinf(age_s):
+        return math.inf
+    return max(0.0, age_s) * max_speed_mm_s

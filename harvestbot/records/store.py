@@ -336,6 +336,11 @@ class HarvestStore:
         """Read-only query helper for summaries and tests."""
         return list(self._db.execute(sql, params).fetchall())
 
+    def execute(self, sql: str, params: tuple[Any, ...] = ()) -> int:
+        """One write statement of a table another module owns (``records.incidents``), as its
+        own committed transaction; returns the new row id."""
+        return self._write(sql, params)
+
 
 class AsyncHarvestStore:
     """The store's calls on one dedicated thread, awaited from the event loop, in call order."""

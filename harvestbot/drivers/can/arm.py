@@ -32,6 +32,11 @@ UNBLOCK_BACKOFF_MM = 10.0
 UNBLOCK_SPEED_MM_S = 20.0
 #: Tolerance on workspace limits for float round-off of targets computed by planners.
 LIMIT_EPSILON_MM = 1e-6
+#: An axis value older than one status period plus this fraction of it is stale: its TPDOs of
+#: the last cycle did not arrive. Half a period (12.5 ms at 40 Hz) covers the bus and reader
+#: latency of a status that is on time; a status published when a cycle closes without the
+#: axis' frames shows it two periods old.
+STALE_JITTER_FRACTION = 0.5
 
 AXES = (Axis.X, Axis.Y, Axis.Z)
 
@@ -92,8 +97,11 @@ class CanArm:
         self._frame_times: deque[tuple[ArmStatus, float, float]] = deque(maxlen=32)
         self.published = 0
         self.published_incomplete = 0
+        self.stale_after_s = can_config.sync_period_s * (1.0 + STALE_JITTER_FRACTION)
+        self.published_stale = 0
         for ax in self.axes.values():
             ax.listeners.append(self._on_axis_update)
+            ax.fault_listeners.append(self._on_axis_fault)
         network.on_sync(self._on_sync)
 
     # --- Arm protocol: status --------------------------------------------------------------------
@@ -123,12 +131,25 @@ class CanArm:
                 return wall, dispatched
         return None
 
+    def fault_counters(self) -> dict[tuple[str, str], int]:
+        """What this arm rode out, for the controller's incidents (``control.fault_watch``):
+        status frames that missed their cycle and cycles published without every axis."""
+        late = sum(a.link.tpdo_late for a in self.axes.values())
+        return {
+            (self.device, "late_status_frames"): late,
+            (self.device, "incomplete_status"): self.published_incomplete,
+        }
+
     def _on_axis_update(self, _axis: Cia402Axis) -> None:
         cycle = self.network.cycle
         if self._published_cycle != cycle and all(
             a.status_cycle == cycle and a.complete_cycle == cycle for a in self.axes.values()
         ):
             self._publish(cycle)
+
+    def _on_axis_fault(self, _axis: Cia402Axis) -> None:
+        # A fault must not wait for the next cycle's status: publish it now (same cycle).
+        self._publish(self._published_cycle)
 
     def _on_sync(self, cycle: int) -> None:
         # The previous cycle closes: publish what we have if some axis did not report.
@@ -142,7 +163,11 @@ class CanArm:
         axes = [self.axes[a] for a in AXES]
         position = Vec3(*(a.position_mm for a in axes))
         speed = math.sqrt(sum(a.velocity_mm_s**2 for a in axes))
-        health, reason = self._health()
+        now = self.clock.now()
+        x_age, y_age, z_age = (a.age_s(now) for a in axes)
+        health, reason = self._health((x_age, y_age, z_age))
+        if health is DeviceHealth.STALE:
+            self.published_stale += 1
         status = ArmStatus(
             arm=self.config.id,
             position=position,
@@ -151,7 +176,8 @@ class CanArm:
             homed=all(a.homed for a in axes),
             health=health,
             fault_reason=reason,
-            timestamp_s=self.clock.now(),
+            timestamp_s=now,
+            axis_age_s=(x_age, y_age, z_age),
         )
         self._status = status
         wall = max(a.status_wall_s for a in axes)
@@ -159,7 +185,7 @@ class CanArm:
         self.published += 1
         self._fanout.publish(status)
 
-    def _health(self) -> tuple[DeviceHealth, str | None]:
+    def _health(self, ages: tuple[float, float, float]) -> tuple[DeviceHealth, str | None]:
         for axis in AXES:
             a = self.axes[axis]
             if a.offline:
@@ -170,6 +196,10 @@ class CanArm:
                 return DeviceHealth.FAULTED, f"{axis.value}: {a.fault_reason}"
             if a.stopped_reason is not None:
                 return DeviceHealth.FAULTED, f"{axis.value}: {a.stopped_reason}; reset needed"
+        for axis, age in zip(AXES, ages, strict=True):
+            if age > self.stale_after_s:
+                ms = "never" if math.isinf(age) else f"{age * 1000:.0f} ms old"
+                return DeviceHealth.STALE, f"{axis.value}: no status for this cycle ({ms})"
         if self._paused:
             return DeviceHealth.PAUSED, None
         return DeviceHealth.NORMAL, None

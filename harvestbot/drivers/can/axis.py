@@ -75,6 +75,8 @@ class Cia402Axis:
         self.status_cycle = -1
         self.complete_cycle = -1
         self.status_wall_s = 0.0
+        #: Clock time of the SYNC the latest complete status answers (when the drive sampled it).
+        self.sampled_s: float | None = None
         # What we know beyond the statusword.
         self.fault_code: int | None = None
         self.fault_reason: str | None = None
@@ -89,6 +91,8 @@ class Cia402Axis:
         self._mode = int(OpMode.PROFILE_POSITION)
         self._waiters: set[asyncio.Future[None]] = set()
         self.listeners: list[Callable[[Cia402Axis], None]] = []
+        #: Called (in the reader task) the moment a fault, a lost heartbeat or a restart is seen.
+        self.fault_listeners: list[Callable[[Cia402Axis], None]] = []
         self.link = network.add_node(self.node_id, device, axis_name)
         network.on_frame(codec.TPDO1_BASE + self.node_id, self._on_tpdo1)
         network.on_frame(codec.TPDO2_BASE + self.node_id, self._on_tpdo2)
@@ -156,6 +160,7 @@ class Cia402Axis:
         state = self.state
         if state in (Cia402State.FAULT, Cia402State.FAULT_REACTION_ACTIVE) and not self.faulted:
             self.fault_reason = "drive fault (no EMCY received)"
+            self._fault_seen()
         self._wake()
 
     def _on_tpdo2(self, frame: codec.Frame, wall_s: float) -> None:
@@ -163,6 +168,7 @@ class Cia402Axis:
         self.velocity_counts_s, self.digital_inputs = codec.decode_tpdo2(frame)
         self.complete_cycle = self.network.cycle
         self.status_wall_s = wall_s
+        self.sampled_s = self.network.sync_s
         for listener in self.listeners:
             listener(self)
 
@@ -171,6 +177,7 @@ class Cia402Axis:
             return
         self.fault_code = emcy.error_code
         self.fault_reason = codec.emcy_text(emcy.error_code)
+        self._fault_seen()
         self._wake()
 
     def _on_lost(self, node_id: int) -> None:
@@ -178,6 +185,7 @@ class Cia402Axis:
             self.offline = True
             self.fault_reason = "no heartbeat (drive silent or disconnected)"
             self.fault_code = None
+            self._fault_seen()
             self._wake()
 
     def _on_bootup(self, node_id: int) -> None:
@@ -186,7 +194,16 @@ class Cia402Axis:
             self.fault_code = None
             self.needs_configure = True
             self.homed = False
+            self._fault_seen()
             self._wake()
+
+    def _fault_seen(self) -> None:
+        for listener in self.fault_listeners:
+            listener(self)
+
+    def age_s(self, now_s: float) -> float:
+        """How old the latest complete status is at clock time ``now_s`` (inf before one)."""
+        return float("inf") if self.sampled_s is None else max(0.0, now_s - self.sampled_s)
 
     def _wake(self) -> None:
         for fut in self._waiters:

@@ -84,6 +84,7 @@ class CanNetwork:
         self.stats = NetworkStats()
         self.nodes: dict[int, NodeLink] = {}
         self.cycle = 0
+        self.sync_s = 0.0  # clock time of the latest SYNC (the drives sample on it)
         self.bus_fault: str | None = None
         self.dispatch_wall_s = 0.0
         self._handlers: dict[int, list[FrameHandler]] = {}
@@ -101,6 +102,8 @@ class CanNetwork:
         self._tasks: list[asyncio.Task[None]] = []
         self._sync_task: asyncio.Task[None] | None = None
         self._error_frames_window = 0
+        self._error_window_start = time.monotonic()
+        self.error_frame_bursts = 0  # watchdog windows with more than ERROR_FRAME_WARNING
 
     # --- lifecycle -------------------------------------------------------------------------------
     async def start(self) -> None:
@@ -325,6 +328,7 @@ class CanNetwork:
             await self.clock.sleep(max(0.0, deadline - self.clock.now()))
             self._count_lost_pdos()
             self.cycle += 1
+            self.sync_s = self.clock.now()
             self.stats.sync_cycles += 1
             self.send(codec.encode_sync())
             for cb in self._sync_callbacks:
@@ -350,7 +354,13 @@ class CanNetwork:
             await self.clock.sleep(self.config.heartbeat_period_s)
 
     async def _watchdog_loop(self) -> None:
-        period = min(self.config.heartbeat_period_s, self.config.heartbeat_timeout_s / 2)
+        # At least once per status period, so a lost heartbeat reaches the arms' status (and the
+        # controller's fault watch) within one period of its timeout.
+        period = min(
+            self.config.heartbeat_period_s,
+            self.config.heartbeat_timeout_s / 2,
+            self.config.sync_period_s,
+        )
         while True:
             await self.clock.sleep(period)
             now = time.monotonic()  # consumer timeouts are wire timeouts: real time
@@ -368,8 +378,14 @@ class CanNetwork:
                     link.online = False
                     for cb in self._lost_callbacks:
                         cb(link.node_id)
+            # The window is one watchdog period of *clock* time; report the real time it spanned
+            # (at 10x a 0.1 s clock period is 10 ms of bus time).
+            window_s, self._error_window_start = now - self._error_window_start, now
             if self._error_frames_window > ERROR_FRAME_WARNING:
-                log.warning("%d CAN error frames in %.2f s", self._error_frames_window, period)
+                self.error_frame_bursts += 1
+                log.warning(
+                    "%d CAN error frames in %.0f ms", self._error_frames_window, window_s * 1000
+                )
             self._error_frames_window = 0
             if self._notifier is not None and self._notifier.exception is not None:
                 self.bus_fault = f"bus error: reception stopped ({self._notifier.exception})"

@@ -38,6 +38,16 @@ class CanPunnetStation:
             return DeviceHealth.FAULTED
         return DeviceHealth.NORMAL
 
+    def fault_counters(self) -> dict[tuple[str, str], int]:
+        """What the bus rode out (error-frame bursts, refused sends) and the station's late
+        status frames, for the controller's incidents (``control.fault_watch``)."""
+        net = self.axis.network
+        return {
+            ("can", "error_frame_bursts"): net.error_frame_bursts,
+            ("can", "send_retries"): net.stats.tx_errors,
+            (DEVICE, "late_status_frames"): self.axis.link.tpdo_late,
+        }
+
     @property
     def position_mm(self) -> float:
         """The station's latest reported height."""

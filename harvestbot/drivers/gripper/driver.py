@@ -522,6 +522,17 @@ class SerialGripper:
             timestamp_s=self.clock.now(),
         )
 
+    def fault_counters(self) -> dict[tuple[str, str], int]:
+        """What the link rode out, for the controller's incidents (``control.fault_watch``)."""
+        s = self.stats
+        return {
+            (self.device, "firmware_reset"): s.resets_seen,
+            (self.device, "port_lost"): s.reconnects,
+            (self.device, "corrupt_frames"): s.corrupt_frames + s.bad_payloads,
+            (self.device, "reply_lost"): s.timeouts,
+            (self.device, "ir_stream_stall"): s.stream_restarts,
+        }
+
     # ---- the Gripper protocol ----------------------------------------------------------------
 
     async def version(self) -> m.VersionInfo:
