@@ -121,3 +121,38 @@ async def test_move_away_needs_no_permission_but_must_be_away():
     await asyncio.wait_for(g.move_away(ArmId.ARM2, 1000, 1200), 1)
     with pytest.raises(SafetyError, match="not away"):
         await g.move_away(ArmId.ARM2, 1000, 900)
+
+
+def _status(arm: ArmId, x: float, *, age_s: float = 0.0, stale: bool = False, t: float = 10.0):
+    from harvestbot.core.geometry import Vec3
+    from harvestbot.core.types import ArmStatus, DeviceHealth
+
+    health = DeviceHealth.STALE if stale else DeviceHealth.NORMAL
+    return ArmStatus(arm, Vec3(x, 0, 0), 0.0, True, True, health, None, t, (age_s, 0.0, 0.0))
+
+
+def test_a_fresh_gap_trips_only_inside_the_tolerance():
+    from harvestbot.control.rail_guard import rail_violation
+
+    assert rail_violation(_status(ArmId.ARM1, 100), _status(ArmId.ARM2, 390), 300.0) is None
+    assert rail_violation(_status(ArmId.ARM1, 100), _status(ArmId.ARM2, 370), 300.0)
+
+
+def test_a_stale_carriage_is_anywhere_it_could_have_reached_at_full_speed():
+    from harvestbot.control.rail_guard import rail_violation
+
+    one = _status(ArmId.ARM1, 100)
+    # Last seen 500 mm away, 0.3 s ago: at 600 mm/s it may be 180 mm closer -> 320 mm: fine.
+    assert rail_violation(one, _status(ArmId.ARM2, 600, age_s=0.3, stale=True), 300.0) is None
+    # 0.35 s ago: 210 mm -> 290 mm possible: trip, naming the stale axis and its age.
+    why = rail_violation(one, _status(ArmId.ARM2, 600, age_s=0.35, stale=True), 300.0)
+    assert why is not None and "arm2.x 350 ms old" in why and "possibly 290 mm" in why
+    # It keeps ageing after publication: the same status read 50 ms later trips too.
+    later = _status(ArmId.ARM1, 100, t=10.05)
+    assert rail_violation(later, _status(ArmId.ARM2, 600, age_s=0.3, stale=True), 300.0)
+    # Both stale: both envelopes count.
+    assert rail_violation(
+        _status(ArmId.ARM1, 100, age_s=0.2, stale=True),
+        _status(ArmId.ARM2, 600, age_s=0.2, stale=True),
+        300.0,
+    )
