@@ -190,9 +190,17 @@ def rail_gap_mm(arms: dict[ArmId, Arm]) -> float | None:
 
 
 def _reach_mm(status: ArmStatus, now_s: float, max_speed_mm_s: float) -> float:
+    """How far towards the other arm a stale carriage can have gone: full speed since its last
+    sample, but not past the set-point its drive is executing (profile position stops there;
+    a drive that lost us stops on its own heartbeat timeout)."""
     if status.health is not DeviceHealth.STALE:
         return 0.0
-    return stale_reach_mm(status.axis_age_at(now_s)[0], max_speed_mm_s)
+    reach = stale_reach_mm(status.axis_age_at(now_s)[0], max_speed_mm_s)
+    target = status.x_setpoint_mm
+    if target is None:
+        return reach
+    towards = target - status.position.x if status.arm == ArmId.ARM1 else status.position.x - target
+    return min(reach, max(0.0, towards))
 
 
 def rail_violation(

@@ -289,6 +289,9 @@ class ArmStatus:
     #: Age (s, clock time) of each axis value (x, y, z) when the status was published: how long
     #: ago the drive sampled it. Zero for a simulated arm that reads its state directly.
     axis_age_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    #: The x set-point the drive is executing (None: unknown). A drive in profile position never
+    #: passes its set-point, so a stale x can be anywhere between its last value and this.
+    x_setpoint_mm: float | None = None
 
     def axis_age_at(self, now_s: float) -> tuple[float, float, float]:
         """Each axis value's age at clock time ``now_s`` (it keeps ageing after publication)."""

@@ -161,6 +161,7 @@ class CanArm:
     def _publish(self, cycle: int) -> None:
         self._published_cycle = cycle
         axes = [self.axes[a] for a in AXES]
+        x = axes[0]
         position = Vec3(*(a.position_mm for a in axes))
         speed = math.sqrt(sum(a.velocity_mm_s**2 for a in axes))
         now = self.clock.now()
@@ -178,6 +179,7 @@ class CanArm:
             fault_reason=reason,
             timestamp_s=now,
             axis_age_s=(x_age, y_age, z_age),
+            x_setpoint_mm=None if x.target_counts is None else x.counts_to_mm(x.target_counts),
         )
         self._status = status
         wall = max(a.status_wall_s for a in axes)

@@ -156,3 +156,18 @@ def test_a_stale_carriage_is_anywhere_it_could_have_reached_at_full_speed():
         _status(ArmId.ARM2, 600, age_s=0.2, stale=True),
         300.0,
     )
+
+
+def test_a_stale_carriage_does_not_pass_the_set_point_its_drive_executes():
+    from dataclasses import replace
+
+    from harvestbot.control.rail_guard import rail_violation
+
+    one = _status(ArmId.ARM1, 100)
+    two = _status(ArmId.ARM2, 600, age_s=0.5, stale=True)
+    assert rail_violation(one, two, 300.0)  # 300 mm possible at full speed: trips
+    # Its drive was told to stop at 450 mm (a planned pick): it cannot come closer than that.
+    assert rail_violation(one, replace(two, x_setpoint_mm=450.0), 300.0) is None
+    assert rail_violation(one, replace(two, x_setpoint_mm=380.0), 300.0)
+    # A set-point away from the other arm: it can only have gone away.
+    assert rail_violation(one, replace(two, x_setpoint_mm=900.0), 300.0) is None
