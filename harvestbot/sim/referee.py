@@ -116,6 +116,8 @@ class SimReferee:
                 continue
             causes = self.world.mechanism_causes(cut, aimed)
             if aimed in cut.severed:
+                if cut.fingers_open:  # cut loose but not held (a reset opened the fingers)
+                    return Verdict(aimed, PickOutcome.FAILED, FailureCause.DEVICE_FAULT)
                 if causes:  # e.g. an unripe berry swallowed with it
                     return Verdict(aimed, PickOutcome.FAILED, causes[0])
                 return Verdict(aimed, PickOutcome.PICKED, None)

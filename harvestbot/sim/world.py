@@ -168,6 +168,8 @@ class CutRecord:
     pushed_mm: Mapping[str, float]
     into_punnet: bool
     episode_started_s: float
+    #: The fingers were open at the cut: a severed berry was not held and fell to the ground.
+    fingers_open: bool = False
 
 
 @dataclass(slots=True)
@@ -941,14 +943,15 @@ class World:
                 verdicts.append(PeduncleCut(bid, verdict, off))
                 if verdict is CutVerdict.SEVERED:
                     severed.append((sl, bid))
+        held = not g.fingers_open  # open fingers hold nothing: the cut berry falls past them
         for sl, bid in severed:
             e = self._berries[bid]
             e.final_mm = sl.berry_xyz(bid)
             sl.remove_berry(bid)
             self._removals += 1
-            e.picked = True
+            e.picked = True  # off the plant (in the punnet or on the ground)
             e.swallowed_by = arm
-            if g.punnet is not None:
+            if g.punnet is not None and held:
                 e.in_punnet = True
                 g.punnet.fill_g += e.mass_g
                 g.punnet.berries.append(bid)
@@ -974,8 +977,9 @@ class World:
             tangles_dragged=tuple(sorted(ep.ties_taut)),
             entered=tuple(sorted(ep.entered)),
             pushed_mm=dict(sorted(ep.pushed_mm.items())),
-            into_punnet=g.punnet is not None,
+            into_punnet=g.punnet is not None and held,
             episode_started_s=ep.started_s,
+            fingers_open=not held,
         )
         self.cuts.append(record)
         g.episode = Episode(started_s=self.time_s)

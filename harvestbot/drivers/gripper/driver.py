@@ -13,6 +13,12 @@ docs/protocols/gripper.md, on pyserial-asyncio-fast.
 - ``stream_ir`` starts the firmware's IR stream and yields readings; it restarts the stream after a
   firmware reset or reconnect and stops it when the iterator is closed
   (use ``contextlib.aclosing``).
+- A firmware reset (an unexpected BOOT, or a reopened port) puts the board back to its power-on
+  state. Before any further request (the retry of the one it interrupted included) the driver
+  restores what the running action needs (emitters, fingers, clamps: the last state each was
+  set to), verifies it with STATUS (the servos' positions) and the punnet sensor (still
+  attached under closed clamps) and only then sends the request; when it cannot, the
+  request fails with ``DeviceError("gripper<n>", "firmware reset during <REQUEST>: ...")``.
 
 The connection states follow aioesphomeapi's explicit enum (DESIGN.md section 9).
 """
@@ -63,6 +69,15 @@ MAX_STREAM_HZ = 1000
 CLOSE_TIMEOUT_S = 2.0
 #: Round-trip times kept for statistics.
 RTT_HISTORY = 2000
+
+
+class _ResetMidRequest(Exception):
+    """The board reset while a request waited for its reply: restore before resending."""
+
+
+class ResetNotRestored(DeviceError):
+    """After a firmware reset the gripper could not be put back in the state the running action
+    needs (or the sensors disagree): the request is not sent."""
 
 
 class LinkState(StrEnum):
@@ -127,6 +142,15 @@ class LinkStats:
         out = {k: v for k, v in self.__dict__.items() if k != "rtt_s"}
         out["requests_timed"] = len(self.rtt_s)
         return out
+
+
+def _sets(type_: m.MsgType, what: str) -> bool:
+    """True when a request of ``type_`` sets ``what`` itself (no need to restore it first)."""
+    return {
+        m.MsgType.SET_EMITTERS: "emitters on",
+        m.MsgType.SET_FINGERS: "fingers open",
+        m.MsgType.SET_CLAMPS: "clamps open",
+    }.get(type_) == what
 
 
 class _Connection(asyncio.Protocol):
@@ -196,6 +220,15 @@ class SerialGripper:
         self._supervisor: asyncio.Task[None] | None = None
         self._stream_queue: asyncio.Queue[IrReading | None] | None = None
         self._last_event_seq: int | None = None
+        # What the running action has set up (None: never set, the power-on state is fine), to
+        # restore after a firmware reset; the board's resets and what has been restored so far.
+        self._want_emitters: bool | None = None
+        self._want_fingers_open: bool | None = None
+        self._want_clamps_open: bool | None = None
+        self._punnet_attached: bool | None = None
+        self._boots = 0
+        self._restored_boots = 0
+        self.restores = 0
 
     @property
     def closed(self) -> bool:
@@ -333,6 +366,7 @@ class SerialGripper:
                     self.state = LinkState.DISCONNECTED
                     continue
                 self.stats.reconnects += 1
+                self._boots += 1  # the reopened board reset (DTR): its state is power-on
                 self._wake_stream()  # restart the stream now rather than after a stall
                 break
 
@@ -373,6 +407,7 @@ class SerialGripper:
         # An unexpected banner: the board reset under us. Its state is back to power-on
         # (emitters on, fingers open, stream off); a request in flight is retried by its caller.
         self.stats.resets_seen += 1
+        self._boots += 1
         log.warning("%s: firmware reset (%s)", self.device, info.reset_cause)
         self._wake_stream()
 
@@ -426,7 +461,10 @@ class SerialGripper:
         seq = self._next_seq()
         wire = encode_frame(Frame(seq, type_, payload))
         loop = asyncio.get_running_loop()
+        boots = self._boots
         for attempt in range(retries + 1):
+            if self._boots != boots and self.state is LinkState.READY:
+                raise _ResetMidRequest()  # the retry would meet a board in power-on state
             conn = self._conn
             # A transport that is closing lost its port (a failed write aborts it at once, the
             # connection_lost callback follows from a worker thread): wait for the reconnect.
@@ -474,8 +512,12 @@ class SerialGripper:
             for _ in range(tries + 1):
                 await self._wait_ready()
                 try:
+                    if self._boots != self._restored_boots:
+                        await self._restore(type_)
                     reply = await self._exchange(type_, payload, timeout, tries)
-                except DeviceTimeout:
+                except _ResetMidRequest:
+                    continue  # restored on the next pass, then sent again
+                except (DeviceTimeout, ResetNotRestored):
                     raise
                 except DeviceError:
                     if self.closed:
@@ -484,11 +526,84 @@ class SerialGripper:
                 break
             else:
                 raise DeviceError(self.device, f"serial link kept dropping during {type_.name}")
+            if reply.type != m.MsgType.ERROR:
+                self._remember(type_, payload, reply)
         if reply.type == m.MsgType.ERROR:
             _, code = self._parse(reply, m.unpack_error)
             text = m.ERROR_TEXT[code] if isinstance(code, m.ErrorCode) else f"firmware error {code}"
             raise DeviceError(self.device, f"{type_.name}: {text}")
         return reply
+
+    def _remember(self, type_: m.MsgType, payload: bytes, reply: Frame) -> None:
+        """Keep the actuator state a completed request set (what a reset must restore)."""
+        if type_ is m.MsgType.SET_FINGERS:
+            self._want_fingers_open = m.unpack_flag(payload, "SET_FINGERS")
+        elif type_ is m.MsgType.SET_CLAMPS:
+            self._want_clamps_open = m.unpack_flag(payload, "SET_CLAMPS")
+            self._punnet_attached = None  # opened: released; closed: READ_PUNNET will say
+        elif type_ is m.MsgType.SET_EMITTERS:
+            self._want_emitters = m.unpack_flag(payload, "SET_EMITTERS")
+        elif type_ is m.MsgType.READ_PUNNET:
+            with contextlib.suppress(m.PayloadError):
+                self._punnet_attached = m.unpack_punnet(reply.payload).attached
+
+    async def _ask(self, type_: m.MsgType, payload: bytes = b"", timeout_s: float = 0.0) -> Frame:
+        """One request inside a restore (the lock is held): an ERROR reply is a DeviceError."""
+        reply = await self._exchange(
+            type_, payload, timeout_s or self.timeouts.reply_s, self.timeouts.retries
+        )
+        if reply.type == m.MsgType.ERROR:
+            _, code = self._parse(reply, m.unpack_error)
+            raise DeviceError(self.device, f"{type_.name}: error {code}")
+        return reply
+
+    async def _restore(self, next_type: m.MsgType) -> None:
+        """After a firmware reset: put back what the running action set up, except what
+        ``next_type`` sets itself, and verify it; DeviceError naming the reset otherwise."""
+        boots = self._boots
+        what = f"firmware reset during {next_type.name}"
+        try:
+            steps: list[tuple[m.MsgType, bool, float]] = []
+            if self._want_emitters is False and next_type is not m.MsgType.SET_EMITTERS:
+                steps.append((m.MsgType.SET_EMITTERS, False, 0.0))
+            if self._want_fingers_open is False and next_type is not m.MsgType.SET_FINGERS:
+                steps.append((m.MsgType.SET_FINGERS, False, self.timeouts.fingers_s))
+            if self._want_clamps_open is True and next_type is not m.MsgType.SET_CLAMPS:
+                steps.append((m.MsgType.SET_CLAMPS, True, self.timeouts.clamps_s))
+            for type_, flag, timeout in steps:
+                await self._ask(type_, m.pack_flag(flag), timeout)
+            status = self._parse(await self._ask(m.MsgType.STATUS), m.unpack_status)
+        except _ResetMidRequest:
+            raise
+        except DeviceError as e:
+            raise ResetNotRestored(
+                self.device, f"{what}: could not restore the gripper ({e.reason})"
+            ) from None
+        wrong = [
+            name
+            for name, want, have in (
+                ("emitters on", self._want_emitters, status.emitters_on),
+                ("fingers open", self._want_fingers_open, status.fingers_open),
+                ("clamps open", self._want_clamps_open, status.clamps_open),
+            )
+            if want is not None and want != have and not _sets(next_type, name)
+        ]
+        if wrong:
+            raise ResetNotRestored(self.device, f"{what}: still wrong after the restore: {wrong}")
+        await self._verify_held(what)
+        if self._boots == boots:
+            self._restored_boots = boots
+            self.restores += 1
+            log.warning("%s: %s: gripper state restored and verified", self.device, what)
+
+    async def _verify_held(self, what: str) -> None:
+        """The punnet sensor agrees with what is held: still attached under the closed clamps.
+        (Nothing senses a berry held for the cut: by then the scan has lifted the IR sensors
+        past it; STATUS says the fingers are closed again.)"""
+        if self._punnet_attached and not self._want_clamps_open:
+            punnet = self._parse(await self._ask(m.MsgType.READ_PUNNET), m.unpack_punnet)
+            if not punnet.attached:
+                raise ResetNotRestored(self.device, f"{what}: the punnet is no longer attached")
 
     async def _wait_ready(self) -> None:
         if self._ready.is_set():

@@ -134,7 +134,8 @@ async def test_reset_mid_request_is_recovered_by_the_retry(make_rig):
     await task
     assert rig.world.clamps_open
     assert rig.gripper.stats.resets_seen == 1
-    assert rig.gripper.stats.retries >= 1  # the interrupted request was resent after the boot
+    # The interrupted request was sent again after the boot, once the state was verified.
+    assert rig.gripper.restores == 1
     assert rig.fw.counters.boots == 2
 
 
@@ -217,3 +218,46 @@ async def test_a_second_driver_on_the_same_port_is_refused(rig):
     with pytest.raises(DeviceError, match=r"gripper2: cannot open .*lock"):
         await other.open()
     assert (await rig.gripper.read_ir()).sees_object
+
+
+async def test_a_reset_during_a_cut_closes_the_fingers_again_before_the_cut(make_rig):
+    rig = await make_rig(timing=FirmwareTiming(boot_s=0.02, fingers_s=0.01, cut_s=0.05))
+    await rig.gripper.set_fingers(False)
+    fingers_at_cut: list[bool] = []
+    on_cut = rig.world.on_cut
+
+    def cut_seen() -> bool:
+        fingers_at_cut.append(rig.world.fingers_open)
+        return on_cut()
+
+    rig.world.on_cut = cut_seen
+    task = asyncio.create_task(rig.gripper.cut())
+    await asyncio.sleep(0.02)  # the cutter is closing
+    rig.fw.reset()  # power-on state: fingers open
+    assert await task  # carried out once after the restore, verified
+    assert fingers_at_cut == [False]  # the fingers were closed again before the cut
+    assert rig.gripper.restores == 1 and rig.fw.counters.boots == 2
+    assert rig.gripper.fault_counters()[(rig.gripper.device, "firmware_reset")] == 1
+
+
+async def test_a_reset_between_requests_is_restored_before_the_next(rig):
+    await rig.gripper.set_clamps(True)
+    rig.fw.reset()  # clamps close at power-on
+    await asyncio.sleep(0.1)  # the banner arrives while nothing is in flight
+    assert not rig.world.clamps_open
+    await rig.gripper.read_ir()
+    assert rig.world.clamps_open and rig.gripper.restores == 1
+
+
+async def test_a_gripper_that_cannot_be_restored_fails_the_request_naming_the_reset(make_rig):
+    from harvestbot.drivers.gripper.driver import ResetNotRestored
+
+    rig = await make_rig(timing=FirmwareTiming(boot_s=0.02, fingers_s=0.01, cut_s=0.05))
+    await rig.gripper.set_fingers(False)
+    task = asyncio.create_task(rig.gripper.cut())
+    await asyncio.sleep(0.02)
+    rig.fw.reset()
+    rig.fw.stall_next_action()  # the fingers will not close again
+    with pytest.raises(ResetNotRestored, match="firmware reset during CUT: could not restore"):
+        await task
+    assert rig.world.cuts == 0  # nothing was cut with the fingers open

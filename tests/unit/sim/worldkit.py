@@ -73,9 +73,11 @@ def come_under(world: World, arm: ArmId, x: float, y: float, z: float) -> None:
 
 
 def lift_and_cut(world: World, arm: ArmId, x: float, y: float, z_from: float, z_cut: float) -> Any:
-    """Come under (x, y) at ``z_from``, lift to ``z_cut`` at 60 mm/s and fire the cutter."""
+    """Come under (x, y) at ``z_from``, lift to ``z_cut`` at 60 mm/s, close the fingers and fire
+    the cutter (as the picker does: open fingers would hold nothing)."""
     come_under(world, arm, x, y, z_from)
     move(world, arm, Vec3(x, y, z_cut), 60.0)
+    world.on_fingers(arm, False)
     return world.on_cut(arm)
 
 
