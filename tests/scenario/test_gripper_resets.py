@@ -8,7 +8,6 @@ from __future__ import annotations
 import asyncio
 
 import pytest
-
 from scenario_kit import RUN_TIMEOUT_S, db_rows, rig_with_watch, row_farm, running, wire_config
 
 from harvestbot.core.types import ArmId, PickOutcome
@@ -66,7 +65,9 @@ async def test_a_firmware_reset_at_each_phase_of_a_pick(tmp_path):
         await asyncio.wait_for(_inject(rig, ArmId.ARM1, fired), RUN_TIMEOUT_S)
         # The last reset's attempt reported: enough; stop the run (the rest is other tests').
         last = fired[-1][1]
-        while not any(r.target.target_id == last for r in watch.reports) and not run.done():
+        for _ in range(int(RUN_TIMEOUT_S / 0.01)):
+            if run.done() or any(r.target.target_id == last for r in watch.reports):
+                break
             await asyncio.sleep(0.01)
         rig.coordinator.commands.put_nowait(Command(CommandKind.STOP, source="test"))
         await asyncio.wait_for(run, RUN_TIMEOUT_S)
@@ -76,9 +77,8 @@ async def test_a_firmware_reset_at_each_phase_of_a_pick(tmp_path):
         gripper = coordinator.devices.grippers[ArmId.ARM1]
         events = [e.message for e in rig.events.recent(500)]
         run_id = coordinator.run_id
-    assert [p for p, _ in fired] == list(PHASES), (
-        f"phases reached: {fired}; attempts {[(r.target.target_id, r.outcome.value, r.result.reason) for r in watch.reports]}"
-    )
+    attempts = [(r.target.target_id, r.outcome.value, r.result.reason) for r in watch.reports]
+    assert [p for p, _ in fired] == list(PHASES), f"phases reached: {fired}; {attempts}"
     # Every cut of the arm happened with the fingers closed: nothing cut loose and dropped.
     assert world.cuts and not [c for c in world.cuts if c.fingers_open]
     by_target = {}
