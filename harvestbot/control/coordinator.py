@@ -34,9 +34,9 @@ from harvestbot.control.area import (
     Perceiver,
 )
 from harvestbot.control.events import EventLog
-from harvestbot.control.manual import JOG_SPEED_MM_S, jog_target
 from harvestbot.control.fault_watch import FaultWatch
 from harvestbot.control.incidents import Incident, IncidentLog
+from harvestbot.control.manual import JOG_SPEED_MM_S, jog_target
 from harvestbot.control.picker import ArmWorker
 from harvestbot.control.punnets import PunnetHandler
 from harvestbot.control.rail_guard import RailGuard, watch
