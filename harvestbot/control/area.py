@@ -220,7 +220,7 @@ class Perceiver:
                         axis=e.axis,
                     ) from None
                 if self.incidents is not None:
-                    self.incidents.note(e.device, "camera_outage", e.reason)
+                    self.incidents.note(e.device, "camera_outage", e.reason, ends_when_quiet=False)
                 await self.clock.sleep(pause)
                 pause = min(pause * 2, CAPTURE_RETRY_MAX_S)
                 continue

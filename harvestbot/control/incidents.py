@@ -35,6 +35,8 @@ class Incident:
     last_s: float = 0.0
     ended_s: float | None = None
     recovered: bool | None = None
+    #: Counted incidents end by themselves when quiet; an outage ends when its owner says so.
+    ends_when_quiet: bool = True
 
 
 Sink = Callable[[Incident], Awaitable[None]]
@@ -50,13 +52,22 @@ class IncidentLog:
         self._open: dict[tuple[str, str], Incident] = {}
         self.closed: list[Incident] = []
 
-    def note(self, device: str, kind: str, detail: str = "", count: int = 1) -> Incident:
-        """``count`` more occurrences of ``kind`` on ``device`` now (opens the incident)."""
+    def note(
+        self,
+        device: str,
+        kind: str,
+        detail: str = "",
+        count: int = 1,
+        *,
+        ends_when_quiet: bool = True,
+    ) -> Incident:
+        """``count`` more occurrences of ``kind`` on ``device`` now (opens the incident).
+        ``ends_when_quiet`` False: it stays open until ``end`` (an outage being retried)."""
         now = self.clock.now()
         key = (device, kind)
         inc = self._open.get(key)
         if inc is None:
-            inc = Incident(device, kind, now, count, detail, now)
+            inc = Incident(device, kind, now, count, detail, now, ends_when_quiet=ends_when_quiet)
             self.events.warning(
                 device, f"{kind.replace('_', ' ')}: {detail}" if detail else kind, kind=kind
             )
@@ -89,7 +100,10 @@ class IncidentLog:
     async def close_quiet(self, quiet_s: float = QUIET_S) -> None:
         """Close, as recovered, every open incident with no occurrence for ``quiet_s``."""
         now = self.clock.now()
-        for device, kind in [k for k, i in self._open.items() if now - i.last_s >= quiet_s]:
+        quiet = [
+            k for k, i in self._open.items() if i.ends_when_quiet and now - i.last_s >= quiet_s
+        ]
+        for device, kind in quiet:
             await self.end(device, kind, recovered=True)
 
     async def finish(self, fault_device: str | None = None, reason: str = "") -> None:

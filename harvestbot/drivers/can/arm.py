@@ -133,11 +133,17 @@ class CanArm:
 
     def fault_counters(self) -> dict[tuple[str, str], int]:
         """What this arm rode out, for the controller's incidents (``control.fault_watch``):
-        status frames that missed their cycle and cycles published without every axis."""
+        status frames that missed their cycle, cycles published without every axis, and the
+        bus's error-frame bursts and refused sends."""
         late = sum(a.link.tpdo_late for a in self.axes.values())
+        net = self.network
         return {
             (self.device, "late_status_frames"): late,
             (self.device, "incomplete_status"): self.published_incomplete,
+            # The bus is shared: every arm (and the station) reports the same totals, which the
+            # watch counts once.
+            ("can", "error_frame_bursts"): net.error_frame_bursts,
+            ("can", "send_retries"): net.stats.tx_errors,
         }
 
     def _on_axis_update(self, _axis: Cia402Axis) -> None:
