@@ -63,3 +63,8 @@ async def test_a_60_s_camera_outage_is_a_clear_fault(tmp_path):
     assert len(rows) == 1 and rows[0]["recovered"] == 0, rows
     (run,) = db_rows(db, "SELECT status, stop_reason FROM runs")
     assert run["status"] == "faulted" and "camera" in run["stop_reason"]
+    assert any(
+        e.source == "camera" and e.level.value == "error" and "not recovered" in e.message
+        for e in events
+    )
+    assert "1 incident this run" in health["camera"]
