@@ -107,11 +107,14 @@ class IncidentLog:
             await self.end(device, kind, recovered=True)
 
     async def finish(self, fault_device: str | None = None, reason: str = "") -> None:
-        """The run ended: an incident of the device that stopped it did not recover; the others
-        are closed as recovered when quiet, else as still open at the end."""
+        """The run ended: the incidents of the device that stopped it did not recover, nor did
+        an outage still being ridden out; counted ones (nothing new since) did."""
         for device, kind in list(self._open):
+            inc = self._open[(device, kind)]
             if device == fault_device:
                 await self.end(device, kind, recovered=False, detail=reason)
+            elif not inc.ends_when_quiet:
+                await self.end(device, kind, recovered=False, detail="still out when the run ended")
             else:
                 await self.end(device, kind, recovered=True)
 

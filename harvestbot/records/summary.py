@@ -7,6 +7,7 @@ from collections import Counter
 from collections.abc import Iterable, Mapping
 from typing import Any
 
+from harvestbot.records.incidents import format_incidents, incident_summary
 from harvestbot.records.store import HarvestStore
 
 
@@ -111,6 +112,7 @@ def summarise(store: HarvestStore, run_id: int | None = None) -> dict[str, Any]:
         **tally(attempt_rows(store, run_id)),
         "punnets_used": int(punnets["n"]),
         "berries_in_punnets": int(punnets["berries"]),
+        "device_incidents": incident_summary(store, run_id),
     }
 
 
@@ -150,4 +152,6 @@ def format_summary(s: dict[str, Any]) -> str:
         lines.append(
             "failure causes: " + ", ".join(f"{k} {v}" for k, v in s["failure_causes"].items())
         )
+    if s.get("device_incidents"):
+        lines.append(format_incidents(s["device_incidents"]))
     return "\n".join(lines)
