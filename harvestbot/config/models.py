@@ -369,6 +369,9 @@ class PlatformConfig(Section):
     odom_type: str = "nav_msgs/Odometry"
     obstacle_type: str = "std_msgs/Bool"
     connect_timeout_s: Annotated[float, Field(gt=0.01, le=60)] = 5.0
+    # A drive whose rosbridge link drops reconnects with back-off and drives on for this long
+    # before it fails (a Wi-Fi hand-over takes a few seconds); 0 fails at once.
+    link_outage_s: Annotated[float, Field(ge=0, le=300)] = 10.0
 
 
 class NavigationConfig(Section):

@@ -202,6 +202,7 @@ async def test_the_driver_uses_the_configured_topics_and_types(link):
 
 async def test_a_dropped_link_halts_the_base_and_fails_the_drive(link):
     driver, emulator, clock = link
+    driver.config = driver.config.model_copy(update={"link_outage_s": 0.0})  # no riding out
     task = asyncio.create_task(driver.drive_to(BasePose(0.0, 20.0, NORTH), "forward", 0.5))
     await clock.sleep(3.0)
     assert emulator.base.speed_m_s > 0.1
@@ -217,6 +218,7 @@ async def test_a_dropped_link_halts_the_base_and_fails_the_drive(link):
 
 async def test_a_silent_link_trips_the_watchdog_and_the_base_halts(link):
     driver, emulator, clock = link
+    driver.config = driver.config.model_copy(update={"link_outage_s": 0.0})  # no riding out
     task = asyncio.create_task(driver.drive_to(BasePose(0.0, 20.0, NORTH), "forward", 0.5))
     await clock.sleep(3.0)
     emulator.pause_odometry()
@@ -226,6 +228,31 @@ async def test_a_silent_link_trips_the_watchdog_and_the_base_halts(link):
     # Silence counts from the last odometry, one period or so before the pause.
     assert clock.now() - t0 >= driver.config.watchdog_s - 3 * driver.config.control_period_s
     # The driver sent its last Twist (zero); either way the base's cmd_vel timeout stops it.
+    await clock.sleep(driver.config.watchdog_s + 0.5)
+    assert emulator.base.speed_m_s == 0.0
+
+
+async def test_a_dropped_link_is_ridden_out_and_the_drive_reaches_its_goal(link):
+    driver, emulator, clock = link
+    goal = BasePose(0.0, 4.0, NORTH)
+    task = asyncio.create_task(driver.drive_to(goal, "forward", 0.5))
+    await clock.sleep(2.0)
+    await emulator.drop_clients()
+    await asyncio.wait_for(task, 30.0)  # reconnected and drove on
+    p = driver.pose()
+    assert abs(p.y_m - goal.y_m) <= driver.config.goal_tolerance_m
+    assert driver.reconnects == 1 and driver.link_losses == 1
+    assert driver.fault_counters()[("base", "link_lost")] == 1
+
+
+async def test_a_link_that_stays_gone_fails_the_drive_after_the_outage_time(link):
+    driver, emulator, clock = link
+    driver.config = driver.config.model_copy(update={"link_outage_s": 3.0})
+    task = asyncio.create_task(driver.drive_to(BasePose(0.0, 20.0, NORTH), "forward", 0.5))
+    await clock.sleep(2.0)
+    emulator.pause_odometry()  # silent for good: every reconnect waits for odometry in vain
+    with pytest.raises(DeviceError, match=r"not back within 3 s \(platform.link_outage_s\)"):
+        await asyncio.wait_for(task, 60.0)
     await clock.sleep(driver.config.watchdog_s + 0.5)
     assert emulator.base.speed_m_s == 0.0
 

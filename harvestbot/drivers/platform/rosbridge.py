@@ -9,6 +9,10 @@ signal, and waits for the first odometry message. Topic names and message types 
   ``EdgeController`` on the odometry it receives, or
 - ``drive_mode = "goal"``: publishes the goal as a PoseStamped and waits for odometry to arrive.
 
+A link that drops during a drive (socket closed, odometry silent) halts the base as below; the
+drive then reconnects with back-off (``RECONNECT_FIRST_S`` doubling to ``RECONNECT_MAX_S``) and
+drives on to its goal, for up to ``platform.link_outage_s``; only a link that stays gone fails it.
+
 On waypoint-following actions an obstacle signal stops the base (zero Twist, or a goal at the
 current pose) until it clears. A watchdog halts the base when the link drops: when no odometry
 arrives for ``platform.watchdog_s`` or the socket closes, the link is LOST, a zero Twist is sent if
@@ -55,6 +59,11 @@ class LinkState(StrEnum):
     CLOSED = "closed"  # closed by us
 
 
+#: A lost link is reopened after this pause, doubled each time up to the cap.
+RECONNECT_FIRST_S = 0.25
+RECONNECT_MAX_S = 2.0
+
+
 class RosbridgePlatform:
     """``harvestbot.devices.Platform`` over rosbridge v2."""
 
@@ -74,6 +83,8 @@ class RosbridgePlatform:
         self._send_lock = asyncio.Lock()
         self._driving = False
         self._stop_requested = False
+        self.link_losses = 0  # links lost during a drive and ridden out (or not)
+        self.reconnects = 0
 
     # -- lifecycle -------------------------------------------------------------------------
     async def connect(self) -> None:
@@ -167,10 +178,7 @@ class RosbridgePlatform:
         self._driving = True
         self._stop_requested = False
         try:
-            if self.config.drive_mode == "goal":
-                await self._drive_by_goal(goal, action)
-            else:
-                await self._drive_by_velocity(goal, action, speed_m_s)
+            await self._drive_through_outages(goal, action, speed_m_s)
         finally:
             self._driving = False
             # Cancelled, failed or done: the base halts (best effort if the link is gone).
@@ -184,7 +192,66 @@ class RosbridgePlatform:
         self._check_link()
         await self._halt()
 
+    def fault_counters(self) -> dict[tuple[str, str], int]:
+        """What the link rode out, for the controller's incidents (``control.fault_watch``)."""
+        return {("base", "link_lost"): self.link_losses, ("base", "reconnects"): self.reconnects}
+
     # -- internals -------------------------------------------------------------------------
+    async def _drive_through_outages(self, goal: BasePose, action: str, speed_m_s: float) -> None:
+        lost_at: float | None = None
+        pause = RECONNECT_FIRST_S
+        while True:
+            try:
+                if self.state is not LinkState.CONNECTED:
+                    await self._reopen()
+                    lost_at, pause = None, RECONNECT_FIRST_S
+                if self.config.drive_mode == "goal":
+                    await self._drive_by_goal(goal, action)
+                else:
+                    await self._drive_by_velocity(goal, action, speed_m_s)
+                return
+            except DeviceError as e:
+                outage = self.config.link_outage_s
+                if self._stop_requested or self.state not in (
+                    LinkState.LOST,
+                    LinkState.DISCONNECTED,
+                ):
+                    raise
+                now = self.clock.now()
+                if lost_at is None:
+                    lost_at = now
+                    self.link_losses += 1
+                    log.warning("base: %s; reconnecting for up to %g s", e.reason, outage)
+                if now - lost_at + pause > outage:
+                    if outage == 0:
+                        raise
+                    raise DeviceError(
+                        "base",
+                        f"{e.reason}; not back within {outage:g} s (platform.link_outage_s)",
+                    ) from None
+                await self.clock.sleep(pause)
+                pause = min(pause * 2, RECONNECT_MAX_S)
+
+    async def _reopen(self) -> None:
+        """Drop what is left of a lost link and connect again (DeviceError if that fails)."""
+        for t in self._tasks:
+            t.cancel()
+        await asyncio.gather(*self._tasks, return_exceptions=True)
+        self._tasks = []
+        if self._ws is not None:
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(self._ws.close(), CLOSE_TIMEOUT_S)
+            self._ws = None
+        self._link_error = None
+        self._first_odom.clear()
+        try:
+            await self.connect()
+        except DeviceError:
+            self.state = LinkState.DISCONNECTED  # connect() closed it: still to be reopened
+            raise
+        self.reconnects += 1
+        log.warning("base: rosbridge link back")
+
     async def _drive_by_velocity(self, goal: BasePose, action: str, speed_m_s: float) -> None:
         ctl = EdgeController(self.config, goal, action, speed_m_s)
         dt = self.config.control_period_s
