@@ -47,6 +47,10 @@ class CountsFaults(Protocol):
         ...
 
 
+async def _forever() -> None:
+    await asyncio.Event().wait()
+
+
 def split_reason(reason: str | None) -> tuple[str | None, str]:
     """An arm status reason ``"y: motor blocked ..."`` as (axis, reason)."""
     text = reason or "fault"
@@ -86,7 +90,10 @@ class FaultWatch:
             asyncio.create_task(self._pump(stream, queue), name=f"fault-watch-{arm_id.label}")
             for arm_id, stream in streams.items()
         ]
-        counters = asyncio.create_task(self._poll_counters(), name="fault-watch-counters")
+        # No counting device (the direct simulation): no poller, so no extra clock events.
+        counters = asyncio.create_task(
+            self._poll_counters() if self.sources else _forever(), name="fault-watch-counters"
+        )
         try:
             for arm in self.arms.values():  # a fault from before the watch started
                 await self._check(arm.status())

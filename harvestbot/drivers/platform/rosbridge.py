@@ -133,6 +133,10 @@ class RosbridgePlatform:
                 for topic in (self.config.cmd_vel_topic, self.config.goal_topic):
                     await self._send(m.unadvertise(topic))
         self.state = LinkState.CLOSED
+        await self._drop_link()
+
+    async def _drop_link(self) -> None:
+        """End the reader and watchdog and close the socket (whatever state it is in)."""
         for t in self._tasks:
             t.cancel()
         await asyncio.gather(*self._tasks, return_exceptions=True)
@@ -234,14 +238,7 @@ class RosbridgePlatform:
 
     async def _reopen(self) -> None:
         """Drop what is left of a lost link and connect again (DeviceError if that fails)."""
-        for t in self._tasks:
-            t.cancel()
-        await asyncio.gather(*self._tasks, return_exceptions=True)
-        self._tasks = []
-        if self._ws is not None:
-            with contextlib.suppress(Exception):
-                await asyncio.wait_for(self._ws.close(), CLOSE_TIMEOUT_S)
-            self._ws = None
+        await self._drop_link()
         self._link_error = None
         self._first_odom.clear()
         try:
