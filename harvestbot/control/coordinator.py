@@ -215,8 +215,8 @@ class Coordinator:
         stock = self.punnets.stock
         out["station"] = h.value if stock is None else f"{h.value}, {stock} empty punnets"
         # Incidents (recovered faults) of this run: devices without a health line get one.
-        for inc in self.incidents.open_incidents() + self.incidents.closed:
-            out.setdefault(inc.device, "normal")
+        for device in self.incidents.devices():
+            out.setdefault(device, "normal")
         return {name: text + self.incidents.health_note(name) for name, text in out.items()}
 
     def snapshot(self) -> Snapshot:

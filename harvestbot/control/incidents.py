@@ -12,6 +12,7 @@ Observers only: nothing here commands a device.
 
 from __future__ import annotations
 
+from collections import Counter, deque
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, replace
 
@@ -21,6 +22,8 @@ from harvestbot.core.clock import Clock
 #: A counted incident (counter-based: resets, corrupt frames, late frames) with no new
 #: occurrence for this long is over, and recovered.
 QUIET_S = 2.0
+#: Closed incidents kept in memory (the records keep them all; a long run must not grow).
+KEEP_CLOSED = 200
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,7 +53,8 @@ class IncidentLog:
         self.events = events
         self.sink = sink
         self._open: dict[tuple[str, str], Incident] = {}
-        self.closed: list[Incident] = []
+        self.closed: deque[Incident] = deque(maxlen=KEEP_CLOSED)
+        self._closed_per_device: Counter[str] = Counter()
 
     def note(
         self,
@@ -88,6 +92,7 @@ class IncidentLog:
         now = self.clock.now()
         done = replace(inc, ended_s=now, recovered=recovered, detail=detail or inc.detail)
         self.closed.append(done)
+        self._closed_per_device[device] += 1
         span = now - inc.started_s
         what = f"{kind.replace('_', ' ')} ({done.count} times over {span:.2f} s)"
         if recovered:
@@ -118,6 +123,10 @@ class IncidentLog:
             else:
                 await self.end(device, kind, recovered=True)
 
+    def devices(self) -> set[str]:
+        """Every device that had an incident this run."""
+        return set(self._closed_per_device) | {i.device for i in self._open.values()}
+
     def open_incidents(self) -> list[Incident]:
         """The incidents still open, oldest first."""
         return sorted(self._open.values(), key=lambda i: i.started_s)
@@ -126,7 +135,7 @@ class IncidentLog:
         """What the device panel adds to a device's health: its open incidents and how many it
         had this run ("" when none)."""
         now_open = [i for i in self._open.values() if i.device == device]
-        total = sum(1 for i in self.closed if i.device == device) + len(now_open)
+        total = self._closed_per_device[device] + len(now_open)
         if not total:
             return ""
         parts = [f"{i.kind.replace('_', ' ')} x{i.count}" for i in now_open]
