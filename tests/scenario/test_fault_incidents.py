@@ -9,7 +9,8 @@ from __future__ import annotations
 import asyncio
 
 import pytest
-from scenario_kit import RUN_TIMEOUT_S, db_rows, rig_with_watch, row_farm, running, wire_config
+from fault_kit import loaded_machine_config
+from scenario_kit import RUN_TIMEOUT_S, db_rows, rig_with_watch, row_farm, running
 
 from harvestbot.records.incidents import incident_summary
 from harvestbot.records.store import HarvestStore
@@ -34,7 +35,7 @@ EXPECTED = {
 @pytest.mark.timeout(150)  # a whole wire run on a shared 2-core machine
 async def test_each_fault_kind_is_an_event_a_health_note_and_an_incident_row(tmp_path):
     db = tmp_path / "incidents.sqlite"
-    config = wire_config()
+    config = loaded_machine_config()
     farm = row_farm(config, 2400.0, 1)
     async with (
         rig_with_watch(config, farm, wire=True, db=db) as (rig, _watch),

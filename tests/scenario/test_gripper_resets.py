@@ -8,7 +8,8 @@ from __future__ import annotations
 import asyncio
 
 import pytest
-from scenario_kit import RUN_TIMEOUT_S, db_rows, rig_with_watch, row_farm, running, wire_config
+from fault_kit import loaded_machine_config
+from scenario_kit import RUN_TIMEOUT_S, db_rows, rig_with_watch, row_farm, running
 
 from harvestbot.core.types import ArmId, PickOutcome
 from harvestbot.state import Command, CommandKind, RunState
@@ -52,17 +53,17 @@ async def _inject(rig, arm: ArmId, fired: list[tuple[str, str]]) -> None:
         await asyncio.sleep(0.001)
 
 
-@pytest.mark.timeout(150)  # a whole wire run on a shared 2-core machine: 25-40 s
+@pytest.mark.timeout(200)  # a whole wire run on a shared 2-core machine: 25-40 s, more loaded
 async def test_a_firmware_reset_at_each_phase_of_a_pick(tmp_path):
     db = tmp_path / "resets.sqlite"
-    config = wire_config()
+    config = loaded_machine_config()
     farm = row_farm(config, 2400.0, 3)
     fired: list[tuple[str, str]] = []
     async with (
         rig_with_watch(config, farm, wire=True, db=db, arms=1) as (rig, watch),
         running(rig) as run,
     ):
-        await asyncio.wait_for(_inject(rig, ArmId.ARM1, fired), RUN_TIMEOUT_S)
+        await asyncio.wait_for(_inject(rig, ArmId.ARM1, fired), RUN_TIMEOUT_S * 3)
         # The last reset's attempt reported: enough; stop the run (the rest is other tests').
         last = fired[-1][1]
         for _ in range(int(RUN_TIMEOUT_S / 0.01)):
