@@ -156,12 +156,21 @@ async def test_a_silent_node_goes_offline_then_recovers_after_reset(rig):
     await arm.move_to(Vec3(100, 100, 100), 300)
 
 
-async def test_bus_error_frames_are_counted_and_harmless(rig):
+async def test_bus_error_frames_are_counted_and_harmless(rig, caplog):
     arm = await _homed_arm1(rig)
     rig.hw.send_error_frames(40)
     await _wait_for(lambda: rig.robot.network.stats.error_frames >= 40)
     await arm.move_to(Vec3(120, 80, 60), 300)
     assert arm.status().health in UP
+    # The burst is counted and logged with the window's real length in ms (one watchdog window:
+    # 25 ms of clock = about 6 ms real at 4x), not the clock period in seconds.
+    bursts = rig.robot.network.error_frame_bursts
+    assert bursts in (1, 2)  # 2 if a window boundary split the 40 frames
+    assert arm.fault_counters()[("can", "error_frame_bursts")] == bursts
+    lines = [r.getMessage() for r in caplog.records if "CAN error frames in" in r.getMessage()]
+    assert len(lines) == bursts
+    for line in lines:
+        assert line.endswith(" ms") and float(line.split(" in ")[1][:-3]) < 1000 * BOUND_S
 
 
 async def test_losing_the_controller_heartbeat_stops_the_drives(rig):
