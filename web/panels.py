@@ -81,7 +81,10 @@ def devices_html(s: Snapshot) -> str:
     rows = []
     for name, state in sorted(s.devices.items()):
         colour = "#dc2626" if state.startswith("faulted") else "#d97706"
-        colour = "#16a34a" if state == "normal" else colour
+        # Normal with only past incidents ("normal (2 incidents this run)") is green; one still
+        # open ("...; now: firmware reset x1)") leaves it amber.
+        healthy = state == "normal" or (state.startswith("normal (") and "now:" not in state)
+        colour = "#16a34a" if healthy else colour
         rows.append(f"<tr><td>{_html(name)}</td><td>{_dot(colour)} {_html(state)}</td></tr>")
     arms = []
     for a in s.arms:

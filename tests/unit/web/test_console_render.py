@@ -99,3 +99,14 @@ def test_a_finished_target_leaves_no_blocks_behind(make_console, link):
     assert len(scene3d._target_nodes[1]) == 13  # twelve blocks and the path
     scene3d.draw_snapshot(snap)  # the arm has no target any more
     assert scene3d._target_nodes.get(1, []) == []
+
+
+def test_a_device_that_rode_out_incidents_is_green_and_one_still_limping_amber():
+    devices = {
+        "camera": "normal (1 incident this run)",
+        "gripper1": "normal (2 incidents this run; now: firmware reset x1)",
+    }
+    dev = panels.devices_html(_snapshot(devices=devices))
+    camera, gripper = dev.split("<tr>")[1:3]
+    assert "#16a34a" in camera and "1 incident this run" in camera
+    assert "#d97706" in gripper and "now: firmware reset x1" in gripper
