@@ -576,6 +576,8 @@ class SerialGripper:
         except _ResetMidRequest:
             raise
         except DeviceError as e:
+            if self.state is not LinkState.READY or self._conn is None:
+                raise  # the port went away meanwhile: wait for it, then restore again
             raise ResetNotRestored(
                 self.device, f"{what}: could not restore the gripper ({e.reason})"
             ) from None
