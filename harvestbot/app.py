@@ -6,16 +6,21 @@ renderer. Two device paths, held equal by the contract tests:
 
 - ``wire=True`` (the default for ``harvestbot run --sim``): the real CiA 402 driver talks to drive
   emulators on python-can's virtual bus and the real serial driver talks to the gripper firmware
-  emulator on a pty; time is real time sped up by ``speed`` (ScaledClock);
-- ``wire=False`` (bulk evaluation): direct simulated arms and grippers on a VirtualClock that jumps
-  from event to event (``--speed max``) or a ScaledClock.
+  emulator on a pty;
+- ``wire=False`` (bulk evaluation): direct simulated arms and grippers.
+
+Either way time is a VirtualClock (``make_clock``) that moves only when the loop, every worker
+thread and every wire (CAN frames, pty bytes) are idle, never faster than ``speed`` times real
+time (None: as fast as the machine allows). When the machine falls behind, simulated time waits
+for it, so a seed's outcomes do not depend on the machine's load; ``core.clock.achieved_speed``
+says what speed was reached. The wire drivers' timeouts run on the same clock here (on the robot
+they are real time).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import dataclasses
 from collections.abc import AsyncIterator
 from dataclasses import dataclass, field
 
@@ -24,7 +29,7 @@ from harvestbot.control.area import HarvestSettings
 from harvestbot.control.coordinator import Coordinator, HarvestDevices, RunOptions
 from harvestbot.control.events import EventLog
 from harvestbot.control.navigator import Navigator
-from harvestbot.core.clock import Clock, ScaledClock, VirtualClock, run_free
+from harvestbot.core.clock import Clock, VirtualClock, run_free
 from harvestbot.core.errors import ConfigurationError
 from harvestbot.core.types import ArmId, BasePose, DeviceHealth
 from harvestbot.devices import PunnetStation
@@ -52,7 +57,7 @@ class SimOptions:
     """How to run the simulated robot."""
 
     seed: int = 1
-    speed: float | None = 10.0  # None: as fast as possible (direct devices only)
+    speed: float | None = 10.0  # cap, times real time; None: as fast as the machine allows
     wire: bool = True
     db_path: str | None = None
     resume: bool = False
@@ -82,15 +87,9 @@ class SimRig:
     extras: dict[str, object] = field(default_factory=dict)
 
 
-def make_clock(options: SimOptions) -> Clock:
-    """VirtualClock for --speed max (direct devices), otherwise real time sped up."""
-    if options.speed is None:
-        if options.wire:
-            raise ValueError(
-                "--speed max needs direct devices (the wire emulators run in real time)"
-            )
-        return VirtualClock()
-    return ScaledClock(options.speed)
+def make_clock(options: SimOptions) -> VirtualClock:
+    """The simulation's clock: virtual, paced at ``speed`` times real time (None: unpaced)."""
+    return VirtualClock(pace=options.speed)
 
 
 @contextlib.asynccontextmanager
@@ -270,35 +269,40 @@ async def _wire_devices(
     from harvestbot.drivers.can.robot import CanRobot
     from harvestbot.drivers.gripper.driver import SerialGripper
     from harvestbot.sim.can_emulator.hardware import EmulatedCanHardware, WorldHooks
+    from harvestbot.sim.can_emulator.loop_bus import LoopVirtualBus
     from harvestbot.sim.gripper_fw import FirmwareTiming, GripperFirmware, PtyLink
 
+    # Every timer of the emulators and every wire timeout of the drivers runs on the simulated
+    # clock, and both CAN buses are read on the loop: a frame or byte is seen at the simulated
+    # instant it was sent, however long the machine takes to move it.
     hw = await stack.enter_async_context(
-        EmulatedCanHardware.start(config, clock, WorldHooks(), seed=options.seed)
+        EmulatedCanHardware.start(config, clock, WorldHooks(), seed=options.seed, wire_clock=clock)
     )
     for arm_id in (a.id for a in config.arms):
         world.set_gripper_source(arm_id, lambda _t, a=arm_id: hw.gripper_position(a))
-    robot = await stack.enter_async_context(CanRobot.open(config, clock))
-    speed = options.speed or 1.0
+    bus = LoopVirtualBus(channel=config.can.channel)
+    stack.callback(bus.shutdown)
+    robot = await stack.enter_async_context(CanRobot.open(config, clock, bus=bus, wire_clock=clock))
     timing = FirmwareTiming.from_config(config.gripper, config.motion)
-    # The firmware waits in real time: scale its servo times so they last the configured
-    # simulated time under the sped-up clock.
-    timing = dataclasses.replace(
-        timing,
-        fingers_s=timing.fingers_s / speed,
-        cut_s=timing.cut_s / speed,
-        clamps_s=timing.clamps_s / speed,
-    )
     grippers: dict[ArmId, object] = {}
     links = {}
     for arm_cfg in config.arms:
         firmware = GripperFirmware(
-            world.gripper_world(arm_cfg.id), timing=timing, seed=options.seed + int(arm_cfg.id)
+            world.gripper_world(arm_cfg.id),
+            timing=timing,
+            seed=options.seed + int(arm_cfg.id),
+            clock=clock,
         )
         link = await PtyLink(firmware).start()
         stack.push_async_callback(link.close)
         links[arm_cfg.id] = link
         gripper = await SerialGripper.connect(
-            link.url, device=f"gripper{int(arm_cfg.id)}", config=config.gripper
+            link.url,
+            device=f"gripper{int(arm_cfg.id)}",
+            config=config.gripper,
+            clock=clock,
+            wire_clock=clock,
+            wire=link.wire,
         )
         stack.push_async_callback(gripper.close)
         grippers[arm_cfg.id] = gripper

@@ -9,6 +9,11 @@ the BOOT banner. Fault injection (``GripperFirmware`` methods and ``PtyLink.unpl
 bytes, CRC errors, lost replies, a reset, a stalled servo, the port vanishing (and coming back
 under the same stable path, like ``/dev/serial/by-id/...`` after a USB replug).
 
+Time: the board's timers (boot, servo moves, the IR stream) run on the firmware's ``clock`` (real
+time unless given). A ``PtyLink`` on a VirtualClock counts every byte it reads and writes on a
+``Wire`` of that clock (``link.wire``; the driver counts its side on the same wire), so simulated
+time waits for bytes in flight and the firmware sees each request at the instant it was sent.
+
 The UART's bit rate is modelled only when a link is given ``baud`` (bytes then take 10 bits each
 in both directions; otherwise a pty moves them at memory speed). What it does not model: the
 bootloader's reaction to bytes sent during the boot window (they are dropped), and a sketch's
@@ -32,6 +37,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from harvestbot.config import GripperConfig, MotionConfig
+from harvestbot.core.clock import Clock, SystemClock, VirtualClock, Wire
 from harvestbot.drivers.gripper import messages as m
 from harvestbot.drivers.gripper.codec import Frame, FrameDecoder, encode_frame
 from harvestbot.sim.gripper_world import GripperWorld
@@ -109,9 +115,12 @@ class GripperFirmware:
         *,
         timing: FirmwareTiming | None = None,
         seed: int = 0,
+        clock: Clock | None = None,
     ) -> None:
         self.world = world
         self.timing = timing or FirmwareTiming()
+        #: The board's timers (``timing``, the IR stream, its microsecond stamps) run on this.
+        self.clock: Clock = clock or SystemClock()
         self.counters = FirmwareCounters()
         self._rng = random.Random(seed)
         self._write: Callable[[bytes], None] | None = None
@@ -150,7 +159,7 @@ class GripperFirmware:
         return self._decoder.stats.corrupt
 
     def _loop_time(self) -> float:
-        return asyncio.get_running_loop().time()
+        return self.clock.now()
 
     # ---- link side ---------------------------------------------------------------------------
 
@@ -258,7 +267,7 @@ class GripperFirmware:
     # ---- boot and the main loop --------------------------------------------------------------
 
     async def _boot(self, cause: m.ResetCause) -> None:
-        await asyncio.sleep(self.timing.boot_s)
+        await self.clock.sleep(self.timing.boot_s)
         self._booting = False
         self._boot_time = self._loop_time()
         self._event_seq = 0
@@ -328,7 +337,7 @@ class GripperFirmware:
             if not self.fingers_open:
                 return self._error(f, m.ErrorCode.MOUTH_CLOSED)
             # Emitters off for the reading so only ambient IR reaches the receivers.
-            await asyncio.sleep(SUNLIGHT_SETTLE_S)
+            await self.clock.sleep(SUNLIGHT_SETTLE_S)
             raw = max(0, min(SUNLIGHT_MAX_RAW, round(self.world.sunlight())))
             return self._ok(f, m.pack_u16(raw))
         if t is m.MsgType.READ_IR:
@@ -378,7 +387,7 @@ class GripperFirmware:
 
     async def _move(self, duration_s: float) -> bool:
         """Run a servo move; False when it stalls (fault injection)."""
-        await asyncio.sleep(duration_s)
+        await self.clock.sleep(duration_s)
         if self._stall_next:
             self._stall_next = False
             return False
@@ -405,7 +414,7 @@ class GripperFirmware:
             if delay < -period:
                 next_t = self._loop_time()  # fell far behind (loop blocked): skip, don't burst
                 delay = 0.0
-            await asyncio.sleep(max(0.0, delay))
+            await self.clock.sleep(max(0.0, delay))
 
 
 class SerialLine:
@@ -470,6 +479,7 @@ class PtyLink:
         baud: int | None = None,
     ) -> None:
         self.firmware = firmware
+        self.clock = firmware.clock
         self.reset_on_open = reset_on_open
         self.baud = baud
         self._rx = SerialLine(baud) if baud else None
@@ -481,6 +491,11 @@ class PtyLink:
             self._tmpdir = tempfile.mkdtemp(prefix=f"{LINK_FOLDER_PREFIX}{os.getpid()}-")
             path = Path(self._tmpdir) / "ttyGRIPPER"
         self.path = Path(path)
+        #: On a VirtualClock: the bytes between host and board (both sides count on it).
+        self.wire: Wire | None = None
+        if isinstance(self.clock, VirtualClock):
+            self.wire = self.clock.wire(f"gripper serial link {self.path}")
+        self._delayed: set[asyncio.Task[None]] = set()
         self._master: int | None = None
         self._task: asyncio.Task[None] | None = None
         self._replug: asyncio.Task[None] | None = None
@@ -533,6 +548,8 @@ class PtyLink:
                     if e.errno != errno.EIO:
                         raise
                 await asyncio.sleep(OPEN_POLL_S)
+            if self.wire is not None:
+                self.wire.taken(1)  # the host's open (DTR), which the driver counted as sent
             self.firmware.attach(self._write, cause=m.ResetCause.EXTERNAL, reset=self.reset_on_open)
             if first:
                 self._receive(first)
@@ -556,17 +573,46 @@ class PtyLink:
                 await closed
             finally:
                 loop.remove_reader(master)
-                self._out.clear()
+                self._lose_output()
                 self.firmware.detach()
 
     def _receive(self, data: bytes) -> None:
         """Bytes from the host reach the firmware once the line has carried them."""
+        if self.wire is not None:
+            self.wire.taken(len(data))
         if self._rx is None:
             self.firmware.feed(data)
             return
-        loop = asyncio.get_running_loop()
-        delay = self._rx.delay_s(len(data), loop.time())
-        loop.call_later(delay, self._deliver, self._generation, data, True)
+        delay = self._rx.delay_s(len(data), self.clock.now())
+        self._later(delay, self._generation, data, True)
+
+    def _later(self, delay_s: float, generation: int, data: bytes, to_firmware: bool) -> None:
+        """Deliver ``data`` after the line's transmission time (on the firmware's clock)."""
+        if not isinstance(self.clock, VirtualClock):
+            loop = asyncio.get_running_loop()
+            loop.call_later(delay_s, self._deliver, generation, data, to_firmware)
+            return
+        clock = self.clock
+
+        async def deliver() -> None:
+            await clock.sleep(delay_s)
+            self._delayed.discard(task)
+            self._deliver(generation, data, to_firmware)
+
+        task = asyncio.get_running_loop().create_task(deliver(), name="gripper-pty-line")
+        self._delayed.add(task)
+
+    def _queue_out(self, data: bytes) -> None:
+        if self.wire is not None:
+            self.wire.sent(len(data))
+        self._out += data
+        self._flush()
+
+    def _lose_output(self) -> None:
+        """The host went away: bytes not yet read are lost, not on their way."""
+        self._out.clear()
+        if self.wire is not None:
+            self.wire.clear()
 
     def _deliver(self, generation: int, data: bytes, to_firmware: bool) -> None:
         if generation != self._generation or self._master is None:
@@ -575,19 +621,16 @@ class PtyLink:
             if self.firmware.connected:
                 self.firmware.feed(data)
             return
-        self._out += data
-        self._flush()
+        self._queue_out(data)
 
     def _write(self, data: bytes) -> None:
         if self._master is None:
             return
         if self._tx is not None:
-            loop = asyncio.get_running_loop()
-            delay = self._tx.delay_s(len(data), loop.time())
-            loop.call_later(delay, self._deliver, self._generation, data, False)
+            delay = self._tx.delay_s(len(data), self.clock.now())
+            self._later(delay, self._generation, data, False)
             return
-        self._out += data
-        self._flush()
+        self._queue_out(data)
 
     def _flush(self) -> None:
         master = self._master
@@ -600,7 +643,7 @@ class PtyLink:
         except BlockingIOError:
             pass
         except OSError:
-            self._out.clear()  # host gone; the watcher notices
+            self._lose_output()  # host gone; the watcher notices
             return
         if self._out:
             loop.add_writer(master, self._writable)
@@ -621,7 +664,7 @@ class PtyLink:
             )
 
     async def _replug_later(self, delay_s: float) -> None:
-        await asyncio.sleep(delay_s)
+        await self.clock.sleep(delay_s)
         self._plug()
 
     async def _unplug_now(self) -> None:
@@ -632,7 +675,11 @@ class PtyLink:
             self._task = None
         self.firmware.detach()
         await self.firmware.wait_idle()
+        for task in self._delayed:
+            task.cancel()
+        self._delayed.clear()
         self._generation += 1
+        self._lose_output()
         if self._master is not None:
             loop = asyncio.get_running_loop()
             loop.remove_writer(self._master)
@@ -651,6 +698,8 @@ class PtyLink:
                 await self._replug
             self._replug = None
         await self._unplug_now()
+        if self.wire is not None and isinstance(self.clock, VirtualClock):
+            self.clock.drop_wire(self.wire)
         if self._tmpdir is not None:
             with contextlib.suppress(OSError):
                 os.rmdir(self._tmpdir)

@@ -101,7 +101,7 @@ async def rig_with_watch(
     """A simulated robot whose attempt reports are recorded and arm statuses sampled.
 
     Direct devices run on a VirtualClock unless ``speed`` is given; the wire path runs at
-    ``speed`` (default ``WIRE_SPEED``) on a ScaledClock."""
+    ``speed`` (default ``WIRE_SPEED``) times real time at most (the paced VirtualClock)."""
     if wire and speed is None:
         speed = WIRE_SPEED
     options = SimOptions(

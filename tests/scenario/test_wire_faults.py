@@ -1,5 +1,6 @@
 """Faults on the wire path: the real CiA 402 driver against the drive emulators on the virtual CAN
-bus and the real serial driver against the gripper firmware on a pty, on a sped-up clock.
+bus and the real serial driver against the gripper firmware on a pty, on the simulation's paced
+VirtualClock (``harvestbot.app.make_clock``).
 
 - a drive faults during a pick: the run ends FAULTED naming the device, axis and reason, every
   completed attempt stays recorded, both arms stand still;
@@ -29,9 +30,13 @@ from harvestbot.state import RunState
 
 #: Real seconds the run may take to end once faulted.
 END_TIMEOUT_S = 20.0
-#: Simulated seconds after the end of the run over which no arm axis may move.
+#: Simulated seconds the arms may take to come to rest once the run has ended (the quick-stop
+#: ramp; the emergency-stop scenario allows as much). Simulated time does not move between the
+#: run's end and this test's look, so the ramp may still be running then.
+SETTLE_S = 0.5
+#: Simulated seconds after that over which no arm axis may move.
 STILL_S = 2.0
-#: The port comes back after this many real seconds (within the driver's reconnect timeout).
+#: The port comes back after this many simulated seconds (within the driver's reconnect timeout).
 REPLUG_AFTER_S = 0.3
 
 ARM_AXES = [(arm, axis) for arm in (ArmId.ARM1, ArmId.ARM2) for axis in (Axis.X, Axis.Y, Axis.Z)]
@@ -49,6 +54,7 @@ def _physical(hw) -> dict[tuple[ArmId, Axis], float]:
 
 async def _assert_arms_still(rig) -> None:
     hw = rig.extras["can"]
+    await rig.clock.sleep(SETTLE_S)
     before = _physical(hw)
     await rig.clock.sleep(STILL_S)
     after = _physical(hw)

@@ -14,7 +14,6 @@ homes towards its negative limit switch (method 17) and works in non-negative co
 from __future__ import annotations
 
 import asyncio
-import time
 from collections.abc import Callable
 
 from harvestbot.config.models import AxisConfig, CanConfig, MotionConfig
@@ -33,7 +32,8 @@ HOMING_MARGIN_S = 3.0
 POSITION_WINDOW_MM = 0.5
 #: The quick-stop ramp (also used by halt) in mm/s^2: 600 mm/s stops in 20 ms (pause <= 50 ms).
 QUICK_STOP_DECELERATION_MM_S2 = 30_000.0
-#: A wait never times out before this much real time: handshakes cross the wire, whose latency
+#: A wait never times out before this much wire time (real time on the robot; simulated time when
+#: the whole wire is simulated on a VirtualClock): handshakes cross the wire, whose latency
 #: does not shrink when the simulated clock runs faster than real time, and a loaded controller
 #: PC (perception, the console) can stall the loop for a second without the drive being at fault.
 WIRE_LATENCY_FLOOR_S = 2.0
@@ -223,7 +223,8 @@ class Cia402Axis:
         """Wait until ``done()``; DeviceError on a fault, DeviceTimeout after ``timeout_s`` of
         clock time (a callable gives a moving deadline, e.g. paused time not counted)."""
         start = self.clock.now()
-        start_real = time.monotonic()
+        wire = self.network.wire_clock
+        start_wire = wire.now()
         loop = asyncio.get_running_loop()
         while True:
             if not allow_fault and self.faulted:
@@ -234,7 +235,7 @@ class Cia402Axis:
                 return
             limit = timeout_s() if callable(timeout_s) else timeout_s
             late = self.clock.now() - start > limit
-            if late and time.monotonic() - start_real > WIRE_LATENCY_FLOOR_S:
+            if late and wire.now() - start_wire > WIRE_LATENCY_FLOOR_S:
                 raise DeviceTimeout(
                     self.device, f"{what}: not done within {limit:.2f} s", axis=self.axis_name
                 )

@@ -2,9 +2,11 @@
 services the arms need (NMT, expedited SDO client, SYNC producer, heartbeat producer and consumer,
 EMCY consumer) and the per-node frame dispatch the axes subscribe to.
 
-Wire timeouts (SDO answers, heartbeat consumer) are real time, because CAN latency and loop
-stalls do not scale with a simulated clock; periods (SYNC, heartbeat production) run on the
-injected Clock, so a sped-up simulation only makes heartbeats more frequent, never late.
+Wire timeouts (SDO answers, heartbeat consumer) run on ``wire_clock``: real time by default (the
+robot; a ScaledClock simulation, whose CAN latency and loop stalls do not scale with the clock),
+the simulated clock when the whole wire is simulated on a VirtualClock that waits for every frame
+(``harvestbot.app``). Periods (SYNC, heartbeat production) run on the injected Clock, so a
+sped-up simulation only makes heartbeats more frequent, never late.
 """
 
 from __future__ import annotations
@@ -19,7 +21,8 @@ from dataclasses import dataclass, field
 import can
 
 from harvestbot.config.models import CanConfig
-from harvestbot.core.clock import Clock
+from harvestbot.core.clock import Clock, SystemClock
+from harvestbot.core.clock import timeout as clock_timeout
 from harvestbot.core.errors import DeviceError, DeviceTimeout
 from harvestbot.drivers.can import codec
 
@@ -46,7 +49,7 @@ class NodeLink:
     device: str
     axis: str | None
     state: codec.NmtState | None = None
-    last_heartbeat_s: float | None = None  # time.monotonic() of the last heartbeat
+    last_heartbeat_s: float | None = None  # wire-clock time of the last heartbeat
     online: bool = False
     expect_pdos: bool = False
     tpdo_cycle: list[int] = field(default_factory=lambda: [-1, -1])
@@ -77,9 +80,13 @@ class NetworkStats:
 class CanNetwork:
     """Owns one python-can bus. Use ``await start()`` and ``await close()`` (or ``async with``)."""
 
-    def __init__(self, bus: can.BusABC, clock: Clock, config: CanConfig) -> None:
+    def __init__(
+        self, bus: can.BusABC, clock: Clock, config: CanConfig, wire_clock: Clock | None = None
+    ) -> None:
         self.bus = bus
         self.clock = clock
+        #: What wire timeouts are measured on (real time unless the wire itself is simulated).
+        self.wire_clock: Clock = wire_clock or SystemClock()
         self.config = config
         self.stats = NetworkStats()
         self.nodes: dict[int, NodeLink] = {}
@@ -216,7 +223,7 @@ class CanNetwork:
                 self._sdo_wanted[node_id] = (index, sub)
                 self.send(request)
                 try:
-                    async with asyncio.timeout(self.config.sdo_timeout_s):
+                    async with clock_timeout(self.wire_clock, self.config.sdo_timeout_s):
                         msg = await fut
                 except TimeoutError:
                     continue
@@ -290,7 +297,7 @@ class CanNetwork:
         link = self.nodes.get(node_id)
         if link is None:
             return
-        link.last_heartbeat_s = time.monotonic()
+        link.last_heartbeat_s = self.wire_clock.now()
         link.state = state
         link.online = True
         if state == codec.NmtState.BOOT_UP:
@@ -363,7 +370,7 @@ class CanNetwork:
         )
         while True:
             await self.clock.sleep(period)
-            now = time.monotonic()  # consumer timeouts are wire timeouts: real time
+            now = self.wire_clock.now()  # consumer timeouts are wire timeouts
             # Frames still waiting for the reader mean this process, not the drives, was late
             # (a stalled loop): judge heartbeats only once the backlog is read.
             backlog = not self._reader.buffer.empty()

@@ -60,12 +60,18 @@ class CanRobot:
     @classmethod
     @contextlib.asynccontextmanager
     async def open(
-        cls, config: RobotConfig, clock: Clock, *, bus: can.BusABC | None = None
+        cls,
+        config: RobotConfig,
+        clock: Clock,
+        *,
+        bus: can.BusABC | None = None,
+        wire_clock: Clock | None = None,
     ) -> AsyncIterator[CanRobot]:
-        """Open the bus (unless given one), bring every drive up, yield, then shut down safely."""
+        """Open the bus (unless given one), bring every drive up, yield, then shut down safely.
+        Wire timeouts run on ``wire_clock`` (real time unless given: see ``CanNetwork``)."""
         own_bus = bus is None
         the_bus = open_bus(config.can) if bus is None else bus
-        network = CanNetwork(the_bus, clock, config.can)
+        network = CanNetwork(the_bus, clock, config.can, wire_clock)
         robot = cls(config, network)
         await network.start()
         try:

@@ -38,7 +38,7 @@ import serial
 import serial_asyncio_fast
 
 from harvestbot.config import GripperConfig, MotionConfig
-from harvestbot.core.clock import Clock, SystemClock
+from harvestbot.core.clock import Clock, SystemClock, Wire, wait_for
 from harvestbot.core.errors import ConfigurationError, DeviceError, DeviceTimeout
 from harvestbot.core.ir_section import MouthGeometry, estimate_section, fill_fraction
 from harvestbot.core.types import IrReading, PunnetReading
@@ -168,6 +168,8 @@ class _Connection(asyncio.Protocol):
         self.driver._on_bytes(data)
 
     def connection_lost(self, exc: Exception | None) -> None:
+        if self.driver.wire is not None:
+            self.driver.wire.clear()  # what was on its way to or from this port is gone
         if not self.lost.done():
             self.lost.set_result(exc)
 
@@ -191,7 +193,13 @@ class SerialGripper:
         config: GripperConfig | None = None,
         timeouts: GripperTimeouts | None = None,
         clock: Clock | None = None,
+        wire_clock: Clock | None = None,
+        wire: Wire | None = None,
     ) -> None:
+        """``clock`` stamps the readings; the link's timeouts run on ``wire_clock`` (real time
+        unless given: the robot). A simulation on a VirtualClock passes its clock as both and the
+        emulator link's ``wire``, on which every byte written or read is counted, so simulated
+        time waits for the bytes (``harvestbot.core.clock.Wire``)."""
         if url.startswith("sim://"):
             raise ConfigurationError(
                 "a sim:// port names an emulated gripper; the composition root starts it "
@@ -206,6 +214,8 @@ class SerialGripper:
         self.geometry = MouthGeometry(cfg.mouth_diameter_mm, cfg.ir_angles_deg, cfg.ir_range_mm)
         self._fill_empty_mm, self._fill_full_mm = cfg.fill_empty_mm, cfg.fill_full_mm
         self.clock: Clock = clock or SystemClock()
+        self.wire_clock: Clock = wire_clock or SystemClock()
+        self.wire = wire
         self.state = LinkState.DISCONNECTED
         self.stats = LinkStats()
         self.firmware: m.VersionInfo | None = None
@@ -293,11 +303,17 @@ class SerialGripper:
         # A second process on the same port (``hw gripper ping`` while the robot runs) would steal
         # replies: lock the tty (flock) for real ports.
         extra = {} if self.url.startswith("socket://") else {"exclusive": True}
+        # Opening the port (DTR) is a signal the device has to see: on the wire before it can.
+        if self.wire is not None:
+            self.wire.sent(1)
         try:
-            await serial_asyncio_fast.create_serial_connection(
-                loop, factory, self.url, baudrate=self.baud, **extra
-            )
+            async with self.wire_clock.busy():  # the port opens in a worker thread
+                await serial_asyncio_fast.create_serial_connection(
+                    loop, factory, self.url, baudrate=self.baud, **extra
+                )
         except (serial.SerialException, OSError, ValueError) as e:
+            if self.wire is not None:
+                self.wire.taken(1)  # nothing was opened
             raise DeviceError(self.device, f"cannot open {self.url}: {e}") from None
         assert conn is not None
         return conn
@@ -309,7 +325,9 @@ class SerialGripper:
         self._banner = asyncio.get_running_loop().create_future()
         self._conn = await self._open_serial()
         try:
-            info = await asyncio.wait_for(asyncio.shield(self._banner), self.timeouts.banner_s)
+            info = await wait_for(
+                self.wire_clock, asyncio.shield(self._banner), self.timeouts.banner_s
+            )
         except TimeoutError:
             # No reset on open (hupcl off, a socket): a board that answers VERSION is up.
             try:
@@ -357,7 +375,7 @@ class SerialGripper:
             self._conn = None
             self._fail_pending(DeviceError(self.device, f"serial link lost ({self.url})"))
             while True:
-                await asyncio.sleep(RECONNECT_INTERVAL_S)
+                await self.wire_clock.sleep(RECONNECT_INTERVAL_S)
                 try:
                     await self._open_once()
                 except DeviceError as e:
@@ -373,6 +391,8 @@ class SerialGripper:
     # ---- receive -----------------------------------------------------------------------------
 
     def _on_bytes(self, data: bytes) -> None:
+        if self.wire is not None:
+            self.wire.taken(len(data))
         before = self._decoder.stats.corrupt
         for frame in self._decoder.feed(data):
             self.stats.frames_rx += 1
@@ -479,9 +499,11 @@ class SerialGripper:
                 self.stats.retries += 1
             t0 = loop.time()
             conn.transport.write(wire)
+            if self.wire is not None:
+                self.wire.sent(len(wire))
             self.stats.frames_tx += 1
             try:
-                reply = await asyncio.wait_for(future, timeout_s)
+                reply = await wait_for(self.wire_clock, future, timeout_s)
             except TimeoutError:
                 self.stats.timeouts += 1
                 continue
@@ -613,7 +635,7 @@ class SerialGripper:
         if self.state is LinkState.CLOSED:
             raise DeviceError(self.device, "driver is closed")
         try:
-            await asyncio.wait_for(self._ready.wait(), self.timeouts.reconnect_s)
+            await wait_for(self.wire_clock, self._ready.wait(), self.timeouts.reconnect_s)
         except TimeoutError:
             why = f" ({self.last_error})" if self.last_error else ""
             raise DeviceError(
@@ -689,7 +711,7 @@ class SerialGripper:
             restarts = 0
             while True:
                 try:
-                    item = await asyncio.wait_for(queue.get(), stall_s)
+                    item = await wait_for(self.wire_clock, queue.get(), stall_s)
                 except TimeoutError:
                     item = None
                 if item is not None:

@@ -304,6 +304,8 @@ class DriveEmulator:
         self.blocked = False  # an external stall: the carriage cannot move
         self.fault_on_next_set_point: int | None = None
         self.controller_seen_s: float | None = None
+        #: The clock the controller-heartbeat consumer times out on (the hardware sets it).
+        self.wire_now: Callable[[], float] = time.monotonic
         self.last_heartbeat_s = -math.inf
         self.sync_count = 0
         # Timing records for the bench: clock time a halt / quick stop arrived and was done.
@@ -354,7 +356,7 @@ class DriveEmulator:
                 self._nmt(command, now)
             return
         if frame.cob_id == codec.HEARTBEAT_BASE + self.controller_node:
-            self.controller_seen_s = time.monotonic()  # consumer timeout: real (wire) time
+            self.controller_seen_s = self.wire_now()  # consumer timeout: wire time
             return
         if self.nmt == codec.NmtState.STOPPED:
             return

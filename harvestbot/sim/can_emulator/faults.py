@@ -12,6 +12,7 @@ import random
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from harvestbot.core.clock import Clock
 from harvestbot.drivers.can import codec
 
 
@@ -26,14 +27,16 @@ class _Drop:
 class FaultInjector:
     """Decides, frame by frame, what the emulated wire does wrong."""
 
-    def __init__(self, seed: int = 0) -> None:
+    def __init__(self, seed: int = 0, clock: Clock | None = None) -> None:
         self.rng = random.Random(seed)
+        #: Delays are measured on this clock (the simulation's; None: real time).
+        self.clock = clock
         self._drops: list[_Drop] = []
         self._delays: dict[tuple[int, int | None], float] = {}
         self._silent: set[int] = set()
         self._stalled: set[int] = set()
         self._drop_probability: dict[int, float] = {}
-        self._handles: set[asyncio.TimerHandle] = set()
+        self._handles: set[asyncio.TimerHandle | asyncio.Task[None]] = set()
         self.dropped = 0
         self.delayed = 0
 
@@ -113,8 +116,19 @@ class FaultInjector:
 
     # --- delayed sends ---------------------------------------------------------------------------
     def later(self, delay_s: float, action: Callable[[], None]) -> None:
-        """Run ``action`` after ``delay_s`` real seconds on the running loop."""
+        """Run ``action`` after ``delay_s`` seconds (of ``clock``, or real) on the running loop."""
         loop = asyncio.get_running_loop()
+        clock = self.clock
+        if clock is not None:
+
+            async def wait_then_run() -> None:
+                await clock.sleep(delay_s)
+                self._handles.discard(task)
+                action()
+
+            task = loop.create_task(wait_then_run(), name="can-fault-delay")
+            self._handles.add(task)
+            return
         handle: asyncio.TimerHandle | None = None
 
         def run() -> None:

@@ -6,6 +6,13 @@ stalls, and fault injection.
 (arm x, y, z for each arm, the station) on ``config.can.channel``; the controller side then opens
 its own bus on the same channel (``CanRobot.open``). The emulator has its own Bus instance and
 Notifier (python-can allows one Notifier per Bus), one reader task and one physics tick task.
+
+Time: physics, heartbeat production and delayed frames run on ``clock``; the consumer of the
+controller's heartbeat times out on ``wire_clock`` (real time unless given: a ScaledClock's
+loop stalls are real). On a VirtualClock the emulator's bus is a ``LoopVirtualBus`` read on the
+event loop and its channel is a wire of the clock (``loop_bus.channel_wire``): pass the same
+clock as ``wire_clock`` and give the controller a ``LoopVirtualBus`` too (``open_bus``), and
+every frame is seen at the simulated instant it was sent, whatever the machine's load.
 """
 
 from __future__ import annotations
@@ -13,20 +20,20 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import random
-import time
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
 
 import can
 
 from harvestbot.config.models import AxisConfig, RobotConfig
-from harvestbot.core.clock import Clock
+from harvestbot.core.clock import Clock, SystemClock, VirtualClock, Wire
 from harvestbot.core.errors import ConfigurationError
 from harvestbot.core.geometry import Vec3
 from harvestbot.core.types import ArmId, Axis
 from harvestbot.drivers.can import codec
 from harvestbot.sim.can_emulator.drive import DriveEmulator, DriveParams
 from harvestbot.sim.can_emulator.faults import FaultInjector
+from harvestbot.sim.can_emulator.loop_bus import LoopVirtualBus, channel_wire
 
 #: Physics tick of the emulator (clock seconds): end-stops, stalls and heartbeats are checked
 #: at least this often (SYNCs and commands also advance it).
@@ -100,6 +107,7 @@ class EmulatedCanHardware:
         *,
         seed: int = 0,
         initial_mm: dict[str, float] | None = None,
+        wire_clock: Clock | None = None,
     ) -> None:
         if config.can.interface != "virtual":
             raise ConfigurationError(
@@ -107,8 +115,10 @@ class EmulatedCanHardware:
             )
         self.config = config
         self.clock = clock
+        self.wire_clock: Clock = wire_clock or SystemClock()
         self.hooks = hooks or WorldHooks()
-        self.faults = FaultInjector(seed)
+        # Delayed frames wait on the simulated clock when it is virtual (real time moves it not).
+        self.faults = FaultInjector(seed, clock if isinstance(clock, VirtualClock) else None)
         self.rng = random.Random(seed)
         self.bus: can.BusABC | None = None
         self.drives: dict[str, DriveEmulator] = {}
@@ -121,11 +131,13 @@ class EmulatedCanHardware:
                 random.Random(self.rng.random()),
             )
             drive.on_end_stop = self._end_stop
+            drive.wire_now = self.wire_clock.now
             self.drives[name] = drive
             self._by_node[params.node_id] = drive
         self._reader = can.AsyncBufferedReader()
         self._notifier: can.Notifier | None = None
         self._tasks: list[asyncio.Task[None]] = []
+        self._wire: Wire | None = None
         self.frames_seen = 0
         #: When set, every frame a drive receives is appended here as (clock time, node, frame).
         self.record: list[tuple[float, int, codec.Frame]] | None = None
@@ -141,9 +153,10 @@ class EmulatedCanHardware:
         *,
         seed: int = 0,
         initial_mm: dict[str, float] | None = None,
+        wire_clock: Clock | None = None,
     ) -> AsyncIterator[EmulatedCanHardware]:
         """Power up every drive on the virtual channel; stop them on exit."""
-        hw = cls(config, clock, hooks, seed=seed, initial_mm=initial_mm)
+        hw = cls(config, clock, hooks, seed=seed, initial_mm=initial_mm, wire_clock=wire_clock)
         await hw._start()
         try:
             yield hw
@@ -151,7 +164,12 @@ class EmulatedCanHardware:
             await hw._stop()
 
     async def _start(self) -> None:
-        self.bus = can.Bus(interface="virtual", channel=self.config.can.channel)
+        channel = self.config.can.channel
+        if isinstance(self.clock, VirtualClock):
+            self.bus = LoopVirtualBus(channel=channel)
+            self._wire = channel_wire(self.clock, channel)
+        else:
+            self.bus = can.Bus(interface="virtual", channel=channel)
         loop = asyncio.get_running_loop()
         self._notifier = can.Notifier(
             self.bus, [self._reader], timeout=NOTIFIER_TIMEOUT_S, loop=loop
@@ -174,6 +192,9 @@ class EmulatedCanHardware:
         if self.bus is not None:
             self.bus.shutdown()
             self.bus = None
+        if self._wire is not None and isinstance(self.clock, VirtualClock):
+            self.clock.drop_wire(self._wire)
+            self._wire = None
 
     # --- wire ------------------------------------------------------------------------------------
     def _sender(self, node_id: int) -> Callable[[codec.Frame], None]:
@@ -252,7 +273,7 @@ class EmulatedCanHardware:
         consumer = drive.values[(0x1016, 1)]
         timeout_ms = consumer & 0xFFFF
         seen = drive.controller_seen_s
-        late = seen is not None and time.monotonic() - seen > timeout_ms / 1000
+        late = seen is not None and self.wire_clock.now() - seen > timeout_ms / 1000
         if consumer and timeout_ms and late:
             drive.controller_seen_s = None  # one event per loss, as CiA 301 specifies
             drive.fault(0x8130, now)
