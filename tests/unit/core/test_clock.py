@@ -5,7 +5,16 @@ from collections.abc import AsyncIterator
 
 import pytest
 
-from harvestbot.core.clock import ScaledClock, SystemClock, VirtualClock, run_free
+from harvestbot.core import clock as clock_module
+from harvestbot.core.clock import (
+    ScaledClock,
+    SystemClock,
+    VirtualClock,
+    achieved_speed,
+    run_free,
+    timeout,
+    wait_for,
+)
 
 
 async def test_virtual_clock_wakes_sleepers_in_deadline_order():
@@ -164,3 +173,99 @@ async def test_run_free_runs_a_timer_due_now_before_time_moves():
     async with _driven(clock):
         await asyncio.gather(schedule(), clock.sleep(1.5))
     assert ran_at == [1.0]
+
+
+async def test_a_paced_clock_runs_at_its_pace_and_says_so():
+    clock = VirtualClock(pace=20.0)
+    t0 = time.monotonic()
+    async with _driven(clock):
+        for _ in range(10):
+            await clock.sleep(0.1)  # 1 s simulated in ten steps: 50 ms of real time at 20x
+    real = time.monotonic() - t0
+    assert clock.now() == pytest.approx(1.0)
+    assert real >= 1.0 / 20.0 * 0.95  # never faster than its pace
+    speed = achieved_speed(clock)
+    assert speed is not None and speed <= 20.0 * 1.05
+    with pytest.raises(ValueError, match="pace"):
+        VirtualClock(pace=0)
+
+
+async def test_a_paced_clock_waits_for_a_stalled_loop_instead_of_judging_events_late():
+    # The loop is blocked for 0.2 s real (8 s of simulated time at 40x) between two steps of a
+    # 50 ms cycle: a ScaledClock would make the next wake 8 s late; this clock waits and goes on
+    # at pace from there (no burst to catch up).
+    clock = VirtualClock(pace=40.0)
+    wakes: list[float] = []
+    async with _driven(clock):
+        for i in range(6):
+            await clock.sleep(0.05)
+            wakes.append(clock.now())
+            if i == 2:
+                time.sleep(0.2)  # noqa: ASYNC251 -- the machine busy elsewhere, on purpose
+    assert wakes == pytest.approx([0.05 * (i + 1) for i in range(6)])
+    speed = achieved_speed(clock)
+    assert speed is not None and speed < 40.0 / 2  # the stall shows in the speed reached
+
+
+async def test_a_paced_clock_lets_an_earlier_sleeper_go_first_while_it_waits():
+    clock = VirtualClock(pace=10.0)
+    order: list[str] = []
+
+    async def late() -> None:
+        await clock.sleep(0.5)  # due after 50 ms real
+        order.append("late")
+
+    async def early() -> None:
+        await asyncio.sleep(0.01)  # arrives in real time while the driver waits for 0.5
+        await clock.sleep(0.1)
+        order.append("early")
+
+    async with _driven(clock):
+        await asyncio.gather(late(), early())
+    assert order == ["early", "late"]
+
+
+async def test_time_does_not_move_while_a_wire_carries_something():
+    clock = VirtualClock()
+    wire = clock.wire("test link")
+    seen: list[float] = []
+
+    async def receiver() -> None:
+        await asyncio.sleep(0.05)  # real time: the bytes take a while to arrive
+        wire.taken(3)
+        seen.append(clock.now())
+
+    async with _driven(clock):
+        wire.sent(3)
+        rx = asyncio.create_task(receiver())
+        await clock.sleep(1.0)  # would wake at once on an idle loop
+        await rx
+    assert seen == [0.0]  # received at the instant it was sent
+    assert clock.now() == 1.0
+
+
+async def test_a_wire_that_never_delivers_is_written_off_with_a_warning(caplog, monkeypatch):
+    monkeypatch.setattr(clock_module, "WIRE_STALL_S", 0.05)
+    clock = VirtualClock()
+    probed = clock.wire("probed link", count=lambda: 2)  # two frames that never arrive
+    async with _driven(clock):
+        await clock.sleep(1.0)
+    assert probed.in_flight() == 0
+    assert "probed link held 2 item(s)" in caplog.text
+    clock.drop_wire(probed)
+
+
+async def test_timeout_and_wait_for_run_on_the_given_clock():
+    clock = VirtualClock()
+    async with _driven(clock):
+        t0 = time.monotonic()
+        with pytest.raises(TimeoutError):
+            async with timeout(clock, 3600.0):  # an hour simulated, no real hour
+                await asyncio.Event().wait()
+        assert clock.now() == 3600.0 and time.monotonic() - t0 < 2.0
+        assert await wait_for(clock, clock.sleep(1.0), 5.0) is None
+        assert clock.now() == 3601.0
+    with pytest.raises(TimeoutError):
+        await wait_for(SystemClock(), asyncio.Event().wait(), 0.01)
+    assert achieved_speed(SystemClock()) == 1.0
+    assert achieved_speed(ScaledClock(7.0)) == 7.0
