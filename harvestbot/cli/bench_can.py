@@ -1,12 +1,17 @@
 """``harvestbot bench can``: the CAN side under load. Two arms and the punnet station stream
-status at 40 Hz (real time) while both arms move and a perception-sized OpenCV load runs in a
-worker thread; measured: latency from the newest status frame on the bus to the arm status a
-subscriber receives (median, p99), status frames lost, and how fast a pause and a quick stop
-take effect (command to axes halted, from the emulated drives' motion, and as first seen in the
-40 Hz status).
+status at 40 Hz (real time) while both arms move, the real perception pipeline runs on a rendered
+frame in a worker thread, again and again (``--perception``), and the operator console serves
+three websocket clients that read everything it sends (``--console-clients``); measured: latency
+from the newest status frame on the bus to the arm status a subscriber receives (median, p99),
+status frames lost, and how fast a pause and a quick stop take effect (command to axes halted,
+from the emulated drives' motion, and as first seen in the 40 Hz status).
 
-Runs the real driver against the emulated drives on a virtual bus (python-can's ``virtual``
-interface: frames cross threads, no wire timing is modelled).
+Runs the real driver against the emulated drives on python-can's ``virtual`` interface (no wire
+timing is modelled). By default both sides read it on the event loop (``LoopVirtualBus``), as
+python-can reads a SocketCAN bus (a bus with a file descriptor: ``loop.add_reader``, no thread);
+``--bus thread`` gives each its own Notifier thread, the virtual interface's default. The worker
+threads run at nice ``--worker-nice`` (``core.realtime``); ``--switch-interval-ms`` sets the GIL
+switch interval.
 """
 
 from __future__ import annotations
@@ -14,11 +19,13 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import multiprocessing
 import os
 import statistics
 import sys
 import threading
 import time
+from collections.abc import AsyncIterator, Callable
 from typing import Any
 
 import numpy as np
@@ -26,6 +33,7 @@ import numpy as np
 from harvestbot.cli._common import add_config_option, config_from_args
 from harvestbot.core.clock import SystemClock
 from harvestbot.core.geometry import Vec3
+from harvestbot.core.realtime import WORKER_NICE, lower_thread_priority
 from harvestbot.core.types import ArmId, ArmStatus
 from harvestbot.drivers.can.arm import CanArm
 from harvestbot.sim.can_emulator.hardware import EmulatedCanHardware
@@ -40,6 +48,8 @@ TARGET_QUICK_STOP_MS = 30.0
 HALTED_MM_S = 1.0
 #: Frames in flight settle within this time before "lost" is read (s).
 SETTLE_S = 1.0
+#: Real seconds the console's clients may take to connect (a spawned process imports viser).
+CLIENTS_TIMEOUT_S = 60.0
 #: How long a stop may take at most before the bench gives up on one repetition (s).
 STOP_WAIT_S = 1.0
 
@@ -49,7 +59,40 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_option(parser)
     parser.add_argument("--seconds", type=float, default=10.0, help="streaming phase (10 s)")
     parser.add_argument("--stops", type=int, default=10, help="pauses and quick stops (10)")
-    parser.add_argument("--no-load", action="store_true", help="without the perception load")
+    parser.add_argument(
+        "--perception",
+        choices=("real", "opencv", "none"),
+        default="real",
+        help="worker-thread load: the real perception pipeline on a rendered frame (default), "
+        "a perception-sized OpenCV loop, or none",
+    )
+    parser.add_argument("--no-load", action="store_true", help="same as --perception none")
+    parser.add_argument(
+        "--perception-in",
+        choices=("thread", "process"),
+        default="thread",
+        help="run the perception load in a worker thread, as the controller does (default), or "
+        "in a process of its own (no share of this process's GIL)",
+    )
+    parser.add_argument(
+        "--console-clients",
+        type=int,
+        default=3,
+        help="websocket clients of an operator console served meanwhile (default 3; 0: none)",
+    )
+    parser.add_argument(
+        "--bus",
+        choices=("loop", "thread"),
+        default="loop",
+        help="read the virtual bus on the event loop as SocketCAN is (default) or in a thread",
+    )
+    parser.add_argument(
+        "--worker-nice",
+        type=int,
+        default=WORKER_NICE,
+        help=f"nice value of the perception and console threads (default {WORKER_NICE}; 0: "
+        "the loop's own)",
+    )
     parser.add_argument(
         "--switch-interval-ms",
         type=float,
@@ -74,59 +117,208 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     return result
 
 
-class _PerceptionLoad:
-    """OpenCV work of the size of one perception frame, in a loop in a worker thread."""
+#: What each ``--perception`` load does per frame.
+PERCEPTION_WORK = {
+    "real": "the perception pipeline on a rendered 720p RGB-D frame of a type-A cluster",
+    "opencv": "720p BGR->HSV, inRange, 5x5 open, 9x9 Gaussian blur, contours",
+}
 
-    def __init__(self) -> None:
-        self.frames = 0
+
+class _PerceptionLoad:
+    """Perception work in a loop, in a worker thread of this process or (``in_process`` False)
+    in a process of its own: the real pipeline on a rendered frame of a generated type-A scene
+    (``real``), or OpenCV work of the size of one frame (``opencv``)."""
+
+    def __init__(self, kind: str, config: Any, nice: int, *, in_process: bool = True) -> None:
+        self.kind = kind
+        self.work = PERCEPTION_WORK[kind]
+        self.where = "a worker thread" if in_process else "a process of its own"
+        self._config = config
+        self._nice = nice
+        self._in_process = in_process
+        ctx = multiprocessing.get_context("spawn")
+        self._frames = ctx.Value("l", 0) if not in_process else None
+        self._niced = ctx.Value("b", 0) if not in_process else None
+        self._stop_process = ctx.Event() if not in_process else None
         self._stop = threading.Event()
+        self._thread_frames = 0
+        self._thread_niced = False
         self._thread = threading.Thread(target=self._loop, name="perception-load", daemon=True)
+        self._process = (
+            None
+            if in_process
+            else ctx.Process(
+                target=_perception_process,
+                args=(kind, config, nice, self._stop_process, self._frames, self._niced),
+                name="perception-load",
+                daemon=True,
+            )
+        )
+
+    @property
+    def frames(self) -> int:
+        """Frames processed so far."""
+        return self._thread_frames if self._frames is None else int(self._frames.value)
+
+    @property
+    def niced(self) -> bool:
+        """Whether the worker runs at the requested nice value."""
+        return self._thread_niced if self._niced is None else bool(self._niced.value)
 
     def _loop(self) -> None:
-        import cv2
-
-        cv2.setNumThreads(1)  # one worker thread's worth of perception, not OpenCV's pool
-        rng = np.random.default_rng(0)
-        image = rng.integers(0, 255, (720, 1280, 3), dtype=np.uint8)
+        if self._nice:
+            self._thread_niced = lower_thread_priority(self._nice)
+        step = _perception_step(self.kind, self._config)
         while not self._stop.is_set():
-            hsv = cv2.cvtColor(image, cv2.COLOR_BGR2HSV)
-            mask = cv2.inRange(hsv, (0, 80, 60), (12, 255, 255))
-            mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((5, 5), np.uint8))
-            blurred = cv2.GaussianBlur(image, (9, 9), 0)
-            cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-            float(blurred.mean())
-            self.frames += 1
+            step()
+            self._thread_frames += 1
 
     def __enter__(self) -> _PerceptionLoad:
         self.started = time.monotonic()
-        self._thread.start()
+        if self._process is not None:
+            self._process.start()
+        else:
+            self._thread.start()
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self._stop.set()
-        self._thread.join()
+        if self._process is not None and self._stop_process is not None:
+            self._stop_process.set()
+            self._process.join(10.0)
+        else:
+            self._stop.set()
+            self._thread.join()
         self.seconds = time.monotonic() - self.started
+
+
+def _perception_step(kind: str, cfg: Any) -> Callable[[], object]:
+    """One frame's perception work of ``kind``."""
+    if kind == "real":
+        from harvestbot.sim.render import render_frame
+        from harvestbot.sim.scenegen import generate_type_scene
+        from harvestbot.vision.pipeline import Perception
+
+        frame = render_frame(generate_type_scene("A", 1), cfg.camera).frame
+        perception = Perception(cfg.vision, cfg.camera, cfg.planning)
+        return lambda: perception.process(frame, 380.0)
+    import cv2
+
+    cv2.setNumThreads(1)  # one worker thread's worth of perception, not OpenCV's pool
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 255, (720, 1280, 3), dtype=np.uint8)
+
+    def step() -> None:
+        hsv = cv2.cvtColor(image, cv2.COLOR_BGR2HSV)
+        mask = cv2.inRange(hsv, (0, 80, 60), (12, 255, 255))
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((5, 5), np.uint8))
+        blurred = cv2.GaussianBlur(image, (9, 9), 0)
+        cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        float(blurred.mean())
+
+    return step
+
+
+def _perception_process(kind: str, cfg: Any, nice: int, stop: Any, frames: Any, niced: Any) -> None:
+    """The perception loop as the body of a process of its own."""
+    if nice:
+        niced.value = int(lower_thread_priority(nice))
+    step = _perception_step(kind, cfg)
+    while not stop.is_set():
+        step()
+        with frames.get_lock():
+            frames.value += 1
 
 
 def _percentile(values: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(values), q)) if values else float("nan")
 
 
+@contextlib.asynccontextmanager
+async def _console_clients(n: int, nice: int) -> AsyncIterator[dict[str, Any] | None]:
+    """An operator console (on the fake link: a moving two-arm robot) served from this process,
+    as beside the controller, and ``n`` websocket clients that read everything it sends, in a
+    process of their own as browsers are; None for n = 0. Started and stopped in a worker
+    thread: the loop keeps serving the CAN bus meanwhile."""
+    if n <= 0:
+        yield None
+        return
+    from harvestbot.config.models import ConsoleConfig
+    from web.console import Console
+    from web.fake_link import FakeRobotLink
+
+    link = FakeRobotLink()
+    link.start()
+    console = Console(link, ConsoleConfig(host="127.0.0.1", port=0), token=None)
+    before = {t.ident for t in threading.enumerate()}
+    ctx = multiprocessing.get_context("spawn")
+    stop, connected = ctx.Event(), ctx.Event()
+    clients: Any = None
+    try:
+        with contextlib.redirect_stdout(sys.stderr):  # viser's banner is not the bench's output
+            await asyncio.to_thread(console.start)
+        clients = ctx.Process(
+            target=_clients_process, args=(console.port, n, stop, connected), daemon=True
+        )
+        clients.start()
+        if not await asyncio.to_thread(connected.wait, CLIENTS_TIMEOUT_S):
+            raise RuntimeError(f"the {n} console clients did not connect")
+        niced = _nice_new_threads(before, nice) if nice else 0
+        yield {"clients": n, "threads_niced": niced}
+    finally:
+        stop.set()
+        if clients is not None and clients.is_alive():
+            await asyncio.to_thread(clients.join, 5.0)
+        await asyncio.to_thread(console.stop)
+        link.stop()
+
+
+def _clients_process(port: int, n: int, stop: Any, connected: Any) -> None:
+    """``n`` raw websocket clients of the console (``bench_console.raw_clients``) until ``stop``."""
+    from harvestbot.cli.bench_console import raw_clients
+
+    with raw_clients(port, n):
+        connected.set()
+        stop.wait()
+
+
+def _nice_new_threads(before: set[int | None], nice: int) -> int:
+    """Lower the priority of the threads started since ``before`` was taken (the console's)."""
+    setpriority = getattr(os, "setpriority", None)
+    count = 0
+    for t in threading.enumerate():
+        if t.ident in before or t.native_id is None or setpriority is None:
+            continue
+        with contextlib.suppress(OSError):
+            setpriority(os.PRIO_PROCESS, t.native_id, nice)
+            count += 1
+    return count
+
+
 async def _run(args: argparse.Namespace) -> dict[str, Any]:
     config = quick_config(f"bench-can-{os.getpid()}", base=config_from_args(args))
     clock = SystemClock()
-    async with emulated_can_robot(config, clock, initial_mm=near_home(config)) as rig:
+    kind = "none" if args.no_load else args.perception
+    on_loop = args.bus == "loop"
+    rig_cm = emulated_can_robot(config, clock, initial_mm=near_home(config), loop_bus=on_loop)
+    async with rig_cm as rig:
         robot, hw = rig.robot, rig.hw
         arms = [robot.arms[a] for a in (ArmId.ARM1, ArmId.ARM2) if a in robot.arms]
         await asyncio.gather(*(a.home() for a in arms), robot.station.home())
-        load = None if args.no_load else _PerceptionLoad()
-        with load if load is not None else contextlib.nullcontext():
-            stream = await _stream(robot.network, arms, clock, args.seconds)
-            # Park the other arm well clear of the collision frame before each stop test.
-            await _park(arms, ArmId.ARM2, Vec3(1150.0, 50.0, 50.0))
-            pauses = await _stops(hw, arms[0], clock, args.stops, quick=False)
-            await _park(arms, ArmId.ARM1, Vec3(100.0, 50.0, 50.0))
-            quick = await _stops(hw, arms[-1], clock, max(1, args.stops // 2), quick=True)
+        load = (
+            None
+            if kind == "none"
+            else _PerceptionLoad(
+                kind, config, args.worker_nice, in_process=args.perception_in == "thread"
+            )
+        )
+        async with _console_clients(args.console_clients, args.worker_nice) as console:
+            with load if load is not None else contextlib.nullcontext():
+                stream = await _stream(robot.network, arms, clock, args.seconds)
+                # Park the other arm well clear of the collision frame before each stop test.
+                await _park(arms, ArmId.ARM2, Vec3(1150.0, 50.0, 50.0))
+                pauses = await _stops(hw, arms[0], clock, args.stops, quick=False)
+                await _park(arms, ArmId.ARM1, Vec3(100.0, 50.0, 50.0))
+                quick = await _stops(hw, arms[-1], clock, max(1, args.stops // 2), quick=True)
         loadavg = os.getloadavg()
     result: dict[str, Any] = {
         "conditions": {
@@ -137,9 +329,15 @@ async def _run(args: argparse.Namespace) -> dict[str, Any]:
             else {
                 "frames": load.frames,
                 "fps": round(load.frames / load.seconds, 1),
-                "work": "720p BGR->HSV, inRange, 5x5 open, 9x9 Gaussian blur, contours",
+                "work": load.work,
+                "where": load.where,
+                "niced": load.niced,
             },
-            "bus": "python-can virtual (frames cross threads; no bit timing)",
+            "console": console,
+            "worker_nice": args.worker_nice,
+            "bus": "python-can virtual, read on the event loop (as SocketCAN)"
+            if on_loop
+            else "python-can virtual, read in Notifier threads",
         },
         "stream": stream,
         "pause": pauses,
@@ -302,14 +500,21 @@ def report(result: dict[str, Any]) -> str:
     load_text = (
         "no perception load"
         if load is None
-        else (f"perception load {load['fps']} frames/s in a worker thread ({load['work']})")
+        else (f"perception load {load['fps']} frames/s in {load['where']} ({load['work']})")
+    )
+    console = c["console"]
+    console_text = (
+        "no console"
+        if console is None
+        else f"console with {console['clients']} websocket clients reading everything"
     )
     yes = {True: "met", False: "NOT met"}
     return "\n".join(
         [
             f"CAN bench on {c['bus']}; {c['cpu_count']} CPUs, "
             f"load average {c['loadavg_1min_after']}",
-            f"  {load_text}; GIL switch interval {c['gil_switch_interval_ms']} ms",
+            f"  {load_text}; {console_text}; worker threads at nice {c['worker_nice']}; "
+            f"GIL switch interval {c['gil_switch_interval_ms']} ms",
             f"  status stream {s['seconds']} s: {s['statuses']} "
             f"(expected {s['expected_per_arm']} per arm)",
             f"  latency frame -> subscriber: median {s['latency_median_ms']} ms, p99 "

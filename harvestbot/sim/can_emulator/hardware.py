@@ -10,9 +10,10 @@ Notifier (python-can allows one Notifier per Bus), one reader task and one physi
 Time: physics, heartbeat production and delayed frames run on ``clock``; the consumer of the
 controller's heartbeat times out on ``wire_clock`` (real time unless given: a ScaledClock's
 loop stalls are real). On a VirtualClock the emulator's bus is a ``LoopVirtualBus`` read on the
-event loop and its channel is a wire of the clock (``loop_bus.channel_wire``): pass the same
-clock as ``wire_clock`` and give the controller a ``LoopVirtualBus`` too (``open_bus``), and
-every frame is seen at the simulated instant it was sent, whatever the machine's load.
+event loop (``loop_bus``, also on request) and its channel is a wire of the clock
+(``loop_bus.channel_wire``): pass the same clock as ``wire_clock`` and give the controller a
+``LoopVirtualBus`` too (``CanRobot.open(bus=...)``), and every frame is seen at the simulated
+instant it was sent, whatever the machine's load.
 """
 
 from __future__ import annotations
@@ -108,6 +109,7 @@ class EmulatedCanHardware:
         seed: int = 0,
         initial_mm: dict[str, float] | None = None,
         wire_clock: Clock | None = None,
+        loop_bus: bool | None = None,
     ) -> None:
         if config.can.interface != "virtual":
             raise ConfigurationError(
@@ -116,6 +118,7 @@ class EmulatedCanHardware:
         self.config = config
         self.clock = clock
         self.wire_clock: Clock = wire_clock or SystemClock()
+        self.loop_bus = isinstance(clock, VirtualClock) if loop_bus is None else loop_bus
         self.hooks = hooks or WorldHooks()
         # Delayed frames wait on the simulated clock when it is virtual (real time moves it not).
         self.faults = FaultInjector(seed, clock if isinstance(clock, VirtualClock) else None)
@@ -154,9 +157,18 @@ class EmulatedCanHardware:
         seed: int = 0,
         initial_mm: dict[str, float] | None = None,
         wire_clock: Clock | None = None,
+        loop_bus: bool | None = None,
     ) -> AsyncIterator[EmulatedCanHardware]:
         """Power up every drive on the virtual channel; stop them on exit."""
-        hw = cls(config, clock, hooks, seed=seed, initial_mm=initial_mm, wire_clock=wire_clock)
+        hw = cls(
+            config,
+            clock,
+            hooks,
+            seed=seed,
+            initial_mm=initial_mm,
+            wire_clock=wire_clock,
+            loop_bus=loop_bus,
+        )
         await hw._start()
         try:
             yield hw
@@ -165,11 +177,12 @@ class EmulatedCanHardware:
 
     async def _start(self) -> None:
         channel = self.config.can.channel
-        if isinstance(self.clock, VirtualClock):
+        if self.loop_bus:
             self.bus = LoopVirtualBus(channel=channel)
-            self._wire = channel_wire(self.clock, channel)
         else:
             self.bus = can.Bus(interface="virtual", channel=channel)
+        if isinstance(self.clock, VirtualClock):
+            self._wire = channel_wire(self.clock, channel)
         loop = asyncio.get_running_loop()
         self._notifier = can.Notifier(
             self.bus, [self._reader], timeout=NOTIFIER_TIMEOUT_S, loop=loop

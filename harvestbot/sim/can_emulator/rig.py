@@ -10,9 +10,10 @@ from dataclasses import dataclass
 from typing import Any
 
 from harvestbot.config.models import RobotConfig
-from harvestbot.core.clock import Clock
+from harvestbot.core.clock import Clock, VirtualClock
 from harvestbot.drivers.can.robot import CanRobot
 from harvestbot.sim.can_emulator.hardware import EmulatedCanHardware, WorldHooks
+from harvestbot.sim.can_emulator.loop_bus import LoopVirtualBus
 
 
 @dataclass
@@ -31,13 +32,24 @@ async def emulated_can_robot(
     *,
     seed: int = 0,
     initial_mm: dict[str, float] | None = None,
+    loop_bus: bool | None = None,
 ) -> AsyncIterator[EmulatedCanRig]:
-    """Start the drive emulators, then bring the driver up against them."""
-    async with (
-        EmulatedCanHardware.start(config, clock, hooks, seed=seed, initial_mm=initial_mm) as hw,
-        CanRobot.open(config, clock) as robot,
-    ):
-        yield EmulatedCanRig(hw, robot)
+    """Start the drive emulators, then bring the driver up against them. ``loop_bus``: both
+    sides read the virtual bus on the event loop, as python-can reads a SocketCAN bus (default:
+    when ``clock`` is virtual; see ``EmulatedCanHardware``)."""
+    on_loop = isinstance(clock, VirtualClock) if loop_bus is None else loop_bus
+    bus = LoopVirtualBus(channel=config.can.channel) if on_loop else None
+    try:
+        async with (
+            EmulatedCanHardware.start(
+                config, clock, hooks, seed=seed, initial_mm=initial_mm, loop_bus=on_loop
+            ) as hw,
+            CanRobot.open(config, clock, bus=bus) as robot,
+        ):
+            yield EmulatedCanRig(hw, robot)
+    finally:
+        if bus is not None:
+            bus.shutdown()
 
 
 #: Wire timeouts for runs on the virtual bus (the config defaults suit a real bus).
