@@ -37,7 +37,12 @@ from harvestbot.core.realtime import WORKER_NICE, lower_thread_priority
 from harvestbot.core.types import ArmId, ArmStatus
 from harvestbot.drivers.can.arm import CanArm
 from harvestbot.sim.can_emulator.hardware import EmulatedCanHardware
-from harvestbot.sim.can_emulator.rig import emulated_can_robot, near_home, quick_config
+from harvestbot.sim.can_emulator.rig import (
+    QUICK_HEARTBEAT_TIMEOUT_S,
+    emulated_can_robot,
+    near_home,
+    quick_config,
+)
 
 HELP = "CAN status latency under perception load, frames lost, pause / quick-stop latency"
 #: Targets of issue 5.
@@ -92,6 +97,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=WORKER_NICE,
         help=f"nice value of the perception and console threads (default {WORKER_NICE}; 0: "
         "the loop's own)",
+    )
+    parser.add_argument(
+        "--heartbeat-timeout",
+        type=float,
+        default=QUICK_HEARTBEAT_TIMEOUT_S,
+        metavar="S",
+        help=f"CAN heartbeat timeout, real s (default {QUICK_HEARTBEAT_TIMEOUT_S}); a loop stall "
+        "longer than this faults a drive and ends the bench",
     )
     parser.add_argument(
         "--switch-interval-ms",
@@ -295,7 +308,11 @@ def _nice_new_threads(before: set[int | None], nice: int) -> int:
 
 
 async def _run(args: argparse.Namespace) -> dict[str, Any]:
-    config = quick_config(f"bench-can-{os.getpid()}", base=config_from_args(args))
+    config = quick_config(
+        f"bench-can-{os.getpid()}",
+        base=config_from_args(args),
+        heartbeat_timeout_s=args.heartbeat_timeout,
+    )
     clock = SystemClock()
     kind = "none" if args.no_load else args.perception
     on_loop = args.bus == "loop"

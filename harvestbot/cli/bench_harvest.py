@@ -7,9 +7,11 @@
    berries picked, attempts, the rail's smallest gap and safety violations; and for the whole
    series the peak RSS and the RSS over time (memory must stay flat, not grow with berries).
 2. **Wire emulators**: the same tunnel with the real CAN and serial drivers against the drive
-   and gripper emulators on a ScaledClock at ``--wire-speed``: the achieved speed factor
-   (simulated / real seconds), whether the run held together, and how late the event loop ran
-   (a loop stall longer than the heartbeat timeout faults a drive).
+   and gripper emulators on the simulation's VirtualClock paced at ``--wire-speed``: the
+   achieved speed factor (simulated / real seconds: below the pace when the machine cannot keep
+   up, because simulated time then waits for it), whether the run held together, and how late
+   the event loop ran in real time (no longer a fault: the wire's heartbeat timeouts are
+   simulated time too).
 
 ``--profile N`` adds a cProfile of one direct tunnel (a separate run: profiling slows it) and
 lists the N functions with the most own time.
@@ -90,7 +92,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=None,
         metavar="S",
-        help="CAN heartbeat timeout (real s) for the wire run (default: the config's)",
+        help="CAN heartbeat timeout (simulated s) for the wire run (default: the config's)",
     )
     parser.add_argument("--no-wire", action="store_true", help="skip the wire run")
     parser.add_argument(

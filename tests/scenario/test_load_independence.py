@@ -7,7 +7,9 @@ physics tick, every byte the gripper firmware sends held back in real time befor
 pty, and perception slowed in its worker thread. On the old ScaledClock each of these made events
 late in simulated time (a heartbeat, an IR sample, a move's end); on the simulation's VirtualClock
 simulated time waits, so both runs record the same attempts with the same simulated times and log
-the same events at the same simulated instants.
+the same events at the same simulated instants. Each run ends after its first attempts (homing,
+punnets, the drive to the area, perception and the first picks with their IR scans are in it),
+to keep the test short.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import pytest
 from scenario_kit import db_rows, run_to_end, type_farm, wire_config
 
 from harvestbot.app import SimOptions, simulated_robot
-from harvestbot.control.area import HarvestSettings
+from harvestbot.control.area import AttemptReport, HarvestSettings
 from harvestbot.core.clock import achieved_speed
 from harvestbot.sim.can_emulator.hardware import EmulatedCanHardware
 from harvestbot.sim.gripper_fw import PtyLink
@@ -35,6 +37,8 @@ STALL_S = 0.02
 PTY_HOLD_S = 0.002
 #: Real seconds perception is slowed by in its worker thread.
 PERCEPTION_EXTRA_S = 0.1
+#: Each run stops once this many attempts have been reported.
+ATTEMPTS = 2
 
 
 def _slow_machine(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -71,8 +75,18 @@ async def _wire_run(db: Path) -> tuple[list[tuple[object, ...]], list[tuple[obje
         seed=1, speed=None, wire=True, db_path=str(db), settings=HarvestSettings(arms=2)
     )
     async with simulated_robot(config, type_farm(config, "A", 1), options) as rig:
+        coordinator = rig.coordinator
+        sink, reports = coordinator.area.sink, []
+
+        async def stop_after_a_few(report: AttemptReport) -> None:
+            await sink(report)
+            reports.append(report)
+            if len(reports) == ATTEMPTS:
+                coordinator.request_shutdown("the test has seen enough")
+
+        coordinator.area.sink = stop_after_a_few
         await run_to_end(rig)
-        assert rig.coordinator.tracker.run_state is RunState.COMPLETED
+        assert coordinator.tracker.run_state is RunState.STOPPED, coordinator.tracker.message
         events = [(e.time_s, e.source, e.message) for e in rig.events.recent(1000)]
         speed = achieved_speed(rig.clock)
         assert speed is not None
@@ -91,7 +105,7 @@ async def test_a_slow_machine_changes_nothing_in_the_simulated_world(tmp_path, m
     attempts, events, speed = await _wire_run(tmp_path / "as_it_comes.sqlite")
     _slow_machine(monkeypatch)
     slow_attempts, slow_events, slow_speed = await _wire_run(tmp_path / "slowed.sqlite")
-    assert attempts, "the run attempted nothing"
+    assert len(attempts) >= ATTEMPTS
     assert slow_attempts == attempts
     assert slow_events == events
     assert slow_speed < speed  # the machine was slower, and the clock says so
