@@ -94,9 +94,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--worker-nice",
         type=int,
-        default=WORKER_NICE,
-        help=f"nice value of the perception and console threads (default {WORKER_NICE}; 0: "
-        "the loop's own)",
+        default=0,
+        help=f"nice value of the perception and console threads (default 0: the loop's own; "
+        f"e.g. {WORKER_NICE} to try: a niced thread holding the GIL can keep the loop waiting)",
     )
     parser.add_argument(
         "--heartbeat-timeout",

@@ -18,7 +18,7 @@ import threading
 
 _log = logging.getLogger(__name__)
 
-#: Nice value of perception and console worker threads beside the controller (bench can).
+#: A nice value to try for worker threads beside the controller (``bench can --worker-nice``).
 WORKER_NICE = 10
 
 

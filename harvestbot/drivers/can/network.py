@@ -25,11 +25,10 @@ from harvestbot.core.clock import Clock, SystemClock
 from harvestbot.core.clock import timeout as clock_timeout
 from harvestbot.core.errors import DeviceError, DeviceTimeout
 from harvestbot.drivers.can import codec
+from harvestbot.drivers.can.reception import BusReader
 
 log = logging.getLogger(__name__)
 
-#: python-can's Notifier polls the bus with this timeout; 1 s (the default) makes stop() slow.
-NOTIFIER_TIMEOUT_S = 0.05
 #: A send that fails (TX buffer full) is retried after this pause, a few times.
 WRITE_RETRY_DELAY_S = 0.002
 WRITE_RETRIES = 5
@@ -105,7 +104,7 @@ class CanNetwork:
         self._sdo_locks: dict[int, asyncio.Lock] = {}
         self._queue: asyncio.Queue[codec.Frame] = asyncio.Queue()
         self._reader = can.AsyncBufferedReader()
-        self._notifier: can.Notifier | None = None
+        self._notifier: BusReader | None = None
         self._tasks: list[asyncio.Task[None]] = []
         self._sync_task: asyncio.Task[None] | None = None
         self._error_frames_window = 0
@@ -114,11 +113,9 @@ class CanNetwork:
 
     # --- lifecycle -------------------------------------------------------------------------------
     async def start(self) -> None:
-        """Attach the Notifier and start the reader, writer, heartbeat and watchdog tasks."""
+        """Attach the bus reader and start the reader, writer, heartbeat and watchdog tasks."""
         loop = asyncio.get_running_loop()
-        self._notifier = can.Notifier(
-            self.bus, [self._reader], timeout=NOTIFIER_TIMEOUT_S, loop=loop
-        )
+        self._notifier = BusReader(self.bus, self._reader, loop)
         self._tasks = [
             asyncio.create_task(self._read_loop(), name="can-reader"),
             asyncio.create_task(self._write_loop(), name="can-writer"),
@@ -132,7 +129,7 @@ class CanNetwork:
             self._sync_task = asyncio.create_task(self._sync_loop(), name="can-sync")
 
     async def close(self) -> None:
-        """Stop every task, flush nothing further, detach the Notifier (the bus stays open)."""
+        """Stop every task, flush nothing further, detach the bus reader (the bus stays open)."""
         tasks = [*self._tasks, *([self._sync_task] if self._sync_task else [])]
         for task in tasks:
             task.cancel()
@@ -394,8 +391,9 @@ class CanNetwork:
                     "%d CAN error frames in %.0f ms", self._error_frames_window, window_s * 1000
                 )
             self._error_frames_window = 0
-            if self._notifier is not None and self._notifier.exception is not None:
-                self.bus_fault = f"bus error: reception stopped ({self._notifier.exception})"
+            rx_error = self._notifier.error() if self._notifier is not None else None
+            if rx_error is not None:
+                self.bus_fault = f"bus error: reception stopped ({rx_error})"
             for tick in self._tick_callbacks:
                 tick()
 

@@ -5,7 +5,7 @@ stalls, and fault injection.
 ``async with EmulatedCanHardware.start(config, clock, hooks) as hw:`` starts one drive per axis
 (arm x, y, z for each arm, the station) on ``config.can.channel``; the controller side then opens
 its own bus on the same channel (``CanRobot.open``). The emulator has its own Bus instance and
-Notifier (python-can allows one Notifier per Bus), one reader task and one physics tick task.
+reader (``drivers.can.reception.BusReader``), one reader task and one physics tick task.
 
 Time: physics, heartbeat production and delayed frames run on ``clock``; the consumer of the
 controller's heartbeat times out on ``wire_clock`` (real time unless given: a ScaledClock's
@@ -32,6 +32,7 @@ from harvestbot.core.errors import ConfigurationError
 from harvestbot.core.geometry import Vec3
 from harvestbot.core.types import ArmId, Axis
 from harvestbot.drivers.can import codec
+from harvestbot.drivers.can.reception import BusReader
 from harvestbot.sim.can_emulator.drive import DriveEmulator, DriveParams
 from harvestbot.sim.can_emulator.faults import FaultInjector
 from harvestbot.sim.can_emulator.loop_bus import LoopVirtualBus, channel_wire
@@ -39,8 +40,6 @@ from harvestbot.sim.can_emulator.loop_bus import LoopVirtualBus, channel_wire
 #: Physics tick of the emulator (clock seconds): end-stops, stalls and heartbeats are checked
 #: at least this often (SYNCs and commands also advance it).
 EMULATOR_TICK_S = 0.02
-#: Notifier poll timeout (python-can's default of 1 s would slow every shutdown).
-NOTIFIER_TIMEOUT_S = 0.05
 
 #: Transmission and end-stop repeatability (1 sd, mm) per axis kind, set so ISO 9283 RP is near
 #: the paper's Figure 18 (RP ~ 2.6 sd for one axis): x rack and pinion, y belt, z ball screw.
@@ -138,7 +137,7 @@ class EmulatedCanHardware:
             self.drives[name] = drive
             self._by_node[params.node_id] = drive
         self._reader = can.AsyncBufferedReader()
-        self._notifier: can.Notifier | None = None
+        self._notifier: BusReader | None = None
         self._tasks: list[asyncio.Task[None]] = []
         self._wire: Wire | None = None
         self.frames_seen = 0
@@ -184,9 +183,7 @@ class EmulatedCanHardware:
         if isinstance(self.clock, VirtualClock):
             self._wire = channel_wire(self.clock, channel)
         loop = asyncio.get_running_loop()
-        self._notifier = can.Notifier(
-            self.bus, [self._reader], timeout=NOTIFIER_TIMEOUT_S, loop=loop
-        )
+        self._notifier = BusReader(self.bus, self._reader, loop)
         now = self.clock.now()
         for drive in self.drives.values():
             drive.boot(now)

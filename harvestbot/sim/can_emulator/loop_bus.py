@@ -4,8 +4,9 @@ A plain ``VirtualBus`` has no file descriptor, so a ``can.Notifier`` reads it in
 own and hands each frame to the loop with ``call_soon_threadsafe``: between the thread taking a
 frame off the queue and the loop seeing it, nobody can tell it is on its way, and a VirtualClock
 could move time past it. ``LoopVirtualBus`` is the same bus with an eventfd that is readable while
-its queue holds frames; the Notifier then watches it with ``loop.add_reader`` (no thread), and
-``channel_wire`` tells the clock how many frames wait in the queues of a channel's loop buses.
+its queue holds frames; a Notifier or the drivers' ``BusReader`` then watches it with
+``loop.add_reader`` (no thread), as they watch SocketCAN, and ``channel_wire`` tells the clock how
+many frames wait in the queues of a channel's loop buses.
 Frames from any sender (a plain VirtualBus of a probe or a test too) wake it.
 """
 
