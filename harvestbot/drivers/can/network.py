@@ -108,7 +108,7 @@ class CanNetwork:
         self._tasks: list[asyncio.Task[None]] = []
         self._sync_task: asyncio.Task[None] | None = None
         self._error_frames_window = 0
-        self._error_window_start = time.monotonic()
+        self._error_window_start = self.wire_clock.now()
         self.error_frame_bursts = 0  # watchdog windows with more than ERROR_FRAME_WARNING
 
     # --- lifecycle -------------------------------------------------------------------------------
@@ -382,8 +382,9 @@ class CanNetwork:
                     link.online = False
                     for cb in self._lost_callbacks:
                         cb(link.node_id)
-            # The window is one watchdog period of *clock* time; report the real time it spanned
-            # (at 10x a 0.1 s clock period is 10 ms of bus time).
+            # The window is one watchdog period of *clock* time; report the wire time it spanned
+            # (real on the robot; on a ScaledClock at 10x a 0.1 s clock period is 10 ms of bus
+            # time).
             window_s, self._error_window_start = now - self._error_window_start, now
             if self._error_frames_window > ERROR_FRAME_WARNING:
                 self.error_frame_bursts += 1
