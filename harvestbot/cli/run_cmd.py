@@ -42,7 +42,7 @@ def register(sub: Any) -> None:
         "--speed",
         default="10",
         metavar="K|max",
-        help="simulation speed-up (default 10); max: as fast as possible (--direct)",
+        help="simulated speed cap (default 10x real time); max: as fast as the machine allows",
     )
     p.add_argument(
         "--direct",
@@ -86,10 +86,6 @@ async def _run_sim(config: RobotConfig, args: argparse.Namespace) -> int:
     from harvestbot.sim.farm import load_farm, paper_farm
 
     speed = _speed(args.speed)
-    if speed is None and not args.direct:
-        raise ConfigurationError(
-            "'max' needs --direct (the wire emulators run in scaled real time)", key="--speed"
-        )
     farm = load_farm(args.sim, config) if args.sim else paper_farm(config, args.seed)
     db = args.db or config.records.db_path
     settings = HarvestSettings.from_config(config, arms=args.arms, order=args.order)

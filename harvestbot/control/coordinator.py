@@ -552,6 +552,11 @@ class Coordinator:
             await self._open_run()
             self.tracker.set_state(RunState.STARTING, "homing and picking punnets")
             await self._home()
+            # A known gripper state to start from: a stop may have left the fingers closed (the
+            # firmware reads sunlight and the fingers' IR only with them open).
+            await asyncio.gather(
+                *(self.devices.grippers[a].set_fingers(True) for a in self._active_arms())
+            )
             for arm_id in self._active_arms():
                 await self._fetch_punnet(arm_id)
             self.tracker.set_state(RunState.RUNNING)

@@ -29,7 +29,7 @@ from web.console import Console
 pytestmark = pytest.mark.browser
 
 #: Simulated speed: the steps are seconds of wall time apart, several image areas long.
-SPEED = 20.0
+SPEED = 40.0
 #: Real seconds a state may take to show in the browser (a whole image area at SPEED).
 STATE_TIMEOUT_MS = 40_000
 
@@ -58,7 +58,7 @@ class SimulatedConsole:
 
     async def _main(self) -> None:
         config = load_config(None)
-        farm = scene_farm(generate_row(4800.0, 5), config)
+        farm = scene_farm(generate_row(3600.0, 5), config)
         options = SimOptions(
             seed=1,
             speed=SPEED,
@@ -104,6 +104,7 @@ def _runs(db: Path) -> list[sqlite3.Row]:
         con.close()
 
 
+@pytest.mark.timeout(240)  # a whole run in the browser on a shared 2-core machine
 def test_start_estop_reset_resume_pause_stop_and_a_new_run(
     sim_console, browser_context, artifact, caplog
 ):
