@@ -2,7 +2,8 @@
 (6-12 ripe berries among unripe ones and leaves), one OpenCV thread, per stage, against one bare
 ``cvtColor`` + ``inRange`` pass over the same frames; ``--accuracy`` adds recall, precision, 3D
 error and the split rate against the renderer's ground truth across sunlight 0-400, for the
-improved and the paper pipeline and for fixed thresholds (the Figure 4 effect).
+improved and the paper pipeline and for fixed thresholds (the Figure 4 effect). ``--photos DIR``
+scores annotated photographs instead (``cli/photo_bench.py``).
 """
 
 from __future__ import annotations
@@ -17,7 +18,9 @@ import cv2
 import numpy as np
 
 from harvestbot.cli._common import config_from_args
+from harvestbot.cli.photo_bench import photo_text, score_photos, write_report
 from harvestbot.config.models import RobotConfig
+from harvestbot.core.errors import ConfigurationError
 from harvestbot.sim.render import RenderedFrame, render_frame
 from harvestbot.sim.render_eval import evaluate, perception_scene
 from harvestbot.vision.pipeline import Perception
@@ -45,6 +48,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--accuracy-frames", type=int, default=10, help="frames per sunlight level (default 10)"
     )
     parser.add_argument("--config", metavar="FILE", default=None, help="robot configuration TOML")
+    parser.add_argument(
+        "--photos",
+        metavar="DIR",
+        default=None,
+        help="score annotated photographs in DIR instead of rendered frames",
+    )
+    parser.add_argument(
+        "--format", choices=["yolo", "coco"], default="yolo", help="annotation layout of --photos"
+    )
+    parser.add_argument("--split", default=None, help="sub-folder of --photos (e.g. test)")
+    parser.add_argument(
+        "--report", metavar="OUT.html", default=None, help="with --photos: write an HTML report"
+    )
 
 
 def _frames(config: RobotConfig, count: int) -> list[tuple[RenderedFrame, float]]:
@@ -66,6 +82,15 @@ def _stats(values: list[float]) -> dict[str, float]:
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Measure; returns JSON-ready figures."""
     config = config_from_args(args)
+    if args.photos is not None:
+        figures, scores = score_photos(
+            config, args.photos, args.format, args.split, args.segmentation
+        )
+        if args.report:
+            figures["report"] = str(write_report(args.report, figures, scores))
+        return figures
+    if args.report:
+        raise ConfigurationError("--report needs --photos", key="--report")
     cv2.setNumThreads(1)
     perception = Perception(
         config.vision, config.camera, config.planning, segmentation=args.segmentation
@@ -146,6 +171,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
 def report(result: dict[str, Any]) -> str:
     """The figures as text."""
+    if "f1" in result:
+        return photo_text(result)
     w, h = result["image"]
     rv = result["ripe_visible_per_frame"]
     lines = [

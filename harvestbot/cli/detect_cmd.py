@@ -1,14 +1,21 @@
-"""``harvestbot detect IMAGE``: find ripe strawberries in a photograph or a recorded frame.
+"""``harvestbot detect PATH...``: find ripe strawberries in photographs or recorded frames.
 
-Any PNG/JPEG of any size. With ``--depth`` (a 16-bit PNG in millimetres aligned to the image) each
-detection also gets its centre and diameter in the arm frame and its obstacle blocks. The camera's
-intrinsics come from the config, scaled to the image size. ``--light auto`` (the default) estimates
-the sunlight level from the image itself, since a photograph has no IR reading.
+Files, folders (their images, sorted) and globs; any PNG/JPEG of any size. With ``--depth`` (one
+image only: a 16-bit PNG in millimetres aligned to it) each detection also gets its centre and
+diameter in the arm frame and its obstacle blocks. The camera's intrinsics come from the config,
+scaled to the image size. ``--light auto`` (the default) estimates the sunlight level from the
+image itself, since a photograph has no IR reading. ``--json`` prints one JSON object per image
+(JSON Lines); ``--overlay`` writes the images with their boxes drawn. The pipeline is built once
+for all the images.
 """
 
 from __future__ import annotations
 
 import argparse
+import glob
+import json
+import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -20,11 +27,16 @@ from harvestbot.cli._common import (
     add_json_option,
     config_from_args,
     output_path,
-    print_json,
 )
+from harvestbot.config.models import RobotConfig
 from harvestbot.core.errors import ConfigurationError
 from harvestbot.core.types import Detection, RgbdFrame
 from harvestbot.vision.pipeline import Perception, PerceptionResult
+
+#: File name endings taken from folders and globs.
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".webp", ".tif", ".tiff")
+#: More images than this get a progress line on stderr.
+PROGRESS_FROM = 3
 
 #: Largest sunlight reading accepted on the command line (config allows up to 5000).
 MAX_LIGHT = 5000.0
@@ -32,13 +44,30 @@ MAX_LIGHT = 5000.0
 
 def register(sub: Any) -> None:
     """Add the ``detect`` command."""
-    p = sub.add_parser("detect", help="detect ripe strawberries in an image (PNG/JPEG)")
-    p.add_argument("image", metavar="IMAGE", help="colour image, any size")
-    p.add_argument("--depth", metavar="DEPTH.png", help="aligned 16-bit depth image in mm")
+    p = sub.add_parser("detect", help="detect ripe strawberries in images (PNG/JPEG)")
+    p.add_argument(
+        "paths", nargs="+", metavar="PATH", help="colour images, folders of them, or globs"
+    )
+    p.add_argument(
+        "--depth", metavar="DEPTH.png", help="aligned 16-bit depth image in mm (one image only)"
+    )
     p.add_argument(
         "--light", default="auto", metavar="N|auto", help="sunlight reading, or auto (default)"
     )
-    p.add_argument("--overlay", metavar="OUT.png", help="write the image with boxes drawn")
+    p.add_argument(
+        "--overlay",
+        metavar="OUT",
+        help="write the images with boxes drawn: a folder (NAME.overlay.png in it), or a .png "
+        "file for one image",
+    )
+    p.add_argument(
+        "--min-ripeness",
+        type=float,
+        default=None,
+        metavar="R",
+        help="report berries whose red fraction is at least R (0-1; default: the config's "
+        "min_red_fraction)",
+    )
     p.add_argument(
         "--segmentation", choices=["paper", "improved"], default=None, help="override config"
     )
@@ -47,7 +76,34 @@ def register(sub: Any) -> None:
     p.set_defaults(handler=_run)
 
 
-def _read_image(path: str) -> np.ndarray[Any, Any]:
+def image_paths(patterns: list[str]) -> list[Path]:
+    """The image files named by files, folders (their images, sorted) and globs, in order,
+    each once; a name that matches nothing is an error naming it."""
+    out: list[Path] = []
+    for pattern in patterns:
+        p = Path(pattern)
+        if p.is_dir():
+            found = sorted(f for f in p.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES)
+            if not found:
+                raise ConfigurationError("folder holds no PNG/JPEG images", source=pattern)
+        elif p.is_file():
+            found = [p]
+        elif glob.has_magic(pattern):
+            found = sorted(
+                Path(f)
+                for f in glob.glob(pattern, recursive=True)
+                if Path(f).suffix.lower() in IMAGE_SUFFIXES
+            )
+            if not found:
+                raise ConfigurationError("no image matches the pattern", source=pattern)
+        else:
+            raise ConfigurationError("image not found", source=pattern)
+        out.extend(found)
+    return list(dict.fromkeys(out))
+
+
+def read_image(path: str) -> np.ndarray[Any, Any]:
+    """A colour image file as BGR; ConfigurationError naming the file when it is not one."""
     p = Path(path)
     if not p.is_file():
         raise ConfigurationError("image not found", source=path)
@@ -57,7 +113,7 @@ def _read_image(path: str) -> np.ndarray[Any, Any]:
     return image
 
 
-def _read_depth(path: str, shape: tuple[int, int]) -> np.ndarray[Any, Any]:
+def _read_depth(path: str, shape: tuple[int, ...]) -> np.ndarray[Any, Any]:
     p = Path(path)
     if not p.is_file():
         raise ConfigurationError("depth image not found", source=path)
@@ -136,51 +192,114 @@ def draw_overlay(image: np.ndarray[Any, Any], result: PerceptionResult) -> np.nd
     return out
 
 
-def _run(args: argparse.Namespace) -> None:
-    config = config_from_args(args)
-    sunlight = _light(args.light)
-    image = _read_image(args.image)
+def photo_frame(image: np.ndarray[Any, Any], config: RobotConfig, depth: Any = None) -> RgbdFrame:
+    """An image (and optional depth) as a frame, the config's intrinsics scaled to its size."""
     h, w = image.shape[:2]
-    depth = _read_depth(args.depth, (h, w)) if args.depth else np.zeros((h, w), dtype=np.uint16)
-    intrinsics = config.camera.intrinsics().scaled(w, h)
-    frame = RgbdFrame(
-        color_bgr=image, depth_mm=depth, intrinsics=intrinsics, timestamp_s=0.0, frame_id=0
+    if depth is None:
+        depth = np.zeros((h, w), dtype=np.uint16)
+    return RgbdFrame(
+        color_bgr=image,
+        depth_mm=depth,
+        intrinsics=config.camera.intrinsics().scaled(w, h),
+        timestamp_s=0.0,
+        frame_id=0,
     )
-    perception = Perception(
-        config.vision, config.camera, config.planning, segmentation=args.segmentation
+
+
+def photo_perception(
+    config: RobotConfig, segmentation: Any = None, min_ripeness: float | None = None
+) -> Perception:
+    """The pipeline for photographs (built once, used for every image)."""
+    if min_ripeness is not None and not 0.0 <= min_ripeness <= 1.0:
+        raise ConfigurationError("must be between 0 and 1", key="--min-ripeness")
+    return Perception(
+        config.vision,
+        config.camera,
+        config.planning,
+        segmentation=segmentation,
+        min_ripeness=min_ripeness,
     )
-    result = perception.process(frame, sunlight)
-    if args.overlay:
-        target = output_path(args.overlay, "overlay")
-        if not cv2.imwrite(str(target), draw_overlay(image, result)):
-            raise ConfigurationError("cannot write the overlay image", source=args.overlay)
-    if args.json:
-        print_json(
-            {
-                "image": args.image,
-                "width": w,
-                "height": h,
-                "light": round(result.light, 1),
-                "light_source": result.light_source,
-                "window": result.window.as_dict(),
-                "segmentation": perception.segmentation,
-                "detections": [detection_dict(d) for d in result.detections],
-                "rejected": [
-                    {"bbox": list(r.bbox_px), "reason": r.reason} for r in result.rejected
-                ],
-                "timings_ms": {k: round(v, 3) for k, v in result.timings_ms.items()},
-            }
+
+
+def _overlay_target(overlay: str, image: Path, count: int) -> Path:
+    """Where the overlay of ``image`` goes: into the folder ``overlay``, or the file itself
+    when one image is given a .png/.jpg name."""
+    p = Path(overlay)
+    if count == 1 and p.suffix.lower() in IMAGE_SUFFIXES and not p.is_dir():
+        return output_path(overlay, "overlay")
+    if p.exists() and not p.is_dir():
+        raise ConfigurationError(
+            "expected a folder for the overlays of several images", source=overlay
         )
-        return
-    print(
-        f"{args.image}: {w}x{h}, light {result.light:.0f} ({result.light_source}), "
-        f"{len(result.detections)} ripe berr{'y' if len(result.detections) == 1 else 'ies'}"
+    return output_path(str(p / f"{image.stem}.overlay.png"), "overlay")
+
+
+def image_record(
+    path: Path, image: Any, result: PerceptionResult, perception: Perception
+) -> dict[str, Any]:
+    """One image's results as JSON-ready data (one line of ``--json`` output)."""
+    h, w = image.shape[:2]
+    return {
+        "image": str(path),
+        "width": w,
+        "height": h,
+        "light": round(result.light, 1),
+        "light_source": result.light_source,
+        "window": result.window.as_dict(),
+        "segmentation": perception.segmentation,
+        "detections": [detection_dict(d) for d in result.detections],
+        "rejected": [{"bbox": list(r.bbox_px), "reason": r.reason} for r in result.rejected],
+        "timings_ms": {k: round(v, 3) for k, v in result.timings_ms.items()},
+    }
+
+
+def _text(path: Path, image: Any, result: PerceptionResult) -> Iterator[str]:
+    h, w = image.shape[:2]
+    n = len(result.detections)
+    yield (
+        f"{path}: {w}x{h}, light {result.light:.0f} ({result.light_source}), "
+        f"{n} ripe berr{'y' if n == 1 else 'ies'}"
     )
     for i, d in enumerate(result.detections, start=1):
         where = ""
         if d.xyz_mm is not None:
             x, y, z = d.xyz_mm.as_tuple()
             where = f"  at ({x:.0f}, {y:.0f}, {z:.0f}) mm, {d.diameter_mm:.0f} mm"
-        print(
+        yield (
             f"  {i:>2}. box {list(d.bbox_px)} ripeness {d.ripeness:.2f} score {d.score:.2f}{where}"
         )
+
+
+def _run(args: argparse.Namespace) -> None:
+    config = config_from_args(args)
+    sunlight = _light(args.light)
+    paths = image_paths(args.paths)
+    if args.depth and len(paths) != 1:
+        raise ConfigurationError(
+            f"a depth image goes with exactly one colour image, got {len(paths)}", key="--depth"
+        )
+    perception = photo_perception(config, args.segmentation, args.min_ripeness)
+    progress = len(paths) > PROGRESS_FROM
+    for k, path in enumerate(paths, start=1):
+        image = read_image(str(path))
+        depth = _read_depth(args.depth, image.shape[:2]) if args.depth else None
+        result = perception.process(photo_frame(image, config, depth), sunlight)
+        written = None
+        if args.overlay:
+            written = _overlay_target(args.overlay, path, len(paths))
+            if not cv2.imwrite(str(written), draw_overlay(image, result)):
+                raise ConfigurationError("cannot write the overlay image", source=str(written))
+        if args.json:
+            record = image_record(path, image, result, perception)
+            if written is not None:
+                record["overlay"] = str(written)
+            sys.stdout.write(json.dumps(record) + "\n")
+        else:
+            for line in _text(path, image, result):
+                print(line)
+            if written is not None:
+                print(f"  overlay written to {written}")
+        if progress:
+            print(f"detect: {k}/{len(paths)} {path.name}", file=sys.stderr, flush=True)
+        elif written is not None and args.json:
+            print(f"detect: overlay written to {written}", file=sys.stderr)

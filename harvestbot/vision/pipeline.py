@@ -56,7 +56,8 @@ class Perception:
 
     ``segmentation`` and ``threshold_mode`` override the config: ``segmentation="paper"`` with
     ``threshold_mode="adaptive"`` is the paper's system; ``"improved"`` adds hole filling,
-    splitting of touching berries, shape rejection and a one-sided S/V window.
+    splitting of touching berries, shape rejection and a one-sided S/V window. ``min_ripeness``
+    overrides ``vision.min_red_fraction``: the smallest red share of a berry reported.
     """
 
     def __init__(
@@ -67,12 +68,15 @@ class Perception:
         *,
         segmentation: SegmentationMode | None = None,
         threshold_mode: ThresholdMode | None = None,
+        min_ripeness: float | None = None,
     ) -> None:
         self.vision = vision
         self.camera = camera
         self.planning = planning
         self.segmentation: SegmentationMode = segmentation or vision.segmentation
         self.threshold_mode: ThresholdMode = threshold_mode or vision.threshold_mode
+        #: Smallest red fraction of a berry reported (``detect --min-ripeness``).
+        self.min_ripeness = vision.min_red_fraction if min_ripeness is None else min_ripeness
         self.arm_from_camera = camera.extrinsic.arm_from_camera()
         self.camera_from_arm = self.arm_from_camera.inverse()
         self.arm_rows = arm_rows(self.arm_from_camera)
@@ -127,7 +131,7 @@ class Perception:
             window,
             mode=self.segmentation,
             morph_kernel_px=self.vision.morph_kernel_px,
-            min_red_fraction=self.vision.min_red_fraction,
+            min_red_fraction=self.min_ripeness,
             depth_mm=frame.depth_mm if has_depth else None,
         )
         cam = self.camera
