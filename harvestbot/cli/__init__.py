@@ -30,7 +30,7 @@ COMMANDS: tuple[LazyCommand, ...] = (
     _cmd("run", "run_cmd", "run the robot (--sim: the simulated polytunnel)"),
     _cmd("config", "config_cmd", "check robot configuration files"),
     _cmd("scene", "scene_cmd", "generate, check and draw scene files"),
-    _cmd("detect", "detect_cmd", "detect ripe strawberries in an image (PNG/JPEG)"),
+    _cmd("detect", "detect_cmd", "detect ripe strawberries in images (PNG/JPEG)"),
     _cmd("records", "records_cmd", "read harvest record databases"),
     _cmd("calibrate", "calibrate_cmd", "fit calibration data (light model, extrinsics, ...)"),
     _cmd("hw", "hw_cmd", "commission and exercise the hardware (or --sim emulators)"),
@@ -44,6 +44,7 @@ COMMANDS: tuple[LazyCommand, ...] = (
     _cmd("plan", "plan_cmd", "perceive a scene and plan its harvest (order, waypoints)"),
     _cmd("console", "console_cmd", "serve the operator console (viser) in the browser"),
     _cmd("eval", "eval_cmd", "the paper's field evaluation (Tables 2-4) in the simulator"),
+    _cmd("train", "train_cmd", "fit learned components on annotated data"),
 )
 
 EXIT_OK = 0

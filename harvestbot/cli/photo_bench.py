@@ -79,6 +79,12 @@ def score_photos(
                     )
                 )
     per_mp = [s.ms / s.megapixels for s in scores]
+    # Per image: berries annotated vs berries found (the single-berry crop case: ripe vs unripe).
+    with_berries = [s for s in scores if s.truths]
+    without = [s for s in scores if not s.truths]
+    right = sum(1 for s in with_berries if s.detections) + sum(
+        1 for s in without if not s.detections
+    )
     main = tallies[IOU_LEVELS[0]].as_dict()
     figures: dict[str, Any] = {
         "photos": str(directory),
@@ -91,6 +97,13 @@ def score_photos(
         "precision": main["precision"],
         "recall": main["recall"],
         "iou": {f"{level:.1f}": t.as_dict() for level, t in tallies.items()},
+        "image_level": {
+            "accuracy": round(right / len(scores), 4),
+            "images_with_berries": len(with_berries),
+            "found_in_them": sum(1 for s in with_berries if s.detections),
+            "images_without": len(without),
+            "clear_in_them": sum(1 for s in without if not s.detections),
+        },
         "ms_per_megapixel": {
             "median": round(statistics.median(per_mp), 2),
             "p90": round(float(np.percentile(per_mp, 90)), 2),
@@ -114,6 +127,12 @@ def photo_text(figures: dict[str, Any]) -> str:
             f"F1 {t['f1']:.3f}  (found {t['true_positives']}, false {t['false_positives']}, "
             f"missed {t['missed']})"
         )
+    il = figures["image_level"]
+    lines.append(
+        f"  per image (berry annotated = berry found): {il['accuracy']:.3f}  "
+        f"(found in {il['found_in_them']}/{il['images_with_berries']} with berries, nothing in "
+        f"{il['clear_in_them']}/{il['images_without']} without)"
+    )
     mp = figures["ms_per_megapixel"]
     lines.append(
         f"  time {mp['median']} ms per megapixel median (p90 {mp['p90']}), "

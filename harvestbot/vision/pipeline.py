@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Literal
 
 import cv2
 import numpy as np
@@ -17,6 +18,7 @@ import numpy.typing as npt
 from harvestbot.config.models import CameraConfig, PlanningConfig, VisionConfig
 from harvestbot.core.errors import ConfigurationError
 from harvestbot.core.types import Detection, RgbdFrame
+from harvestbot.vision.berry_classifier import BerryClassifier, default_classifier
 from harvestbot.vision.blocks import obstacle_blocks_many, ray_stack
 from harvestbot.vision.light import HsvWindow, ThresholdMode, estimate_light, threshold_window
 from harvestbot.vision.localise import (
@@ -49,6 +51,8 @@ class PerceptionResult:
     light: float
     light_source: str
     timings_ms: dict[str, float] = field(default_factory=dict)
+    #: Photographs: each detection's berry-classifier features (None with depth), in order.
+    features: list[tuple[float, ...] | None] = field(default_factory=list)
 
 
 class Perception:
@@ -58,6 +62,8 @@ class Perception:
     ``threshold_mode="adaptive"`` is the paper's system; ``"improved"`` adds hole filling,
     splitting of touching berries, shape rejection and a one-sided S/V window. ``min_ripeness``
     overrides ``vision.min_red_fraction``: the smallest red share of a berry reported.
+    ``classifier`` judges blobs of frames without depth (default: the committed weights; None:
+    no judgement, every candidate kept, as ``train berries`` needs).
     """
 
     def __init__(
@@ -69,6 +75,7 @@ class Perception:
         segmentation: SegmentationMode | None = None,
         threshold_mode: ThresholdMode | None = None,
         min_ripeness: float | None = None,
+        classifier: BerryClassifier | Literal["default"] | None = "default",
     ) -> None:
         self.vision = vision
         self.camera = camera
@@ -77,6 +84,8 @@ class Perception:
         self.threshold_mode: ThresholdMode = threshold_mode or vision.threshold_mode
         #: Smallest red fraction of a berry reported (``detect --min-ripeness``).
         self.min_ripeness = vision.min_red_fraction if min_ripeness is None else min_ripeness
+        #: Judges blobs in frames without depth (photographs); None keeps every candidate.
+        self.classifier = default_classifier() if classifier == "default" else classifier
         self.arm_from_camera = camera.extrinsic.arm_from_camera()
         self.camera_from_arm = self.arm_from_camera.inverse()
         self.arm_rows = arm_rows(self.arm_from_camera)
@@ -133,10 +142,12 @@ class Perception:
             morph_kernel_px=self.vision.morph_kernel_px,
             min_red_fraction=self.min_ripeness,
             depth_mm=frame.depth_mm if has_depth else None,
+            classifier=self.classifier,
         )
         cam = self.camera
         rays = self.ray_stack if intr == self.rays_intrinsics else None
         detections: list[Detection | None] = []
+        features: list[tuple[float, ...] | None] = []
         located: list[tuple[int, Localised, Blob]] = []  # (slot in detections, 3D, blob)
         rejected = list(seg.rejected)
         ta = cv2.getTickCount()
@@ -162,6 +173,7 @@ class Perception:
                         mask=blob.mask,
                     )
                 )
+                features.append(blob.features)
                 continue
             if self.segmentation == "improved" and flat_and_flush(blob, depth, surface, spread):
                 rejected.append(Rejected(blob.bbox_px, "flat and flush with a surface (paint)"))
@@ -177,6 +189,7 @@ class Perception:
                 continue
             located.append((len(detections), loc, blob))
             detections.append(None)
+            features.append(blob.features)
         tb = cv2.getTickCount()
         localise_ticks = tb - ta
         # One vectorised pass over the cloud around every target of the frame.
@@ -226,4 +239,5 @@ class Perception:
             light=light,
             light_source=source,
             timings_ms=timings,
+            features=features,
         )

@@ -28,6 +28,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from harvestbot.vision.berry_classifier import BerryClassifier, BlobEvidence, feature_matrix
+from harvestbot.vision.fruit import colour_bounds, whole_fruit
 from harvestbot.vision.light import HsvWindow, mirror_hue
 
 SegmentationMode = Literal["paper", "improved"]
@@ -39,6 +41,9 @@ BoolArray = npt.NDArray[np.bool_]
 REFERENCE_WIDTH_PX = 640
 #: Smallest blob worth looking at (a 12 mm berry at 1.1 m is about 25 px).
 MIN_BLOB_AREA_PX = 20
+#: In a photograph (no depth, no known scale): the fewest pixels whose outline can tell a berry
+#: from a speck at all, at any resolution.
+PHOTO_MIN_BLOB_PX = 16
 #: Improved mode: a blob whose area exceeds this multiple of its inscribed circle may be several
 #: berries (one conical berry is about 1.2-1.4, two touching equal berries about 2.4).
 SPLIT_AREA_RATIO = 1.65
@@ -59,9 +64,14 @@ DEPTH_STEP_MM = 8.0
 MAX_RECTANGULARITY = 0.85
 MAX_ELONGATION = 2.5
 MIN_SOLIDITY = 0.6
+SHAPE_LIMITS = (MAX_RECTANGULARITY, MAX_ELONGATION, MIN_SOLIDITY)
+#: The same limits in photographs (rectangularity, elongation, solidity), where only the
+#: extremes are ruled out outright.
+PHOTO_SHAPE_LIMITS = (0.92, 4.0, 0.45)
 #: A curved, lit fruit shows a range of brightness inside its outline (shading, a highlight):
 #: the 95th over the 20th percentile of V. Painted labels and signs are flat (about 1.03-1.10).
 MIN_SHADING_RANGE = 1.16
+PHOTO_MIN_SHADING_RANGE = 1.05
 #: ...judged only on at least this many interior pixels.
 SHADING_MIN_PIXELS = 15
 #: Rectangularity is meaningless for tiny blobs (pixelated); only judge blobs at least this big.
@@ -94,6 +104,8 @@ class Blob:
     #: Image indices (``row * image width + column``) of its interior's pixels (the mask eroded
     #: with a 3x3 cross), row by row, when segmentation found them.
     interior: npt.NDArray[np.intp] | None = None
+    #: Photographs: the berry classifier's features (``berry_classifier.FEATURES``).
+    features: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -150,6 +162,8 @@ class _Part:
     short: float = 0.0
     long_: float = 0.0
     score: float = 0.0
+    solidity: float = 0.0
+    rectangularity: float = 0.0
 
 
 def scale_of(width_px: int) -> float:
@@ -200,12 +214,19 @@ def segment(
     morph_kernel_px: int,
     min_red_fraction: float,
     depth_mm: npt.NDArray[np.uint16] | None = None,
+    classifier: BerryClassifier | None = None,
 ) -> Segmentation:
     """Find berry candidates in ``hsv`` (OpenCV HSV, HxWx3 uint8).
 
     With ``depth_mm`` (aligned, 0 = no depth) the improved mode also cuts blobs at depth steps,
-    which separates a berry from the one behind it even where their colours merge.
+    which separates a berry from the one behind it even where their colours merge, and size is
+    judged later in millimetres. Without depth (a photograph) the improved mode assumes no pixel
+    size: no blob is too large (a berry may fill the image), the smallest blob looked at is
+    ``PHOTO_MIN_BLOB_PX`` at any resolution, and each blob's box and ripeness are those of the
+    whole fruit round it (``vision.fruit``), and ``classifier`` (``vision.berry_classifier``)
+    judges what shape, colour and context say.
     """
+    photo = mode == "improved" and depth_mm is None
     t0 = cv2.getTickCount()
     height, width = hsv.shape[:2]
     scale = scale_of(width)
@@ -249,7 +270,10 @@ def segment(
     parts = _candidates(
         contours, band, cy0, hsv.shape[:2], mode, scale, depth_mm, rejected
     )  # fmt: skip
-    blobs = _describe(parts, hsv, mode, window, scale, min_red_fraction, rejected)
+    blobs = _describe(
+        parts, hsv, mode, window, scale, min_red_fraction, rejected, photo=photo,
+        classifier=classifier,
+    )  # fmt: skip
     rejected.sort(key=lambda kr: kr[0])
     t4 = cv2.getTickCount()
     f = 1000.0 / cv2.getTickFrequency()
@@ -280,8 +304,10 @@ def _candidates(
 ) -> list[_Part]:
     """The blobs of the external contours, cut into parts (improved mode: depth layers and
     necks); blobs too large for a berry go to ``rejected``."""
-    min_area = MIN_BLOB_AREA_PX * scale * scale
-    max_side = 0.6 * max(image_shape)
+    photo = mode == "improved" and depth_mm is None
+    min_area = PHOTO_MIN_BLOB_PX if photo else MIN_BLOB_AREA_PX * scale * scale
+    # With depth, size is judged in millimetres later; this only spares the work on huge blobs.
+    max_side = math.inf if photo else 0.6 * max(image_shape)
     parts: list[_Part] = []
     wholes: list[_Part] = []  # improved: the whole blobs, with their zero-padded canvases
     key = 0  # (blob number << 16) | part number
@@ -576,13 +602,17 @@ def _describe(
     scale: float,
     min_red_fraction: float,
     rejected: list[tuple[int, Rejected]],
+    *,
+    photo: bool = False,
+    classifier: BerryClassifier | None = None,
 ) -> list[Blob]:
     """Measure the parts, reject those that are no (ripe) berry, return the rest as Blobs.
 
     Per part only what needs its outline (size and shape) and its surroundings (ripeness);
-    brightness range and widest section for all parts at once from their pixels.
+    brightness range and widest section for all parts at once from their pixels. ``photo``: the
+    box, mask and ripeness are the whole fruit's (:func:`vision.fruit.whole_fruit`).
     """
-    min_area = MIN_BLOB_AREA_PX * scale * scale
+    min_area = PHOTO_MIN_BLOB_PX if photo else MIN_BLOB_AREA_PX * scale * scale
     kept: list[_Part] = []
     for part in parts:
         h, w = part.mask.shape
@@ -606,33 +636,41 @@ def _describe(
         hull_area = cv2.contourArea(hull) + 0.5 * cv2.arcLength(hull, True) + 1.0
         solidity = min(1.0, area / hull_area)
         if mode == "improved":
+            # In photographs the limits are wider (a berry may be seen side-on or squashed by
+            # a resized image): the classifier weighs the same measures.
+            limits = PHOTO_SHAPE_LIMITS if photo else SHAPE_LIMITS
             reason = None
-            if (
-                area >= RECTANGLE_MIN_AREA_PX * scale * scale
-                and rectangularity > MAX_RECTANGULARITY
-            ):
+            if area >= RECTANGLE_MIN_AREA_PX * scale * scale and rectangularity > limits[0]:
                 reason = "rectangular (a sign or label, not a berry)"
-            elif elongation > MAX_ELONGATION:
+            elif elongation > limits[1]:
                 reason = "elongated (not a berry)"
-            elif solidity < MIN_SOLIDITY:
+            elif solidity < limits[2]:
                 reason = "ragged outline (not a berry)"
             if reason is not None:
                 rejected.append((part.key, Rejected(bbox, reason)))
                 continue
         part.area, part.short, part.long_ = area, short, long_
+        part.solidity, part.rectangularity = solidity, rectangularity
         # Score: how berry-like the outline is (solid, not elongated), in [0, 1].
         part.score = solidity * min(1.0, max(0.2, 1.6 - 0.3 * elongation))
         kept.append(part)
+    shading = np.zeros(0)
     if mode == "improved" and kept:
-        flat = _shading_ranges(kept, hsv) < MIN_SHADING_RANGE
+        shading = _shading_ranges(kept, hsv)
+        flat = shading < (PHOTO_MIN_SHADING_RANGE if photo else MIN_SHADING_RANGE)
         for part in itertools.compress(kept, flat.tolist()):
             h, w = part.mask.shape
             bbox = (part.x0, part.y0, part.x0 + w, part.y0 + h)
             rejected.append((part.key, Rejected(bbox, "flat colour (painted, not a curved fruit)")))
         kept = list(itertools.compress(kept, (~flat).tolist()))
+        shading = shading[~flat]
     if not kept:
         return []
     centres = _centres(kept)
+    if photo:
+        return _photo_blobs(
+            kept, centres, shading, hsv, window, min_red_fraction, classifier, rejected
+        )
     pale = _pale_bounds(window)
     blobs: list[Blob] = []
     for part, (cu, cv) in zip(kept, centres, strict=True):
@@ -657,6 +695,71 @@ def _describe(
                 round(part.score, 3),
                 part.split,
                 part.interior_index,
+            )
+        )
+    return blobs
+
+
+def _photo_blobs(
+    kept: Sequence[_Part],
+    centres: Sequence[tuple[float, float]],
+    shading: npt.NDArray[np.float64],
+    hsv: U8,
+    window: HsvWindow,
+    min_red_fraction: float,
+    classifier: BerryClassifier | None,
+    rejected: list[tuple[int, Rejected]],
+) -> list[Blob]:
+    """Photographs: each part grown to its whole fruit (box, mask, ripeness), then judged by the
+    berry classifier on its evidence among the image's other candidates (its probability is
+    the blob's score). Without a classifier every ripe part is kept with its evidence (training)."""
+    bounds = colour_bounds(window)
+    fruits = [whole_fruit(p.mask, (p.x0, p.y0), hsv, bounds, p.short) for p in kept]
+    evidence = [
+        BlobEvidence(
+            area_px=float(p.area),
+            solidity=p.solidity,
+            elongation=p.long_ / p.short,
+            rectangularity=p.rectangularity,
+            shading_range=float(r),
+            saturation_vs_model=f.s_mean / max(1.0, window.s_mean),
+            brightness_vs_model=f.v_mean / max(1.0, window.v_mean),
+            brightness_spread=f.v_spread,
+            ripeness=f.ripeness,
+            ring_red=f.ring_red,
+            ring_green=f.ring_green,
+            ring_dark=f.ring_dark,
+            highlight=f.highlight,
+            fruit_growth=f.red_px / max(1, p.area),
+        )
+        for p, f, r in zip(kept, fruits, shading.tolist(), strict=True)
+    ]
+    features = feature_matrix(evidence)
+    probability = classifier.probability(features) if classifier is not None else np.ones(len(kept))
+    blobs: list[Blob] = []
+    for i, (part, fruit, (cu, cv)) in enumerate(zip(kept, fruits, centres, strict=True)):
+        if fruit.ripeness < min_red_fraction:
+            reason = f"not ripe (red fraction {fruit.ripeness:.2f})"
+            rejected.append((part.key, Rejected(fruit.bbox_px, reason)))
+            continue
+        p = float(probability[i])
+        if classifier is not None and p < classifier.threshold:
+            reason = f"not a whole berry (classifier {p:.2f})"
+            rejected.append((part.key, Rejected(fruit.bbox_px, reason)))
+            continue
+        blobs.append(
+            Blob(
+                fruit.bbox_px,
+                fruit.mask,
+                part.area,
+                (part.x0 + cu, part.y0 + cv),
+                float(part.short),
+                float(part.long_),
+                fruit.ripeness,
+                round(p, 3),
+                part.split,
+                None,
+                tuple(features[i].tolist()),
             )
         )
     return blobs
