@@ -77,13 +77,18 @@ def register(sub: Any) -> None:
 
 
 def image_paths(patterns: list[str]) -> list[Path]:
-    """The image files named by files, folders (their images, sorted) and globs, in order,
-    each once; a name that matches nothing is an error naming it."""
+    """The image files named by files, folders (their images, sorted; or those of their
+    ``images/`` sub-folder) and globs, in order, each once; a name that matches nothing is an
+    error naming it."""
     out: list[Path] = []
     for pattern in patterns:
         p = Path(pattern)
         if p.is_dir():
             found = sorted(f for f in p.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES)
+            if not found and (p / "images").is_dir():  # an annotated set's folder (YOLO)
+                found = sorted(
+                    f for f in (p / "images").iterdir() if f.suffix.lower() in IMAGE_SUFFIXES
+                )
             if not found:
                 raise ConfigurationError("folder holds no PNG/JPEG images", source=pattern)
         elif p.is_file():

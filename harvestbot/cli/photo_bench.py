@@ -62,12 +62,14 @@ def score_photos(
     cv2.setNumThreads(1)
     tallies = {level: Tally() for level in IOU_LEVELS}
     scores: list[ImageScore] = []
+    cpu_ms: list[float] = []  # thread CPU time per megapixel (wall time includes waiting)
     for photo in photos:
         image = read_image(str(photo.path))
         frame = photo_frame(image, config)
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.thread_time()
         result = perception.process(frame, None)
         ms = (time.perf_counter() - t) * 1000
+        cpu_ms.append((time.thread_time() - c) * 1000 / (image.shape[0] * image.shape[1] / 1e6))
         dets: list[Box] = [tuple(float(v) for v in d.bbox_px) for d in result.detections]  # type: ignore[misc]
         for level, tally in tallies.items():
             m = match(dets, photo.boxes, level)
@@ -108,6 +110,7 @@ def score_photos(
             "median": round(statistics.median(per_mp), 2),
             "p90": round(float(np.percentile(per_mp, 90)), 2),
         },
+        "cpu_ms_per_megapixel_median": round(statistics.median(cpu_ms), 2),
         "ms_per_image_median": round(statistics.median(s.ms for s in scores), 2),
         "load_average_1min": round(os.getloadavg()[0], 2),
     }
@@ -136,7 +139,8 @@ def photo_text(figures: dict[str, Any]) -> str:
     mp = figures["ms_per_megapixel"]
     lines.append(
         f"  time {mp['median']} ms per megapixel median (p90 {mp['p90']}), "
-        f"{figures['ms_per_image_median']} ms per image  "
+        f"{figures['ms_per_image_median']} ms per image, thread CPU "
+        f"{figures['cpu_ms_per_megapixel_median']} ms per megapixel  "
         f"(load average {figures['load_average_1min']})"
     )
     if "report" in figures:

@@ -95,8 +95,14 @@ def whole_fruit(
     hsv: U8,
     bounds: tuple[tuple[U8, U8], tuple[U8, U8]],
     diameter_px: float,
+    owners: npt.NDArray[np.int32] | None = None,
+    own_label: int = 0,
 ) -> Fruit:
-    """The fruit joined to the red blob ``red`` (a mask over its box at ``origin``)."""
+    """The fruit joined to the red blob ``red`` (a mask over its box at ``origin``).
+
+    ``owners``: an image of the candidates' labels (0 none) and ``own_label`` this blob's: a
+    pixel nearer to another candidate than to this one is not this fruit's (two touching
+    berries stay two)."""
     h, w = red.shape
     x0, y0 = origin
     height, width = hsv.shape[:2]
@@ -112,6 +118,12 @@ def whole_fruit(
     core[oy : oy + h, ox : ox + w] = red.view(np.uint8)
     away = cv2.distanceTransform(core ^ 1, cv2.DIST_L2, cv2.DIST_MASK_5)
     near = (away <= REACH * diameter_px + 1).view(np.uint8)
+    if owners is not None:
+        others = owners[ry0:ry1, rx0:rx1]
+        others = ((others != 0) & (others != own_label)).view(np.uint8)
+        if others.any():
+            to_other = cv2.distanceTransform(others ^ 1, cv2.DIST_L2, cv2.DIST_MASK_5)
+            near &= (away < to_other).view(np.uint8)
     reddish = (weak > 0).view(np.uint8) & near | core
     fruit = ((pale > 0).view(np.uint8) & near) | reddish
     n, labels = cv2.connectedComponents(fruit, connectivity=8)

@@ -9,6 +9,7 @@ that wraps at 0/179 (OpenCV HSV, docs/conventions.md).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -31,6 +32,8 @@ def mirror_hue(hue: float) -> float:
     return (120.0 - hue) % HUE_PERIOD
 
 
+#: Pixels the light estimate reads (subsampled evenly from larger images).
+_ESTIMATE_PIXELS = 40_000
 #: Rounds of the light estimate (each re-thresholds at the last estimate).
 _ESTIMATE_ROUNDS = 5
 #: Fewer red pixels than this and the image says nothing about the light level.
@@ -150,7 +153,11 @@ def estimate_light(
     each weighted by its spread; a few rounds converge. With too few such pixels (no fruit in
     view) it returns ``vision.fixed_light``.
     """
-    small = np.ascontiguousarray(hsv[::2, ::2])
+    # Every k-th pixel in each direction, k chosen so that about ``_ESTIMATE_PIXELS`` are read
+    # (medians need no more; at least every second, as always): the cost does not grow with
+    # the resolution.
+    k = max(2, round(math.sqrt(hsv.shape[0] * hsv.shape[1] / _ESTIMATE_PIXELS)))
+    small = np.ascontiguousarray(hsv[::k, ::k])
     light = vision.light
     xs = np.linspace(0.0, light.sunlight_max, 401)
     s_model = light.s2 * xs * xs + light.s1 * xs + light.s0
@@ -176,5 +183,8 @@ def estimate_light(
         s_med = float(np.median(small[..., 1][sel]))
         v_med = float(np.median(small[..., 2][sel]))
         cost = ((s_model - s_med) / sd_s) ** 2 + ((v_model - v_med) / sd_v) ** 2
-        x = float(xs[int(np.argmin(cost))])
+        x_next = float(xs[int(np.argmin(cost))])
+        if x_next == x:  # converged: another round would threshold the same window
+            break
+        x = x_next
     return x

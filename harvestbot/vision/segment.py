@@ -714,7 +714,14 @@ def _photo_blobs(
     berry classifier on its evidence among the image's other candidates (its probability is
     the blob's score). Without a classifier every ripe part is kept with its evidence (training)."""
     bounds = colour_bounds(window)
-    fruits = [whole_fruit(p.mask, (p.x0, p.y0), hsv, bounds, p.short) for p in kept]
+    owners = np.zeros(hsv.shape[:2], np.int32)
+    for label, p in enumerate(kept, start=1):
+        h, w = p.mask.shape
+        owners[p.y0 : p.y0 + h, p.x0 : p.x0 + w][p.mask] = label
+    fruits = [
+        whole_fruit(p.mask, (p.x0, p.y0), hsv, bounds, p.short, owners, label)
+        for label, p in enumerate(kept, start=1)
+    ]
     evidence = [
         BlobEvidence(
             area_px=float(p.area),
