@@ -70,6 +70,17 @@ DEPTH_EDGE_MM = 30.0
 #: Colour noise standard deviation (8-bit levels) in full sun and in the dark.
 NOISE_SD_SUN = 2.0
 NOISE_SD_DARK = 5.0
+#: Share of frames with motion blur, and its longest extent (horizontal, pixels at 640 px).
+MOTION_BLUR_PROBABILITY = 0.35
+MOTION_BLUR_MAX_PX = 4.0
+#: Leaves drawn round each plant's crown above the gutter (fewest, most).
+CROWN_LEAVES = (5, 9)
+CROWN_SALT = 0xC20
+#: Share of berries that are wet (droplet glints on the lit side).
+WET_PROBABILITY = 0.4
+#: Salts of the random streams of motion blur and wetness (apart from the noise and colours).
+MOTION_SALT = 0x3B1
+WET_SALT = 0x3E7
 
 
 @dataclass(frozen=True, slots=True)
@@ -216,7 +227,9 @@ def render_frame(
         _draw_box(canvas, box, camera_from_arm, illum, sun_cam)
 
     rng = np.random.default_rng([seed, frame_id, key])
-    color = _finish_colour(canvas, illum, rng)
+    # Motion blur from its own stream, so the sensor noise drawn after it is unchanged.
+    blur_px = _motion_blur_px(np.random.default_rng([seed, frame_id, key, MOTION_SALT]))
+    color = _finish_colour(canvas, illum, rng, blur_px)
     depth = _finish_depth(canvas, camera, rng)
     ids = tuple(b.id for b in in_view)
     counts = np.bincount(canvas.ids[canvas.ids >= 0].ravel(), minlength=len(ids))
@@ -273,7 +286,7 @@ def _static_layer(
     layer = _Canvas(intr, (bg.hue, bg.sat, bg.val, bg.depth))
     _draw_gutter(layer, scene, key, camera_from_row, illum)
     _draw_labels(layer, scene, key, camera_from_row, illum, view_x)
-    for leaf in scene.leaves():
+    for leaf in [*scene.leaves(), *crown_leaves(scene, key)]:
         if view_x[0] - 200 <= leaf.center_mm[0] <= view_x[1] + 200:
             _draw_leaf(layer, leaf, key, camera_from_row, illum, sun_cam)
     planes = (layer.hue, layer.sat, layer.val, layer.depth)
@@ -285,6 +298,37 @@ def _static_layer(
         while len(_layers) > _LAYER_CACHE_SIZE:
             _layers.popitem(last=False)
     return planes
+
+
+def crown_leaves(scene: Scene, key: int) -> list[LeafSpec]:
+    """The dense canopy of each plant's crown on the gutter: ``CROWN_LEAVES`` overlapping leaves
+    above the gutter top (the scene's own leaves are the few that hang in front). Drawn only:
+    they stay above the gutter, out of the berries' way and out of the physics, and follow
+    from the scene alone (the same leaves in every frame)."""
+    table = scene.table
+    out: list[LeafSpec] = []
+    for plant in scene.plants:
+        rng = object_rng(key, plant.id, CROWN_SALT)
+        cx, _, _ = plant.crown_mm
+        for k in range(rng.randint(*CROWN_LEAVES)):
+            length = rng.uniform(60.0, 110.0)
+            pitch = rng.uniform(10.0, 45.0)
+            # Lowest edge at least 5 mm above the gutter top.
+            lift = 0.5 * length * math.sin(math.radians(pitch)) + rng.uniform(5.0, 60.0)
+            out.append(
+                LeafSpec(
+                    id=f"{plant.id}-crown{k}",
+                    center_mm=(
+                        cx + rng.uniform(-70.0, 70.0),
+                        table.front_y_mm + rng.uniform(0.1, 0.8) * table.depth_mm,
+                        table.top_z_mm + lift,
+                    ),
+                    size_mm=(rng.uniform(45.0, 85.0), length),
+                    yaw_deg=rng.uniform(-180.0, 180.0),
+                    pitch_deg=pitch,
+                )
+            )
+    return out
 
 
 def _project(cam: F64, intr: CameraIntrinsics) -> tuple[float, float]:
@@ -633,6 +677,14 @@ def _draw_berry(
     spec *= (0.35 + 0.55 * illum.sun) * float(rng.uniform(0.6, 1.2))
     sat = sat * (1.0 - 0.85 * spec)
     val = val + (255.0 - val) * spec
+    # Wet fruit (dew, irrigation): small sharp glints of droplets on the lit side, which cut
+    # holes into the red a thresholded mask sees.
+    wet = object_rng(key, berry.id, WET_SALT)
+    if wet.random() < WET_PROBABILITY:
+        drop = np.sin(cell_a * 39.3467 + cell_h * 11.135 + wet.uniform(0, 100)) * 24634.6345
+        glint = ((drop - np.floor(drop)) > 0.96) & (diffuse > 0.35) & ~seeds
+        sat = np.where(glint, sat * 0.2, sat)
+        val = np.where(glint, 250.0, val)
     if berry.ripeness >= 0.8 and flesh.any():
         # The light model describes the mean S and V measured over the berry in the image, with
         # its shading, seeds and highlights: rescale so the measured mean is the model's.
@@ -704,14 +756,35 @@ def _patch(canvas: _Canvas, shape: tuple[int, ...], object_id: str) -> F32:
     return tile[oy : oy + shape[0], ox : ox + shape[1], ch]
 
 
+def _motion_blur_px(rng: np.random.Generator) -> float:
+    """Length of this frame's motion blur (the arm or the camera still moving, wind): none in
+    ``1 - MOTION_BLUR_PROBABILITY`` of the frames, else up to ``MOTION_BLUR_MAX_PX``."""
+    if rng.random() >= MOTION_BLUR_PROBABILITY:
+        return 0.0
+    return float(rng.uniform(1.5, MOTION_BLUR_MAX_PX))
+
+
+def _motion_kernel(length_px: float) -> npt.NDArray[np.float32]:
+    """A horizontal line kernel ``length_px`` long (fractional ends), normalised."""
+    n = math.ceil(length_px) | 1
+    k = np.zeros((1, n), np.float32)
+    k[0, :] = 1.0
+    edge = (length_px - (n - 2)) / 2 if n > 2 else 1.0
+    k[0, 0] = k[0, -1] = max(0.0, min(1.0, edge))
+    return k / k.sum()
+
+
 def _finish_colour(
-    canvas: _Canvas, illum: Illumination, rng: np.random.Generator
+    canvas: _Canvas, illum: Illumination, rng: np.random.Generator, blur_px: float = 0.0
 ) -> npt.NDArray[np.uint8]:
-    """HSV planes -> BGR with optics blur and sensor noise (stronger in dim light)."""
+    """HSV planes -> BGR with optics blur, motion blur (``blur_px`` long, horizontal) and
+    sensor noise (stronger in dim light)."""
     np.clip(canvas.sat, 0.0, 255.0, out=canvas.sat)
     # OpenCV's float HSV: H in degrees, S and V in [0, 1].
     hsv = cv2.merge([canvas.hue * 2.0, canvas.sat * (1 / 255), canvas.val * (1 / 255)])
     bgr = cv2.GaussianBlur(cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR), (3, 3), 0.6)
+    if blur_px > 1.0:
+        bgr = cv2.filter2D(bgr, -1, _motion_kernel(blur_px))
     tile = _noise_tile(canvas.h, canvas.w)
     oy, ox = (int(v) for v in rng.integers(0, _NOISE_MARGIN, size=2))
     sd = NOISE_SD_DARK + (NOISE_SD_SUN - NOISE_SD_DARK) * illum.sun

@@ -1,6 +1,7 @@
 """What lies behind the table in the simulated camera's view: the polytunnel plastic, the next row
-(its gutter, foliage and a few distant berries), the ground, table legs, and clutter including red
-things that are not berries (signs, crates, hoses).
+(its gutter, foliage and a few distant berries) with a dense canopy behind it, the ground, table
+legs, LED grow-light strips and lamp tubes, and clutter including red things that are not berries
+(signs, crates, hoses).
 
 Objects live in the row frame so they move with the base; the layer is cached per scene and base
 position because it does not change while the arms work (frames then differ by noise only).
@@ -10,6 +11,7 @@ from __future__ import annotations
 
 import threading
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -19,7 +21,7 @@ import numpy.typing as npt
 from harvestbot.core.geometry import RigidTransform
 from harvestbot.core.types import CameraIntrinsics
 from harvestbot.sim.render_materials import Illumination
-from harvestbot.sim.scene import Scene
+from harvestbot.sim.scene import Scene, TableSpec
 
 F32 = npt.NDArray[np.float32]
 
@@ -29,6 +31,11 @@ NEXT_ROW_OFFSET_MM = 1500.0
 GROUND_Z_MM = -700.0
 #: Table legs every this many mm along the row.
 LEG_SPACING_MM = 1250.0
+#: Leaves of the dense canopy behind the next row: one every this many mm along the row.
+CANOPY_SPACING_MM = 45.0
+#: Share of scenes with an LED grow-light strip in view, and its LED pitch.
+LED_STRIP_PROBABILITY = 0.6
+LED_PITCH_MM = 33.0
 #: Cache this many background layers (one per image area in use).
 _CACHE_SIZE = 8
 
@@ -85,6 +92,61 @@ def _project(
     z = np.maximum(cam[:, 2], 1.0)
     uv = np.stack([intr.fx * cam[:, 0] / z + intr.cx, intr.fy * cam[:, 1] / z + intr.cy], axis=1)
     return uv, cam[:, 2]
+
+
+Fill = Callable[[npt.NDArray[np.float64], tuple[float, float, float], float], None]
+
+
+def _lights_and_canopy(
+    fill: Fill,
+    scene_key: int,
+    table: TableSpec,
+    illum: Illumination,
+    x_range: tuple[float, float],
+    far_y: float,
+    cam_origin: npt.NDArray[np.float64],
+) -> None:
+    """What real table-top tunnels show behind the row and the renderer used to leave out: a dense
+    second canopy behind the next row's foliage, LED grow-light strips (rows of small
+    self-lit pink-red dots: red specks that are no berries) and white lamp tubes hung between
+    the rows. Own random stream, so the rest of the background is drawn as before."""
+    rng = np.random.default_rng([scene_key, 0xB7])
+    x0, x1 = x_range
+    # Dense canopy: overlapping leaves, darker where they shade each other.
+    canopy_y = far_y + 70.0
+    for k in range(int((x1 - x0) // CANOPY_SPACING_MM)):
+        fx = x0 + k * CANOPY_SPACING_MM + rng.uniform(-30, 30)
+        fz = rng.uniform(table.top_z_mm - 300.0, table.top_z_mm + 260.0)
+        size = rng.uniform(50, 130)
+        leaf = illum.leaf(rng)
+        turn = rng.uniform(0, np.pi)
+        ell = np.array([[fx + size * np.cos(a + turn) * 0.9,
+                         canopy_y,
+                         fz + 0.55 * size * np.sin(a)]
+                        for a in np.linspace(0, 2 * np.pi, 10, endpoint=False)])  # fmt: skip
+        fill(
+            ell, (leaf.h, leaf.s, leaf.v * rng.uniform(0.45, 0.9)), float(canopy_y - cam_origin[1])
+        )
+    # LED strips: dots every LED_PITCH_MM, self-lit (the sunlight does not scale them).
+    for _ in range(int(rng.random() < LED_STRIP_PROBABILITY) + int(rng.random() < 0.3)):
+        y = far_y - rng.uniform(200.0, 900.0)
+        z = table.top_z_mm + rng.uniform(450.0, 900.0)
+        hue, sat = rng.uniform(168.0, 179.0), rng.uniform(110.0, 210.0)
+        r = rng.uniform(3.0, 5.0)
+        for lx in np.arange(x0 + rng.uniform(0, LED_PITCH_MM), x1, LED_PITCH_MM):
+            dot = np.array([[lx + r * np.cos(a), y, z + r * np.sin(a)]
+                            for a in np.linspace(0, 2 * np.pi, 6, endpoint=False)])  # fmt: skip
+            fill(dot, (hue, sat, 255.0), float(y - cam_origin[1]))
+    # Lamp tubes: bright, nearly white bars.
+    for _ in range(int(rng.integers(0, 3))):
+        y = far_y - rng.uniform(100.0, 800.0)
+        z = table.top_z_mm + rng.uniform(500.0, 1000.0)
+        cx, half = rng.uniform(x0 + 2500.0, x1 - 2500.0), rng.uniform(300.0, 600.0)
+        tube = np.array([[cx - half, y, z - 15], [cx + half, y, z - 15], [cx + half, y, z + 15],
+                         [cx - half, y, z + 15]])  # fmt: skip
+        fill(
+            tube, (rng.uniform(20.0, 40.0), rng.uniform(5.0, 25.0), 252.0), float(y - cam_origin[1])
+        )
 
 
 def _draw(
@@ -195,6 +257,7 @@ def _draw(
         rect = np.array([[cx - sw / 2, y, z - sh / 2], [cx + sw / 2, y, z - sh / 2],
                          [cx + sw / 2, y, z + sh / 2], [cx - sw / 2, y, z + sh / 2]])  # fmt: skip
         fill(rect, (colour.h, colour.s, colour.v), float(y - cam_origin[1]))
+    _lights_and_canopy(fill, scene_key, table, illum, (x0, x1), far_y, cam_origin)
     # Low-frequency mottling so no background region is one flat colour.
     small = rng.normal(1.0, 0.08, size=(max(2, h // 24), max(2, w // 24))).astype(np.float32)
     val *= cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC)
