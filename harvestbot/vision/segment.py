@@ -52,6 +52,9 @@ SPLIT_MIN_AREA_PX = 60
 #: Two distance-transform peaks are separate berries only if the ridge between them dips below
 #: this share of the smaller peak (a neck).
 NECK_RATIO = 0.4
+#: The same in photographs: no depth layers cut touching berries apart there, the outline is the
+#: only evidence, so a shallower neck counts (checked on the photos' valid split).
+PHOTO_NECK_RATIO = 0.6
 #: Lobe centres examined per blob (each costs a ridge check).
 MAX_PEAK_CANDIDATES = 4
 #: A part smaller than this share of the blob after splitting is merged back (not a berry).
@@ -308,6 +311,7 @@ def _candidates(
     min_area = PHOTO_MIN_BLOB_PX if photo else MIN_BLOB_AREA_PX * scale * scale
     # With depth, size is judged in millimetres later; this only spares the work on huge blobs.
     max_side = math.inf if photo else 0.6 * max(image_shape)
+    neck = PHOTO_NECK_RATIO if photo else NECK_RATIO
     parts: list[_Part] = []
     wholes: list[_Part] = []  # improved: the whole blobs, with their zero-padded canvases
     key = 0  # (blob number << 16) | part number
@@ -354,9 +358,9 @@ def _candidates(
         k = whole.key
         for layer, layer_origin, by_depth in layers:
             pieces = (
-                _split(layer, layer_origin, scale)
+                _split(layer, layer_origin, scale, neck=neck)
                 if by_depth
-                else _split(layer, layer_origin, scale, whole.canvas, whole.area)
+                else _split(layer, layer_origin, scale, whole.canvas, whole.area, neck=neck)
             )
             for piece, (px, py), by_shape in pieces:
                 if by_depth or by_shape:
@@ -487,6 +491,8 @@ def _split(
     scale: float,
     padded: U8 | None = None,
     area: int = 0,
+    *,
+    neck: float = NECK_RATIO,
 ) -> list[tuple[BoolArray, tuple[int, int], bool]]:
     """Split a blob of touching berries at its necks (distance-transform peaks).
 
@@ -502,7 +508,7 @@ def _split(
     r_max = float(cv2.minMaxLoc(dist)[1])
     if r_max < 2.0 * scale or area < SPLIT_AREA_RATIO * math.pi * r_max * r_max:
         return [(component, origin, False)]
-    peaks = _peaks(dist, r_max)
+    peaks = _peaks(dist, r_max, neck)
     if len(peaks) < 2:
         return [(component, origin, False)]
     # Each pixel goes to the peak whose inscribed circle it is "deepest" in (a power diagram;
@@ -542,7 +548,7 @@ def _power_owner(shape: tuple[int, ...], peaks: list[tuple[float, float, float]]
     return owner
 
 
-def _peaks(dist: U8, r_max: float) -> list[tuple[float, float, float]]:
+def _peaks(dist: U8, r_max: float, neck: float) -> list[tuple[float, float, float]]:
     """Centres (x, y, radius) of inscribed circles that are separate lobes of the blob."""
     k = _odd(max(3.0, r_max * 0.6))
     # Local maxima at least 0.45 of the highest (in float32, as the comparisons were).
@@ -570,7 +576,7 @@ def _peaks(dist: U8, r_max: float) -> list[tuple[float, float, float]]:
         if ridge_checks > MAX_PEAK_CANDIDATES:
             break
         if all(
-            _ridge_min(dist, (ax, ay), (x, y)) <= NECK_RATIO * min(r, ar) for ax, ay, ar in accepted
+            _ridge_min(dist, (ax, ay), (x, y)) <= neck * min(r, ar) for ax, ay, ar in accepted
         ):
             accepted.append((x, y, r))
         if len(accepted) >= 4:
