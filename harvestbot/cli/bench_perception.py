@@ -202,6 +202,7 @@ def report(result: dict[str, Any]) -> str:
         o = acc["overall"]
         lines.append(
             f"accuracy {name}: recall {o['recall']:.3f} precision {o['precision']:.3f} "
+            f"F1 {o['f1']:.3f} "
             f"median 3D error {o['median_error_mm']} mm, pairs split {o['pairs_split']}/"
             f"{o['pairs']} over {acc['frames']} frames"
         )

@@ -24,6 +24,8 @@ from harvestbot.core.errors import ConfigurationError
 from harvestbot.vision.scoring import Box, Matching, Tally, match
 
 IOU_LEVELS = (0.5, 0.3)
+#: A fixed red window for the bare pass the pipeline's time is compared with.
+BARE_LO, BARE_HI = np.array([0, 100, 60], np.uint8), np.array([10, 255, 255], np.uint8)
 #: Images shown on the report's contact sheet, worst first.
 WORST_SHOWN = 12
 #: Contact-sheet tile width in pixels.
@@ -63,9 +65,13 @@ def score_photos(
     tallies = {level: Tally() for level in IOU_LEVELS}
     scores: list[ImageScore] = []
     cpu_ms: list[float] = []  # thread CPU time per megapixel (wall time includes waiting)
+    bare_ms: list[float] = []  # the bare colour conversion and threshold of the same image
     for photo in photos:
         image = read_image(str(photo.path))
         frame = photo_frame(image, config)
+        t = time.perf_counter()
+        cv2.inRange(cv2.cvtColor(image, cv2.COLOR_BGR2HSV), BARE_LO, BARE_HI)
+        bare_ms.append((time.perf_counter() - t) * 1000)
         t, c = time.perf_counter(), time.thread_time()
         result = perception.process(frame, None)
         ms = (time.perf_counter() - t) * 1000
@@ -111,6 +117,11 @@ def score_photos(
             "p90": round(float(np.percentile(per_mp, 90)), 2),
         },
         "cpu_ms_per_megapixel_median": round(statistics.median(cpu_ms), 2),
+        # Load-independent: time over the bare cvtColor + inRange pass on the same image.
+        "ratio_to_bare_pass": round(
+            statistics.median(s.ms / max(b, 1e-6) for s, b in zip(scores, bare_ms, strict=True)),
+            2,
+        ),
         "ms_per_image_median": round(statistics.median(s.ms for s in scores), 2),
         "load_average_1min": round(os.getloadavg()[0], 2),
     }
@@ -140,7 +151,8 @@ def photo_text(figures: dict[str, Any]) -> str:
     lines.append(
         f"  time {mp['median']} ms per megapixel median (p90 {mp['p90']}), "
         f"{figures['ms_per_image_median']} ms per image, thread CPU "
-        f"{figures['cpu_ms_per_megapixel_median']} ms per megapixel  "
+        f"{figures['cpu_ms_per_megapixel_median']} ms per megapixel, "
+        f"{figures['ratio_to_bare_pass']}x the bare cvtColor+inRange pass  "
         f"(load average {figures['load_average_1min']})"
     )
     if "report" in figures:

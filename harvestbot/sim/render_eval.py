@@ -115,6 +115,10 @@ class Tally:
             "false_positives": self.false_positives,
             "recall": round(self.recall, 4),
             "precision": round(self.precision, 4),
+            # Compared with the F1 on photographs (bench perception --photos): the sim-real gap.
+            "f1": round(
+                2 * self.recall * self.precision / max(1e-9, self.recall + self.precision), 4
+            ),
             "median_error_mm": (
                 round(statistics.median(self.errors_mm), 2) if self.errors_mm else None
             ),

@@ -575,9 +575,7 @@ def _peaks(dist: U8, r_max: float, neck: float) -> list[tuple[float, float, floa
         ridge_checks += 1
         if ridge_checks > MAX_PEAK_CANDIDATES:
             break
-        if all(
-            _ridge_min(dist, (ax, ay), (x, y)) <= neck * min(r, ar) for ax, ay, ar in accepted
-        ):
+        if all(_ridge_min(dist, (ax, ay), (x, y)) <= neck * min(r, ar) for ax, ay, ar in accepted):
             accepted.append((x, y, r))
         if len(accepted) >= 4:
             break
