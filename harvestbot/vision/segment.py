@@ -753,9 +753,9 @@ def _photo_blobs(
             reason = f"not ripe (red fraction {fruit.ripeness:.2f})"
             rejected.append((part.key, Rejected(fruit.bbox_px, reason)))
             continue
-        p = float(probability[i])
-        if classifier is not None and p < classifier.threshold:
-            reason = f"not a whole berry (classifier {p:.2f})"
+        prob = float(probability[i])
+        if classifier is not None and prob < classifier.threshold:
+            reason = f"not a whole berry (classifier {prob:.2f})"
             rejected.append((part.key, Rejected(fruit.bbox_px, reason)))
             continue
         blobs.append(
@@ -767,7 +767,7 @@ def _photo_blobs(
                 float(part.short),
                 float(part.long_),
                 fruit.ripeness,
-                round(p, 3),
+                round(prob, 3),
                 part.split,
                 None,
                 tuple(features[i].tolist()),
