@@ -26,7 +26,8 @@ from harvestbot.cli._common import (
     add_config_option,
     add_json_option,
     config_from_args,
-    output_path,
+    png_path,
+    write_png,
 )
 from harvestbot.config.models import RobotConfig
 from harvestbot.core.errors import ConfigurationError
@@ -227,16 +228,18 @@ def photo_perception(
 
 
 def _overlay_target(overlay: str, image: Path, count: int) -> Path:
-    """Where the overlay of ``image`` goes: into the folder ``overlay``, or the file itself
-    when one image is given a .png/.jpg name."""
+    """Where the overlay of ``image`` goes: into the folder ``overlay`` (created if its parent
+    exists), or the .png file itself when one image is given."""
     p = Path(overlay)
-    if count == 1 and p.suffix.lower() in IMAGE_SUFFIXES and not p.is_dir():
-        return output_path(overlay, "overlay")
+    if count == 1 and p.suffix.lower() == ".png" and not p.is_dir():
+        return png_path(overlay, "overlay")
     if p.exists() and not p.is_dir():
         raise ConfigurationError(
-            "expected a folder for the overlays of several images", source=overlay
+            "expected a folder for the overlays (or a .png name for one image)", source=overlay
         )
-    return output_path(str(p / f"{image.stem}.overlay.png"), "overlay")
+    if not p.exists() and p.parent.is_dir():
+        p.mkdir()
+    return png_path(str(p / f"{image.stem}.overlay.png"), "overlay")
 
 
 def image_record(
@@ -292,8 +295,7 @@ def _run(args: argparse.Namespace) -> None:
         written = None
         if args.overlay:
             written = _overlay_target(args.overlay, path, len(paths))
-            if not cv2.imwrite(str(written), draw_overlay(image, result)):
-                raise ConfigurationError("cannot write the overlay image", source=str(written))
+            write_png(written, draw_overlay(image, result), "overlay")
         if args.json:
             record = image_record(path, image, result, perception)
             if written is not None:
@@ -302,9 +304,5 @@ def _run(args: argparse.Namespace) -> None:
         else:
             for line in _text(path, image, result):
                 print(line)
-            if written is not None:
-                print(f"  overlay written to {written}")
         if progress:
             print(f"detect: {k}/{len(paths)} {path.name}", file=sys.stderr, flush=True)
-        elif written is not None and args.json:
-            print(f"detect: overlay written to {written}", file=sys.stderr)

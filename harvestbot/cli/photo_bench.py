@@ -16,7 +16,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from harvestbot.cli._common import output_path
+from harvestbot.cli._common import output_path, say_written
 from harvestbot.cli.detect_cmd import photo_frame, photo_perception, read_image
 from harvestbot.cli.photo_sets import PhotoFormat, load_photos
 from harvestbot.config.models import RobotConfig
@@ -155,8 +155,6 @@ def photo_text(figures: dict[str, Any]) -> str:
         f"{figures['ratio_to_bare_pass']}x the bare cvtColor+inRange pass  "
         f"(load average {figures['load_average_1min']})"
     )
-    if "report" in figures:
-        lines.append(f"  report written to {figures['report']}")
     return "\n".join(lines)
 
 
@@ -236,4 +234,5 @@ megapixel (median; p90 {mp["p90"]}), load average {figures["load_average_1min"]}
 </body></html>
 """
     target.write_text(page)
+    say_written(target, "report")
     return target

@@ -25,6 +25,7 @@ from harvestbot.cli._common import (
     config_from_args,
     output_path,
     print_json,
+    say_written,
 )
 from harvestbot.cli.detect_cmd import photo_frame, read_image
 from harvestbot.cli.photo_sets import load_photos
@@ -112,6 +113,7 @@ def _run(args: argparse.Namespace) -> None:
     model = BerryClassifier(model.mean, model.scale, model.weights, model.bias, threshold)
     target = output_path(args.out, "weights")
     target.write_text(json.dumps(model.as_dict(), indent=1) + "\n")
+    say_written(target, "berry-classifier weights")
     summary = {
         "weights": str(target),
         "fit_split": args.split,
@@ -129,5 +131,5 @@ def _run(args: argparse.Namespace) -> None:
     print(
         f"berry classifier fitted on {args.split}: {len(y)} candidates, {int(y.sum())} berries "
         f"({truths} annotated); threshold {threshold:.2f} (F1 {f1:.3f} on "
-        f"{args.tune_split or args.split}); weights written to {target}"
+        f"{args.tune_split or args.split})"
     )

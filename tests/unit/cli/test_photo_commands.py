@@ -45,8 +45,8 @@ def test_detect_many_images_json_lines_overlays_and_progress(tmp_path, capsys):
     for r in records:
         assert r["width"] == 640 and r["detections"] and Path(r["overlay"]).is_file()
         assert cv2.imread(r["overlay"]) is not None
-    # Few images: no progress lines, but where each overlay went.
-    assert captured.err.count("overlay written to") == 3
+    # Few images: no progress lines, but where each overlay went (stderr).
+    assert captured.err.count("wrote the overlay") == 3
 
 
 def test_detect_progress_and_min_ripeness(tmp_path, capsys):
@@ -68,12 +68,13 @@ def test_detect_bad_paths_and_options(tmp_path, capsys):
     assert main(["detect", str(tmp_path)]) == 2  # an empty folder
     assert main(["detect", str(FIELD), "--depth", str(tmp_path / "d.png")]) == 2
     assert main(["detect", str(FIELD), "--min-ripeness", "1.5"]) == 2
+    assert main(["detect", str(FIELD), "--overlay", str(tmp_path / "no" / "such")]) == 2
     err = capsys.readouterr().err
     assert "nothing*.png" in err and "--depth" in err and "--min-ripeness" in err
 
 
 def test_bench_photos_json_shape_and_report(tmp_path, capsys):
-    report = tmp_path / "r" / "report.html"
+    report = tmp_path / "report.html"
     code = main(["bench", "perception", "--photos", str(FIELD.parent), "--split", "field",
                  "--json", "--report", str(report)])  # fmt: skip
     assert code == 0
