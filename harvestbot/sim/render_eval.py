@@ -179,6 +179,21 @@ def score_frame(rendered: RenderedFrame, detections: list[Detection], tally: Tal
             tally.pairs_split += int(all(b in seen for b in pair))
 
 
+def detection_labels(rendered: RenderedFrame, detections: list[Detection]) -> list[bool | None]:
+    """Per detection, as :func:`score_frame` judges it: True (a ripe visible berry, first time),
+    False (a false positive), None (a ripe berry less than half visible: neither)."""
+    truth = rendered.truth
+    positives = set(truth.ripe_visible(0.5, RIPE_THRESHOLD))
+    seen: set[str] = set()
+    out: list[bool | None] = [False] * len(detections)
+    for k, berry in match(rendered, detections).items():
+        if berry is None or truth.ripeness[berry] < RIPE_THRESHOLD or berry in seen:
+            continue
+        seen.add(berry)
+        out[k] = True if berry in positives else None
+    return out
+
+
 def _touching(rendered: RenderedFrame, a: str, b: str) -> bool:
     ca, cb = rendered.truth.centers_arm_mm[a], rendered.truth.centers_arm_mm[b]
     reach = (rendered.truth.diameters_mm[a] + rendered.truth.diameters_mm[b]) / 2

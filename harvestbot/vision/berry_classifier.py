@@ -48,6 +48,8 @@ FEATURES = (
     "ring_dark",
     "highlight",
     "fruit_growth",
+    "broad_pale",
+    "image_fill",
 )
 DEFAULT_WEIGHTS = "berry_classifier.json"
 
@@ -70,10 +72,13 @@ class BlobEvidence:
     ring_dark: float
     highlight: float
     fruit_growth: float
+    broad_pale: float
 
 
-def feature_matrix(evidence: list[BlobEvidence]) -> FloatArray:
-    """One row of :data:`FEATURES` per candidate of one image (neighbours: the others)."""
+def feature_matrix(evidence: list[BlobEvidence], image_px: int) -> FloatArray:
+    """One row of :data:`FEATURES` per candidate of one image of ``image_px`` pixels
+    (neighbours: the others; ``image_fill``: the share of the image's side the blob spans, which
+    tells a close view that a berry fills from a speck in a wide one)."""
     if not evidence:
         return np.zeros((0, len(FEATURES)))
     areas = np.array([e.area_px for e in evidence], float)
@@ -96,6 +101,8 @@ def feature_matrix(evidence: list[BlobEvidence]) -> FloatArray:
             e.ring_dark,
             e.highlight,
             min(e.fruit_growth, 4.0),
+            e.broad_pale,
+            math.sqrt(e.area_px / image_px),
         ]
         for e in evidence
     ]

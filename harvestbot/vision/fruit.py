@@ -36,6 +36,12 @@ PALE_HUE = (6, 30)
 PALE_S_MIN = 15
 PALE_S_OF_RIPE = 0.6
 PALE_V_OF_RIPE = 1.0
+#: Pale in the broad sense (normal hue range, saturation share of the ripe mean at most,
+#: brightness share of the ripe mean at least).
+BROAD_PALE_HUE = (8, 26)
+BROAD_PALE_S_MIN = 20
+BROAD_PALE_S_OF_RIPE = 0.75
+BROAD_PALE_V_OF_RIPE = 0.85
 #: The ring round the fruit judged for context: this share of its diameter wide (at least 2 px).
 RING = 0.25
 #: Foliage: normal hue range, saturation floor; dark: brightness below this.
@@ -62,6 +68,10 @@ class Fruit:
     ring_dark: float
     #: Inside the fruit's box: the share of near-white pixels (specular highlights).
     highlight: float
+    #: Near the red flesh (within ``REACH``): the share of pale-ish pixels in a broader sense
+    #: than the fruit's (``BROAD_PALE_*``: yellow-white shoulders of a turning berry, but also
+    #: soil or a flower), over red + those: evidence for the classifier, not the ripeness.
+    broad_pale: float
     #: Mean saturation and brightness of the red pixels, and the brightness spread (sd / mean).
     s_mean: float
     v_mean: float
@@ -73,8 +83,12 @@ class Fruit:
         return round(self.red_px / max(1, self.fruit_px), 3)
 
 
-def colour_bounds(window: HsvWindow) -> tuple[tuple[U8, U8], tuple[U8, U8]]:
-    """``inRange`` bounds (mirrored hue) of shaded red flesh and of pale fruit at this light."""
+Bounds = tuple[U8, U8]
+
+
+def colour_bounds(window: HsvWindow) -> tuple[Bounds, Bounds, Bounds]:
+    """``inRange`` bounds (mirrored hue) of shaded red flesh, of pale fruit and of pale-ish
+    things in the broad sense at this light."""
     red = round(mirror_hue(0.0))
     weak = (
         np.array([red - WEAK_RED_HALF_HUE, WEAK_RED_S_MIN, WEAK_RED_V_MIN], np.uint8),
@@ -86,14 +100,32 @@ def colour_bounds(window: HsvWindow) -> tuple[tuple[U8, U8], tuple[U8, U8]]:
         np.array([round(mirror_hue(PALE_HUE[1])), PALE_S_MIN, round(v_min)], np.uint8),
         np.array([round(mirror_hue(PALE_HUE[0])), min(255, round(s_max)), 255], np.uint8),
     )
-    return weak, pale
+    broad = (
+        np.array(
+            [
+                round(mirror_hue(BROAD_PALE_HUE[1])),
+                BROAD_PALE_S_MIN,
+                min(250, round(BROAD_PALE_V_OF_RIPE * window.v_mean)),
+            ],
+            np.uint8,
+        ),
+        np.array(
+            [
+                round(mirror_hue(BROAD_PALE_HUE[0])),
+                min(255, max(BROAD_PALE_S_MIN + 10, round(BROAD_PALE_S_OF_RIPE * window.s_mean))),
+                255,
+            ],
+            np.uint8,
+        ),
+    )
+    return weak, pale, broad
 
 
 def whole_fruit(
     red: npt.NDArray[np.bool_],
     origin: tuple[int, int],
     hsv: U8,
-    bounds: tuple[tuple[U8, U8], tuple[U8, U8]],
+    bounds: tuple[Bounds, Bounds, Bounds],
     diameter_px: float,
     owners: npt.NDArray[np.int32] | None = None,
     own_label: int = 0,
@@ -110,7 +142,7 @@ def whole_fruit(
     rx0, ry0 = max(0, x0 - reach), max(0, y0 - reach)
     rx1, ry1 = min(width, x0 + w + reach), min(height, y0 + h + reach)
     roi = hsv[ry0:ry1, rx0:rx1]
-    (wlo, whi), (plo, phi) = bounds
+    (wlo, whi), (plo, phi), (blo, bhi) = bounds
     weak = cv2.inRange(roi, wlo, whi)
     pale = cv2.inRange(roi, plo, phi)
     core = np.zeros(roi.shape[:2], np.uint8)
@@ -136,6 +168,13 @@ def whole_fruit(
     fruit_px = int(np.count_nonzero(whole))
     m8 = mask.view(np.uint8)
     bx, by, bw, bh = cv2.boundingRect(m8)
+    # Broad pale joined to the red flesh (through itself), not merely near it.
+    joined = ((cv2.inRange(roi, blo, bhi) > 0).view(np.uint8) & near) | m8
+    nb, blabels = cv2.connectedComponents(joined, connectivity=8)
+    touching = np.zeros(nb, bool)
+    touching[blabels[mask]] = True
+    touching[0] = False
+    broad = int(np.count_nonzero(touching[blabels])) - red_px
     # Context: the ring just outside the fruit.
     ring_w = max(2.0, RING * diameter_px)
     outside = cv2.distanceTransform(whole.view(np.uint8) ^ 1, cv2.DIST_L2, cv2.DIST_MASK_5)
@@ -157,6 +196,7 @@ def whole_fruit(
         ring_green=float(np.count_nonzero(ring & green)) / n_ring,
         ring_dark=float(np.count_nonzero(ring & (val <= DARK_V_MAX))) / n_ring,
         highlight=float(np.count_nonzero(bright)) / max(1, bw * bh),
+        broad_pale=broad / max(1, red_px + broad),
         s_mean=float(s_red.mean()) if s_red.size else 0.0,
         v_mean=v_mean,
         v_spread=float(v_red.std()) / max(1.0, v_mean) if v_red.size else 0.0,

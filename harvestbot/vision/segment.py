@@ -742,10 +742,11 @@ def _photo_blobs(
             ring_dark=f.ring_dark,
             highlight=f.highlight,
             fruit_growth=f.red_px / max(1, p.area),
+            broad_pale=f.broad_pale,
         )
         for p, f, r in zip(kept, fruits, shading.tolist(), strict=True)
     ]
-    features = feature_matrix(evidence)
+    features = feature_matrix(evidence, hsv.shape[0] * hsv.shape[1])
     probability = classifier.probability(features) if classifier is not None else np.ones(len(kept))
     blobs: list[Blob] = []
     for i, (part, fruit, (cu, cv)) in enumerate(zip(kept, fruits, centres, strict=True)):

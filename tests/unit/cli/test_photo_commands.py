@@ -118,10 +118,12 @@ def test_bad_annotations_name_the_file_and_line(tmp_path):
 def test_train_berries_writes_weights_the_pipeline_reads(tmp_path, capsys):
     out = tmp_path / "w.json"
     code = main(["train", "berries", "--photos", str(FIELD.parent), "--split", "field",
-                 "--out", str(out), "--json"])  # fmt: skip
+                 "--rendered", "2", "--out", str(out), "--json"])  # fmt: skip
     assert code == 0
     summary = json.loads(capsys.readouterr().out)
-    assert summary["annotated_berries"] == 9 and summary["candidates"] >= 9
+    # 9 annotated berries, 9 crops of those that touch no other, and the rendered ripe ones.
+    assert summary["berries_to_find"] > 18 and summary["candidates"] >= 18
+    assert set(summary["tune_f1_estimate"]) == {"photos", "crops", "rendered"}
     model = BerryClassifier.from_dict(json.loads(out.read_text()), str(out))
     assert 0.05 <= model.threshold <= 0.95
     with pytest.raises(ConfigurationError, match="features"):
