@@ -29,9 +29,9 @@ BARE_LO, BARE_HI = np.array([0, 100, 60], np.uint8), np.array([10, 255, 255], np
 #: Images shown on the report's contact sheet, worst first.
 WORST_SHOWN = 12
 #: Contact-sheet tile width in pixels.
-TILE_PX = 320
+TILE_PX = 400
 #: BGR colours of the contact sheet (and the legend's CSS colours).
-FOUND, MISSED, FALSE = (60, 200, 60), (40, 40, 230), (230, 160, 0)
+FOUND, MISSED, FALSE = (60, 200, 60), (40, 40, 230), (0, 140, 255)
 
 
 @dataclass(frozen=True, slots=True)
