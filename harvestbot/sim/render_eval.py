@@ -115,6 +115,10 @@ class Tally:
             "false_positives": self.false_positives,
             "recall": round(self.recall, 4),
             "precision": round(self.precision, 4),
+            # Compared with the F1 on photographs (bench perception --photos): the sim-real gap.
+            "f1": round(
+                2 * self.recall * self.precision / max(1e-9, self.recall + self.precision), 4
+            ),
             "median_error_mm": (
                 round(statistics.median(self.errors_mm), 2) if self.errors_mm else None
             ),
@@ -173,6 +177,21 @@ def score_frame(rendered: RenderedFrame, detections: list[Detection], tally: Tal
         if len(pair) == 2 and _touching(rendered, pair[0], pair[1]):
             tally.pairs += 1
             tally.pairs_split += int(all(b in seen for b in pair))
+
+
+def detection_labels(rendered: RenderedFrame, detections: list[Detection]) -> list[bool | None]:
+    """Per detection, as :func:`score_frame` judges it: True (a ripe visible berry, first time),
+    False (a false positive), None (a ripe berry less than half visible: neither)."""
+    truth = rendered.truth
+    positives = set(truth.ripe_visible(0.5, RIPE_THRESHOLD))
+    seen: set[str] = set()
+    out: list[bool | None] = [False] * len(detections)
+    for k, berry in match(rendered, detections).items():
+        if berry is None or truth.ripeness[berry] < RIPE_THRESHOLD or berry in seen:
+            continue
+        seen.add(berry)
+        out[k] = True if berry in positives else None
+    return out
 
 
 def _touching(rendered: RenderedFrame, a: str, b: str) -> bool:
