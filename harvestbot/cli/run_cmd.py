@@ -53,6 +53,13 @@ def register(sub: Any) -> None:
     p.add_argument("--resume", action="store_true", help="continue the last unfinished run")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--max-areas", type=int, default=None, help="stop after N image areas")
+    p.add_argument(
+        "--inject",
+        default=None,
+        metavar="PLAN",
+        help="simulation: faults KIND[:ARG]@AREA,... (e.g. camera-stall:3@1,gripper-reset:1@0;"
+        " docs/harvest.md lists the kinds)",
+    )
     p.add_argument("--host", default=None, help="console address (default from config)")
     p.add_argument("--port", type=int, default=None, help="console port (default from config)")
     p.add_argument("--token-file", default=None, help="operator token file for the console")
@@ -86,6 +93,7 @@ async def _run_sim(config: RobotConfig, args: argparse.Namespace) -> int:
     from harvestbot.sim.farm import load_farm, paper_farm
 
     speed = _speed(args.speed)
+    plan = _fault_plan(args)
     farm = load_farm(args.sim, config) if args.sim else paper_farm(config, args.seed)
     db = args.db or config.records.db_path
     settings = HarvestSettings.from_config(config, arms=args.arms, order=args.order)
@@ -114,6 +122,15 @@ async def _run_sim(config: RobotConfig, args: argparse.Namespace) -> int:
         if not args.json:
             rig.events.add_listener(_progress)
         _stop_on_signals(coordinator)
+        if plan is not None:
+            coordinator.options.hooks.append(
+                plan.hook(
+                    rig.clock,
+                    camera=rig.camera,
+                    can=rig.extras.get("can"),
+                    links=rig.extras.get("links"),  # type: ignore[arg-type]
+                )
+            )
         console = None
         link_ctx: Any = contextlib.nullcontext()
         if not args.headless:
@@ -130,6 +147,8 @@ async def _run_sim(config: RobotConfig, args: argparse.Namespace) -> int:
             finally:
                 if console is not None:
                     console.stop()
+                if plan is not None:
+                    await plan.cancel()
         sim_s = rig.clock.now()
         run_id = coordinator.run_id
     real_s = time.monotonic() - t0
@@ -156,6 +175,21 @@ async def _run_sim(config: RobotConfig, args: argparse.Namespace) -> int:
             f"{sim_s:.0f} s simulated in {real_s:.1f} s ({summary['speedup']}x real time)"
         )
     return 0 if summary["state"] in ("completed", "stopped") else 1
+
+
+def _fault_plan(args: argparse.Namespace) -> Any:
+    """The ``--inject`` plan, checked before anything starts (None without one)."""
+    if args.inject is None:
+        return None
+    from harvestbot.sim.fault_plan import WIRE_KINDS, FaultPlan
+
+    plan = FaultPlan.parse(args.inject)
+    wire_only = sorted({f.kind for f in plan.faults} & WIRE_KINDS)
+    if args.direct and wire_only:
+        raise ConfigurationError(
+            f"{', '.join(wire_only)} need(s) the wire emulators: drop --direct", key="--inject"
+        )
+    return plan
 
 
 def _host(config: RobotConfig, args: argparse.Namespace) -> str:
