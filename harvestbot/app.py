@@ -69,6 +69,7 @@ class SimOptions:
     # The simulated farm hand restocks a robot waiting for punnets after this many simulated
     # seconds (None: nobody does; the operator's "Station restocked" must).
     restock_delay_s: float | None = RESTOCK_DELAY_S
+    record: str | None = None  # an MCAP file to record the run to (docs/recording.md)
 
 
 @dataclass
@@ -139,6 +140,13 @@ async def simulated_robot(
         if store is not None:
             stack.push_async_callback(store.close)
         arms, grippers, station, extras = await _devices(stack, config, world, clock, options)
+        tap = None
+        if options.record is not None:  # the recorder sees what the controller does
+            from harvestbot.recording.tap import run_recording
+
+            tap = await stack.enter_async_context(run_recording(options.record, clock, config))
+            store, perception, grippers = tap.wrap(store, perception, grippers)
+            extras["recording"] = tap
 
         async def arrive(stop: ImageStop) -> None:
             world.set_base(stop.offset_mm, row=farm.row_index(stop.row))
@@ -169,6 +177,8 @@ async def simulated_robot(
             hand = FarmHand(coordinator, clock, options.restock_delay_s)
             coordinator.options.restock_hooks.append(hand.called)
             stack.push_async_callback(hand.close)
+        if tap is not None:
+            tap.observe(events, arms, platform)
         yield SimRig(
             config, farm, clock, world, events, coordinator, camera, platform, store, extras
         )

@@ -51,6 +51,7 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--db", default=None, metavar="PATH", help="harvest records (SQLite)")
     p.add_argument("--resume", action="store_true", help="continue the last unfinished run")
+    p.add_argument("--record", default=None, metavar="RUN.mcap", help="record to MCAP (Foxglove)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--max-areas", type=int, default=None, help="stop after N image areas")
     p.add_argument(
@@ -106,6 +107,7 @@ async def _run_sim(config: RobotConfig, args: argparse.Namespace) -> int:
         autostart=args.headless,
         settings=settings,
         max_areas=args.max_areas,
+        record=args.record,
     )
     say = _printer(args.json)
     say(
@@ -166,6 +168,8 @@ async def _run_sim(config: RobotConfig, args: argparse.Namespace) -> int:
         state=coordinator.tracker.run_state.value,
         message=coordinator.tracker.message,
     )
+    if "recording" in rig.extras:
+        summary["recording"] = rig.extras["recording"].stats.as_dict()  # type: ignore[attr-defined]
     if args.json:
         print_json(summary)
     else:
@@ -174,6 +178,12 @@ async def _run_sim(config: RobotConfig, args: argparse.Namespace) -> int:
             f"run {summary['state']}{': ' + summary['message'] if summary['message'] else ''}; "
             f"{sim_s:.0f} s simulated in {real_s:.1f} s ({summary['speedup']}x real time)"
         )
+        if "recording" in summary:
+            r = summary["recording"]
+            print(
+                f"recorded {r['total_messages']} messages ({r['bytes'] / 1e6:.1f} MB) to "
+                f"{r['path']}; dropped {sum(r['dropped'].values())}"
+            )
     return 0 if summary["state"] in ("completed", "stopped") else 1
 
 

@@ -1,0 +1,156 @@
+"""``--record``: a simulated run recorded to MCAP and read back with a reader written from the
+format's specification (mcap_spec_reader), independent of the writer."""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import threading
+from pathlib import Path
+
+import pytest
+from mcap_spec_reader import read
+
+from harvestbot.app import SimOptions, simulated_robot
+from harvestbot.config import load_config
+from harvestbot.control.area import HarvestSettings
+from harvestbot.core.errors import ConfigurationError
+from harvestbot.recording import topics
+from harvestbot.recording.writer import Recorder
+from harvestbot.sim.farm import scene_farm
+from harvestbot.sim.scenegen import generate_row
+
+#: Two image areas of a generated row: a few seconds at --speed max with direct devices.
+ROW_MM, ROW_SEED = 2400.0, 5
+
+PROTOBUF_TOPICS = {
+    topics.COLOR: "foxglove.CompressedImage",
+    topics.DEPTH: "foxglove.RawImage",
+    topics.CALIBRATION: "foxglove.CameraCalibration",
+    topics.DETECTIONS: "foxglove.ImageAnnotations",
+    topics.BERRIES: "foxglove.SceneUpdate",
+    topics.TF: "foxglove.FrameTransforms",
+    topics.LOG: "foxglove.Log",
+}
+JSON_TOPICS = {
+    topics.PERCEPTION,
+    topics.SUNLIGHT,
+    topics.ATTEMPT,
+    topics.AREA,
+    topics.arm_status(1),
+    topics.arm_status(2),
+    topics.gripper_status(1),
+    topics.gripper_ir(1),
+}
+
+
+async def _recorded_run(tmp_path: Path) -> tuple[Path, Path, dict[str, int]]:
+    config = load_config(None)
+    farm = scene_farm(generate_row(ROW_MM, ROW_SEED), config)
+    db, mcap = tmp_path / "run.sqlite", tmp_path / "run.mcap"
+    options = SimOptions(
+        seed=1,
+        speed=None,
+        wire=False,
+        db_path=str(db),
+        settings=HarvestSettings(arms=2),
+        record=str(mcap),
+    )
+    seen = {"events": 0}
+    async with simulated_robot(config, farm, options) as rig:
+        rig.events.add_listener(lambda _e: seen.__setitem__("events", seen["events"] + 1))
+        await rig.coordinator.run()
+        seen["frames"] = rig.coordinator.perceiver.frames
+    seen["dropped"] = sum(rig.extras["recording"].stats.dropped.values())  # type: ignore[attr-defined]
+    return db, mcap, seen
+
+
+def _rows(db: Path, sql: str) -> list[dict[str, object]]:
+    con = sqlite3.connect(db)
+    con.row_factory = sqlite3.Row
+    try:
+        return [dict(r) for r in con.execute(sql)]
+    finally:
+        con.close()
+
+
+async def test_a_recorded_run_reads_back_with_every_schema_and_the_records_counts(tmp_path):
+    db, mcap, seen = await _recorded_run(tmp_path)
+    f = read(mcap)
+    assert f.has_footer
+    assert seen["dropped"] == 0
+    by_topic = f.by_topic()
+    for ch in f.channels.values():  # every channel has its schema, and it decodes
+        schema = f.schemas[ch.schema_id]
+        assert schema.data, ch.topic
+        if ch.topic in PROTOBUF_TOPICS:
+            assert (schema.encoding, schema.name) == ("protobuf", PROTOBUF_TOPICS[ch.topic])
+        else:
+            assert schema.encoding == "jsonschema", ch.topic
+        for m in by_topic.get(ch.topic, []):
+            f.decode(m)
+    assert set(PROTOBUF_TOPICS) | JSON_TOPICS <= set(by_topic)
+    for topic, msgs in by_topic.items():  # timestamps monotonic per channel
+        times = [m.log_time for m in msgs]
+        assert times == sorted(times), topic
+
+    # One attempt message per attempt row, equal to the row.
+    attempts = _rows(db, "SELECT * FROM pick_attempts ORDER BY attempt_id")
+    assert attempts
+    assert [f.decode(m) for m in by_topic[topics.ATTEMPT]] == attempts
+    # Each image area row as it started and as it ended.
+    areas = _rows(db, "SELECT * FROM image_areas ORDER BY area_id")
+    area_msgs = [f.decode(m) for m in by_topic[topics.AREA]]
+    assert [a for a in area_msgs if a["event"] == "end"] == [{**a, "event": "end"} for a in areas]
+    assert len(area_msgs) == 2 * len(areas)
+    # One frame (colour, depth, calibration, annotations, result) per perception.
+    n = seen["frames"]
+    for topic in (topics.COLOR, topics.DEPTH, topics.CALIBRATION, topics.PERCEPTION):
+        assert len(by_topic[topic]) == n, topic
+    perceived = [f.decode(m) for m in by_topic[topics.PERCEPTION]]
+    assert {p["area_id"] for p in perceived} == {a["area_id"] for a in areas}
+    first = {p["area_id"]: p for p in reversed(perceived)}
+    for a in areas:  # the area's first frame found the detections the area row counts
+        assert len(first[a["area_id"]]["detections"]) == a["detections"] or a["detections"] == 0
+    # The event log, line for line.
+    assert len(by_topic[topics.LOG]) == seen["events"]
+    image = f.decode(by_topic[topics.COLOR][0])
+    assert image.format == "png" and image.data[:4] == b"\x89PNG"
+    depth = f.decode(by_topic[topics.DEPTH][0])
+    assert depth.encoding == "16UC1" and len(depth.data) == depth.step * depth.height
+    tf = f.decode(by_topic[topics.TF][-1])
+    assert {t.child_frame_id for t in tf.transforms} == {
+        "base",
+        "arm",
+        "gripper1",
+        "gripper2",
+        "camera",
+    }
+
+
+def test_a_full_queue_drops_and_counts_instead_of_blocking(tmp_path):
+    started, release = threading.Event(), threading.Event()
+
+    def slow(_t: float) -> object:
+        started.set()
+        release.wait(5)
+        raise ValueError("never encoded")
+
+    rec = Recorder(tmp_path / "r.mcap", max_queue=1)
+    try:
+        assert rec.put_proto("/slow", 0.0, slow)
+        assert started.wait(5)
+        assert rec.put_json("/a", 0.1, {"n": 1})  # waits in the queue
+        assert not rec.put_json("/a", 0.2, {"n": 2})  # full: dropped, not blocked
+        assert rec.stats().dropped == {"/a": 1}
+    finally:
+        release.set()
+        stats = rec.close()
+    assert stats.messages == {"/a": 1} and stats.errors == 1
+    meta = json.loads(json.dumps(stats.as_dict()))
+    assert meta["dropped"] == {"/a": 1}
+
+
+def test_a_recording_into_a_missing_folder_is_an_error(tmp_path):
+    with pytest.raises(ConfigurationError, match="does not exist"):
+        Recorder(tmp_path / "nowhere" / "r.mcap")
