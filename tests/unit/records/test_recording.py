@@ -154,3 +154,72 @@ def test_a_full_queue_drops_and_counts_instead_of_blocking(tmp_path):
 def test_a_recording_into_a_missing_folder_is_an_error(tmp_path):
     with pytest.raises(ConfigurationError, match="does not exist"):
         Recorder(tmp_path / "nowhere" / "r.mcap")
+
+
+def test_kill_9_leaves_a_recording_readable_up_to_its_last_complete_chunk(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from mcap.stream_reader import StreamReader
+
+    from harvestbot.sim.scene import save_scene
+
+    scene, db, mcap = tmp_path / "row.yaml", tmp_path / "k.sqlite", tmp_path / "k.mcap"
+    save_scene(generate_row(6000.0, ROW_SEED), scene)  # five areas: killed in the second
+    cmd = [sys.executable, "-m", "harvestbot", "run", "--sim", str(scene), "--headless"]
+    cmd += ["--direct", "--speed", "max", "--db", str(db), "--record", str(mcap)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert proc.stdout is not None
+        deadline = time.monotonic() + 40
+        for line in proc.stdout:  # area 0 done, area 1 being harvested
+            if "perception: a1" in line or time.monotonic() > deadline:
+                break
+        time.sleep(1.0)  # past the writer's flush interval: some chunks are complete
+        os.kill(proc.pid, signal.SIGKILL)
+        assert proc.wait(timeout=30) == -signal.SIGKILL
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        if proc.stdout is not None:
+            proc.stdout.close()
+
+    f = read(mcap)
+    assert not f.has_footer and f.complete_chunks >= 1
+    by_topic = f.by_topic()
+    for msgs in by_topic.values():
+        for m in msgs:
+            f.decode(m)  # every message of the complete chunks decodes
+    # The mcap library's streaming reader opens it too and finds the same messages.
+    with open(mcap, "rb") as fh:
+        library = sum(
+            1 for r in _records_until_cut(StreamReader(fh)) if type(r).__name__ == "Message"
+        )
+    assert library == len(f.messages) > 0
+    # The records database is unaffected: intact, the run still running, and every attempt the
+    # recording holds is a row of it (the recording loses only its unfinished chunk).
+    con = sqlite3.connect(db)
+    try:
+        assert con.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    finally:
+        con.close()
+    assert [r["status"] for r in _rows(db, "SELECT status FROM runs")] == ["running"]
+    rows = {r["attempt_id"]: r for r in _rows(db, "SELECT * FROM pick_attempts")}
+    recorded = [f.decode(m) for m in by_topic.get(topics.ATTEMPT, [])]
+    assert recorded and all(rows[a["attempt_id"]] == a for a in recorded)
+
+
+def _records_until_cut(reader: object) -> list[object]:
+    from mcap.exceptions import EndOfFile
+
+    out = []
+    try:
+        for r in reader.records:  # type: ignore[attr-defined]
+            out.append(r)
+    except EndOfFile:  # the cut
+        pass
+    return out
