@@ -73,10 +73,17 @@ async def run_real(config: RobotConfig, args: argparse.Namespace) -> int:
         camera = await _camera(config, stack, clock)
         platform = RosbridgePlatform(config.platform, clock)
         await stack.enter_async_context(platform)
+        perception = Perception(config.vision, config.camera, config.planning)
+        tap = None
+        if getattr(args, "record", None):  # the recorder sees what the controller does
+            from harvestbot.recording.tap import run_recording
+
+            tap = await stack.enter_async_context(run_recording(args.record, clock, config))
+            store, perception, grippers = tap.wrap(store, perception, grippers)
         coordinator = Coordinator(
             config,
             HarvestDevices(camera, dict(robot.arms), grippers, robot.station, platform),
-            Perception(config.vision, config.camera, config.planning),
+            perception,
             tour,
             Navigator(platform, tmap, clock, config, node=tmap.station.name),
             store,
@@ -96,6 +103,8 @@ async def run_real(config: RobotConfig, args: argparse.Namespace) -> int:
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, coordinator.request_shutdown, f"signal {sig.name}")
         events.add_listener(lambda e: print(f"[{e.time_s:8.1f}] {e.source}: {e.message}"))
+        if tap is not None:
+            tap.observe(events, dict(robot.arms), platform)
         await coordinator.run()
         run_id = coordinator.run_id
     store2 = HarvestStore(db)

@@ -39,6 +39,7 @@ def register(group: Any) -> None:
     source.add_argument("--realsense", action="store_true", help="a RealSense D400")
     rec.add_argument("--scene", metavar="FILE", help="scene for --sim (default: type D seed 1)")
     rec.add_argument("--seed", type=int, default=1, help="sensor-noise seed for --sim")
+    rec.add_argument("--record", metavar="RUN.mcap", help="also record the frames to MCAP")
     add_config_option(rec)
     add_json_option(rec)
     rec.set_defaults(handler=_record)
@@ -96,12 +97,21 @@ async def _record_async(args: argparse.Namespace) -> dict[str, Any]:
         raise ConfigurationError(f"--frames must be at least 1, got {args.frames}")
     config = config_from_args(args)
     camera = await _open(args, config)
+    recording = None
     try:
-        replay = await record(camera, args.frames, args.out)
+        if args.record:  # the same frames into MCAP (docs/recording.md)
+            from harvestbot.recording.tap import RecordingCamera, run_recording
+
+            async with run_recording(args.record, SystemClock(), config) as tap:
+                replay = await record(RecordingCamera(camera, tap), args.frames, args.out)
+            recording = tap.stats.as_dict() if tap.stats else None
+        else:
+            replay = await record(camera, args.frames, args.out)
     finally:
         await camera.close()
     i = replay.intrinsics
-    return {"out": args.out, "frames": len(replay), "width": i.width, "height": i.height}
+    out = {"out": args.out, "frames": len(replay), "width": i.width, "height": i.height}
+    return out if recording is None else {**out, "recording": recording}
 
 
 def _record(args: argparse.Namespace) -> None:
@@ -110,6 +120,9 @@ def _record(args: argparse.Namespace) -> None:
         print_json(out)
     else:
         print(f"recorded {out['frames']} frames ({out['width']}x{out['height']}) to {out['out']}")
+        if "recording" in out:
+            r = out["recording"]
+            print(f"recorded {r['total_messages']} messages ({r['bytes']} bytes) to {r['path']}")
 
 
 def _check(args: argparse.Namespace) -> None:

@@ -91,13 +91,10 @@ class RunTap:
 
     def frame(self, frame: RgbdFrame, sunlight: float | None, result: Any, perception: Any) -> None:
         """A perceived frame: colour, depth, calibration, annotations, berries, the result."""
+        if not self.images(frame):
+            return  # the writer is behind: the whole frame is dropped (and counted)
         t = frame.timestamp_s
         put = self.recorder.put_proto
-        # The camera may reuse its buffers: the writer thread encodes copies.
-        if not put(topics.COLOR, t, messages.color_image, frame.color_bgr.copy(), frame=True):
-            return  # the writer is behind: the whole frame is dropped (and counted)
-        put(topics.DEPTH, t, messages.depth_image, frame.depth_mm.copy(), frame=True)
-        put(topics.CALIBRATION, t, messages.calibration, frame.intrinsics)
         dets = list(result.detections)
         put(topics.DETECTIONS, t, messages.annotations, dets)
         put(topics.BERRIES, t, messages.berries, dets, BERRY_LIFETIME_S)
@@ -127,6 +124,18 @@ class RunTap:
                 "rejected": len(result.rejected),
             },
         )
+
+    def images(self, frame: RgbdFrame) -> bool:
+        """A camera frame: colour, depth and calibration. False when the writer is behind and
+        the frame was dropped."""
+        t = frame.timestamp_s
+        put = self.recorder.put_proto
+        # The camera may reuse its buffers: the writer thread encodes copies.
+        if not put(topics.COLOR, t, messages.color_image, frame.color_bgr.copy(), frame=True):
+            return False
+        put(topics.DEPTH, t, messages.depth_image, frame.depth_mm.copy(), frame=True)
+        put(topics.CALIBRATION, t, messages.calibration, frame.intrinsics)
+        return True
 
     def event(self, event: Any) -> None:
         """An event-log line (an EventLog listener)."""
@@ -208,6 +217,23 @@ class RecordingPerception:
         result = self._inner.process(frame, sunlight)
         self._tap.frame(frame, sunlight, result, self._inner)
         return result
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._inner, name)
+
+
+class RecordingCamera:
+    """A camera whose every captured frame is recorded (``hw camera record --record``)."""
+
+    def __init__(self, inner: Any, tap: RunTap) -> None:
+        self._inner = inner
+        self._tap = tap
+
+    async def capture(self) -> RgbdFrame:
+        """The next frame, recorded."""
+        frame: RgbdFrame = await self._inner.capture()
+        self._tap.images(frame)
+        return frame
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._inner, name)
