@@ -32,6 +32,7 @@ COMMANDS: tuple[LazyCommand, ...] = (
     _cmd("scene", "scene_cmd", "generate, check and draw scene files"),
     _cmd("detect", "detect_cmd", "detect ripe strawberries in images (PNG/JPEG)"),
     _cmd("records", "records_cmd", "read harvest record databases"),
+    _cmd("replay", "replay_cmd", "today's perception on a recording's frames, compared"),
     _cmd("calibrate", "calibrate_cmd", "fit calibration data (light model, extrinsics, ...)"),
     _cmd("hw", "hw_cmd", "commission and exercise the hardware (or --sim emulators)"),
     _cmd("bench", "bench_cmd", "measure speed and memory targets"),

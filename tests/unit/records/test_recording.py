@@ -10,18 +10,13 @@ from pathlib import Path
 
 import pytest
 from mcap_spec_reader import read
+from recording_kit import ROW_SEED, recorded_run
 
-from harvestbot.app import SimOptions, simulated_robot
-from harvestbot.config import load_config
-from harvestbot.control.area import HarvestSettings
 from harvestbot.core.errors import ConfigurationError
 from harvestbot.recording import topics
+from harvestbot.recording.reader import read_recording
 from harvestbot.recording.writer import Recorder
-from harvestbot.sim.farm import scene_farm
 from harvestbot.sim.scenegen import generate_row
-
-#: Two image areas of a generated row: a few seconds at --speed max with direct devices.
-ROW_MM, ROW_SEED = 2400.0, 5
 
 PROTOBUF_TOPICS = {
     topics.COLOR: "foxglove.CompressedImage",
@@ -44,27 +39,6 @@ JSON_TOPICS = {
 }
 
 
-async def _recorded_run(tmp_path: Path) -> tuple[Path, Path, dict[str, int]]:
-    config = load_config(None)
-    farm = scene_farm(generate_row(ROW_MM, ROW_SEED), config)
-    db, mcap = tmp_path / "run.sqlite", tmp_path / "run.mcap"
-    options = SimOptions(
-        seed=1,
-        speed=None,
-        wire=False,
-        db_path=str(db),
-        settings=HarvestSettings(arms=2),
-        record=str(mcap),
-    )
-    seen = {"events": 0}
-    async with simulated_robot(config, farm, options) as rig:
-        rig.events.add_listener(lambda _e: seen.__setitem__("events", seen["events"] + 1))
-        await rig.coordinator.run()
-        seen["frames"] = rig.coordinator.perceiver.frames
-    seen["dropped"] = sum(rig.extras["recording"].stats.dropped.values())  # type: ignore[attr-defined]
-    return db, mcap, seen
-
-
 def _rows(db: Path, sql: str) -> list[dict[str, object]]:
     con = sqlite3.connect(db)
     con.row_factory = sqlite3.Row
@@ -75,7 +49,7 @@ def _rows(db: Path, sql: str) -> list[dict[str, object]]:
 
 
 async def test_a_recorded_run_reads_back_with_every_schema_and_the_records_counts(tmp_path):
-    db, mcap, seen = await _recorded_run(tmp_path)
+    db, mcap, seen = await recorded_run(tmp_path)
     f = read(mcap)
     assert f.has_footer
     assert seen["dropped"] == 0
@@ -211,6 +185,10 @@ def test_kill_9_leaves_a_recording_readable_up_to_its_last_complete_chunk(tmp_pa
     rows = {r["attempt_id"]: r for r in _rows(db, "SELECT * FROM pick_attempts")}
     recorded = [f.decode(m) for m in by_topic.get(topics.ATTEMPT, [])]
     assert recorded and all(rows[a["attempt_id"]] == a for a in recorded)
+    # Replay reads it too, to the same place.
+    replayable = read_recording(mcap)
+    assert replayable.truncated
+    assert len(replayable.frames) + replayable.unpaired == len(by_topic[topics.PERCEPTION])
 
 
 def _records_until_cut(reader: object) -> list[object]:
