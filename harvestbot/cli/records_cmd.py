@@ -229,7 +229,7 @@ def _table(ymap: YieldMap, title: str) -> str:
         "row     metre  picked  left  unreachable  failed  not attempted  swallowed  punnets"
     )
     for c in ymap.bins():
-        failed = c["failed twice"] + c["failed once"]
+        failed = c["failed twice"] + c["failed once"] + c["interrupted"]
         lines.append(
             f"{c['row']:<8}{c['metre']:>3}-{c['metre'] + 1:<3}{c['picked']:>6}{c['left']:>6}"
             f"{c['unreachable']:>13}{failed:>8}{c['not attempted'] + c['not visited']:>15}"

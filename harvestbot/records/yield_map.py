@@ -25,9 +25,10 @@ LEFT = "left"
 UNREACHABLE = "unreachable"
 FAILED_TWICE = "failed twice"
 FAILED_ONCE = "failed once"  # the run ended before its second attempt
+INTERRUPTED = "interrupted"  # a stop or a fault broke off its last attempt
 NOT_ATTEMPTED = "not attempted"  # in a visited image area, never attempted
 NOT_VISITED = "not visited"  # the run ended before its image area (truth only)
-REASONS = (UNREACHABLE, FAILED_TWICE, FAILED_ONCE, NOT_ATTEMPTED, NOT_VISITED)
+REASONS = (UNREACHABLE, FAILED_TWICE, FAILED_ONCE, INTERRUPTED, NOT_ATTEMPTED, NOT_VISITED)
 #: The unripe berry went into the punnet with the target: the target counts as picked.
 SWALLOWED = "unripe_swallowed_with_target"
 #: Width of an image area along the row (mm): the arm frame's x stroke, the camera's view.
@@ -199,6 +200,8 @@ def _fate(attempts: list[Any]) -> tuple[str, str | None]:
     failed = [a for a in attempts if a["outcome"] == "failed"]
     if len(failed) >= 2 or any(int(a["attempt"]) == 2 for a in failed):
         return LEFT, FAILED_TWICE
+    if attempts[-1]["outcome"] == "interrupted":
+        return LEFT, INTERRUPTED
     return LEFT, FAILED_ONCE
 
 

@@ -69,6 +69,7 @@ async def test_the_yield_of_a_simulated_run_agrees_with_the_worlds_truth(tmp_pat
                 "unreachable",
                 "failed twice",
                 "failed once",
+                "interrupted",
                 "not attempted",
                 "not visited",
             }
