@@ -201,3 +201,37 @@ def _records_until_cut(reader: object) -> list[object]:
     except EndOfFile:  # the cut
         pass
     return out
+
+
+LAYOUT = Path(__file__).resolve().parents[3] / "fixtures" / "foxglove" / "harvestbot-layout.json"
+
+
+def _leaves(node: object) -> list[str]:
+    if isinstance(node, str):
+        return [node]
+    assert isinstance(node, dict)
+    return _leaves(node["first"]) + _leaves(node["second"])
+
+
+async def test_the_foxglove_layout_shows_topics_and_fields_a_recording_has(tmp_path):
+    layout = json.loads(LAYOUT.read_text())
+    panels = layout["configById"]
+    assert sorted(_leaves(layout["layout"])) == sorted(panels)
+    assert {p.split("!")[0] for p in panels} >= {"3D", "Image", "Plot", "RosOut"}
+    wanted: set[str] = set()
+    fields: set[tuple[str, str]] = set()
+    for cfg in panels.values():
+        image = cfg.get("imageMode", {})
+        wanted |= {image[k] for k in ("imageTopic", "calibrationTopic") if k in image}
+        wanted |= set(image.get("annotations", {})) | set(cfg.get("topics", {}))
+        wanted |= {cfg[k] for k in ("topicToRender", "topicPath") if k in cfg}
+        for path in cfg.get("paths", []):
+            topic, field = path["value"].split(".", 1)
+            fields.add((topic, field))
+    wanted |= {t for t, _ in fields}
+    _db, mcap, _seen = await recorded_run(tmp_path)
+    f = read(mcap)
+    by_topic = f.by_topic()
+    assert wanted <= set(by_topic), wanted - set(by_topic)
+    for topic, field in fields:  # the plotted fields are in the messages
+        assert field in f.decode(by_topic[topic][0]), (topic, field)
