@@ -96,6 +96,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-wire", action="store_true", help="skip the wire run")
     parser.add_argument(
+        "--record",
+        action="store_true",
+        help="recording's cost: one direct tunnel with and without --record (MCAP), twice each",
+    )
+    parser.add_argument(
         "--profile", type=int, default=0, metavar="N", help="profile a direct tunnel: top N"
     )
 
@@ -119,6 +124,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             result["wire"] = asyncio.run(
                 _wire_run(wire_config, args.seed, args.wire_speed, args.wire_areas, Path(tmp))
             )
+        if args.record:
+            result["recording"] = _recording_cost(config, args.seed, Path(tmp))
         if args.profile:
             result["profile"] = _profile(config, args.seed, args.profile, Path(tmp))
         result["conditions"]["loadavg_after"] = _loadavg()
@@ -215,6 +222,7 @@ async def _harvest(
     speed: float | None,
     max_areas: int | None = None,
     on_pick: Any = None,
+    record: Path | None = None,
 ) -> dict[str, Any]:
     """One simulated run of the paper's tunnel; its figures."""
     from harvestbot.app import SimOptions, simulated_robot
@@ -230,6 +238,7 @@ async def _harvest(
         db_path=str(db),
         settings=HarvestSettings(arms=config.planning.arms),
         max_areas=max_areas,
+        record=None if record is None else str(record),
     )
     lags: list[float] = []
     t0, cpu0 = time.perf_counter(), time.process_time()
@@ -287,6 +296,7 @@ async def _harvest(
         picked, attempts = counted.picked, counted.attempts
         ripe = farm.ripe_berries()
     real_s = time.perf_counter() - t0
+    recording = rig.extras.get("recording")
     cpu_s = time.process_time() - cpu0
     store = HarvestStore(db)
     try:
@@ -315,7 +325,10 @@ async def _harvest(
         "min_rail_gap_mm": None if gaps.min_mm is None else round(gaps.min_mm, 1),
         "safety_violations": gaps.violations,
         "rail_guard_tripped": "rail:" in message,
+        "image_areas": summary["image_areas"],
     }
+    if recording is not None:
+        out["recording"] = recording.stats.as_dict()  # type: ignore[attr-defined]
     if wire and lags:
         lags.sort()
         out["loop_lag_ms"] = {
@@ -373,6 +386,52 @@ def _direct_series(config: RobotConfig, seed: int, tunnels: int, tmp: Path) -> d
         if len(rss_after) > 2
         else None,
         "rss_samples": _thin(rss.samples, 40),
+    }
+
+
+def _recording_cost(config: RobotConfig, seed: int, tmp: Path) -> dict[str, Any]:
+    """The same direct tunnel without and with a recording, alternated (a shared machine's load
+    drifts), twice each; the cost is the loss of simulated seconds per real (and CPU) second."""
+    plain, recorded = [], []
+    for k in range(2):
+        plain.append(
+            asyncio.run(_harvest(config, seed, tmp / f"p{k}.sqlite", wire=False, speed=None))
+        )
+        mcap = tmp / f"run{k}.mcap"
+        recorded.append(
+            asyncio.run(
+                _harvest(config, seed, tmp / f"r{k}.sqlite", wire=False, speed=None, record=mcap)
+            )
+        )
+
+    def best(runs: list[dict[str, Any]], key: str) -> float:
+        return max(float(r[key]) for r in runs)
+
+    last = recorded[-1]
+    rec = last["recording"]
+    return {
+        "speedup_real": {
+            "plain": best(plain, "speedup_real"),
+            "recorded": best(recorded, "speedup_real"),
+        },
+        "speedup_cpu": {
+            "plain": best(plain, "speedup_cpu"),
+            "recorded": best(recorded, "speedup_cpu"),
+        },
+        "cost_real_pct": round(
+            100 * (1 - best(recorded, "speedup_real") / best(plain, "speedup_real")), 1
+        ),
+        "cost_cpu_pct": round(
+            100 * (1 - best(recorded, "speedup_cpu") / best(plain, "speedup_cpu")), 1
+        ),
+        "image_areas": last["image_areas"],
+        "frames": rec["messages"].get("/camera/color", 0),
+        "messages": rec["total_messages"],
+        "dropped": sum(rec["dropped"].values()),
+        "file_mb": round(rec["bytes"] / 1e6, 1),
+        "mb_per_image_area": round(rec["bytes"] / 1e6 / max(1, last["image_areas"]), 2),
+        "writer_cpu_s": rec["writer_cpu_s"],
+        "loadavg": _loadavg(),
     }
 
 
@@ -458,6 +517,16 @@ def report(result: dict[str, Any]) -> str:
             f"{LATE_S * 1000:.0f} ms; heartbeat timeout {w['heartbeat_timeout_s']} s); safety "
             f"violations {w['safety_violations']}",
         ]
+    r = result.get("recording")
+    if r is not None:
+        lines.append(
+            f"recording (--record, MCAP): {r['speedup_real']['recorded']}x real time against "
+            f"{r['speedup_real']['plain']}x without, cost {r['cost_real_pct']} % (target <= 10 %, "
+            f"{met[r['cost_real_pct'] <= 10]}); over CPU time {r['cost_cpu_pct']} % (the writer "
+            f"thread's {r['writer_cpu_s']} s included); {r['file_mb']} MB for {r['image_areas']} "
+            f"image areas = {r['mb_per_image_area']} MB per image area ({r['frames']} frames, "
+            f"{r['messages']} messages, {r['dropped']} dropped); load {r['loadavg']}"
+        )
     p = result.get("profile")
     if p is not None:
         lines.append(

@@ -39,10 +39,16 @@ from scipy.spatial.transform import Rotation
 from harvestbot.core.types import BlockName, CameraIntrinsics, Detection, ObstacleBlocks
 from harvestbot.recording import topics
 
-#: PNG compression for colour frames: level 1 with Huffman coding only is the fastest lossless
-#: setting for the camera's noisy images (~21 ms and ~550 KB for 640x480, against ~30 ms and
-#: ~615 KB for the default); replay must see exactly the pixels perception saw.
-PNG_LEVEL = 1
+#: PNG settings for colour frames: stored (level 0) and unfiltered, about 1 ms for 640x480
+#: against ~20 ms for the fastest deflating setting; the chunk's zstd then compresses it (to about
+#: 720 KB against 550 KB deflated for the camera's noisy images). Lossless either way: replay must
+#: see exactly the pixels perception saw.
+PNG_PARAMS = [
+    cv2.IMWRITE_PNG_COMPRESSION,
+    0,
+    cv2.IMWRITE_PNG_FILTER,
+    cv2.IMWRITE_PNG_FILTER_NONE,
+]
 MM = 0.001  # metres per millimetre
 _LOG_LEVELS = {"info": Log.Level.INFO, "warning": Log.Level.WARNING, "error": Log.Level.ERROR}
 _RIPE = Color(r=0.9, g=0.1, b=0.1, a=0.9)
@@ -69,16 +75,7 @@ def stamp(time_s: float) -> Timestamp:
 
 def color_image(time_s: float, bgr: npt.NDArray[np.uint8]) -> CompressedImage:
     """A colour frame, PNG-encoded (lossless)."""
-    ok, png = cv2.imencode(
-        ".png",
-        bgr,
-        [
-            cv2.IMWRITE_PNG_COMPRESSION,
-            PNG_LEVEL,
-            cv2.IMWRITE_PNG_STRATEGY,
-            cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY,
-        ],
-    )
+    ok, png = cv2.imencode(".png", bgr, PNG_PARAMS)
     if not ok:
         raise ValueError("could not PNG-encode a colour frame")
     return CompressedImage(

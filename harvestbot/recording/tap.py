@@ -5,7 +5,8 @@ wrappers instead of the originals: the perception (each frame and what it found)
 (sunlight, IR, fingers, clamps, cut, punnet as the controller reads or commands them, at the
 controller's own rates) and the records store (each image-area and attempt row as written,
 read back from the database so the message is the row). A sampling task adds the arms' status
-and the poses at ``POSE_RATE_HZ`` on the robot's clock, and an event-log listener the log.
+and the poses at ``POSE_RATE_HZ`` on the robot's clock (only what changed since the last sample:
+an arm standing still keeps its last message), and an event-log listener the log.
 Every hook only enqueues (``Recorder.put_*``): encoding and writing happen on the writer thread.
 """
 
@@ -177,17 +178,24 @@ class RunTap:
 
     async def _sample(self, arms: dict[ArmId, Any], platform: Any | None) -> None:
         period = 1.0 / POSE_RATE_HZ
+        last: dict[int, tuple[Any, ...]] = {}
+        last_tf: tuple[Any, ...] | None = None
         while True:
             t = self.clock.now()
             positions = {}
             for arm_id, arm in arms.items():
                 s = arm.status()
-                positions[int(arm_id)] = s.position.as_tuple()
+                a = int(arm_id)
+                positions[a] = s.position.as_tuple()
+                state = (positions[a], s.speed_mm_s, s.target_reached, s.homed, s.health)
+                if last.get(a) == state:
+                    continue  # an arm standing still: its last status still holds
+                last[a] = state
                 self.recorder.put_json(
-                    topics.arm_status(int(arm_id)),
+                    topics.arm_status(a),
                     t,
                     {
-                        "position_mm": list(positions[int(arm_id)]),
+                        "position_mm": list(positions[a]),
                         "speed_mm_s": s.speed_mm_s,
                         "target_reached": s.target_reached,
                         "homed": s.homed,
@@ -199,9 +207,12 @@ class RunTap:
             if platform is not None:
                 p = platform.pose()
                 pose = (p.x_m, p.y_m, p.yaw_rad)
-            self.recorder.put_proto(
-                topics.TF, t, messages.transforms, pose, positions, self.camera_pose
-            )
+            tf = (pose, tuple(sorted(positions.items())))
+            if tf != last_tf:  # frames that have not moved keep their last transform
+                last_tf = tf
+                self.recorder.put_proto(
+                    topics.TF, t, messages.transforms, pose, positions, self.camera_pose
+                )
             await self.clock.sleep(period)
 
 

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO
 
+import msgspec
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import register_schema
@@ -41,6 +42,9 @@ MAX_PENDING_FRAMES = 8
 PROFILE = "harvestbot"
 
 _LOG = logging.getLogger("harvestbot.recording")
+# msgspec encodes a small dict in about a tenth of json.dumps's time: the writer thread holds the
+# GIL for less of the control loop's time.
+_JSON = msgspec.json.Encoder(enc_hook=str)
 _STOP = object()
 
 
@@ -189,7 +193,7 @@ class Recorder:
     def _write(self, item: _Item) -> int:
         try:
             if item.build is None:
-                data = json.dumps(item.args[0], separators=(",", ":"), default=str).encode()
+                data = _JSON.encode(item.args[0])
                 channel = self._channel_json(item.topic)
             else:
                 message = item.build(item.time_s, *item.args)
