@@ -52,8 +52,8 @@ def _replay(args: argparse.Namespace) -> int:
                 config.vision,
                 config.camera,
                 config.planning,
-                segmentation=mode,  # type: ignore[arg-type]
-                threshold_mode=threshold,  # type: ignore[arg-type]
+                segmentation=mode,
+                threshold_mode=threshold,
             )
         result = pipelines[key].process(rf.frame, rf.perception.get("sunlight"))
         change = compare(rf, result.detections)

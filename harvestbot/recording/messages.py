@@ -115,7 +115,7 @@ def calibration(time_s: float, intr: CameraIntrinsics) -> CameraCalibration:
     )
 
 
-def annotations(time_s: float, detections: list[Detection]) -> ImageAnnotations:
+def image_annotations(time_s: float, detections: list[Detection]) -> ImageAnnotations:
     """Each detection's box and score on the colour image."""
     ts = stamp(time_s)
     out = ImageAnnotations()

@@ -89,7 +89,12 @@ def read_recording(path: str | Path) -> Recording:
 
 
 def _frame(png: bytes, raw: RawImage, result: dict[str, Any]) -> RgbdFrame:
-    bgr = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
+    decoded = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
+    if decoded is None:
+        raise ConfigurationError(
+            "a colour frame is not a readable PNG", key=f"frame {result['frame_id']}"
+        )
+    bgr = np.asarray(decoded, dtype=np.uint8)
     d = np.frombuffer(raw.data, dtype="<u2").reshape(raw.height, raw.width).astype(np.uint16)
     i = result["intrinsics"]
     intr = CameraIntrinsics(i["width"], i["height"], i["fx"], i["fy"], i["cx"], i["cy"])

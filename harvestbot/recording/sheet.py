@@ -4,6 +4,7 @@ boxes (blue) and today's (green), lost ones dashed red, with a caption, a title 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import cv2
 import numpy as np
@@ -19,7 +20,11 @@ FONT = cv2.FONT_HERSHEY_SIMPLEX
 
 
 def _box(
-    img: npt.NDArray[np.uint8], det: dict, scale: float, color: tuple[int, int, int], thick: int = 1
+    img: npt.NDArray[np.uint8],
+    det: dict[str, Any],
+    scale: float,
+    color: tuple[int, int, int],
+    thick: int = 1,
 ) -> None:
     x0, y0, x1, y1 = (int(v * scale) for v in det["bbox_px"])
     cv2.rectangle(img, (x0, y0), (x1, y1), color, thick)
@@ -28,8 +33,9 @@ def _box(
 def _tile(frame: RecordedFrame, change: FrameChange) -> npt.NDArray[np.uint8]:
     img = frame.frame.color_bgr
     scale = TILE_W / img.shape[1]
-    tile = cv2.resize(img, (TILE_W, int(img.shape[0] * scale)), interpolation=cv2.INTER_AREA)
-    tile = cv2.copyMakeBorder(tile, 0, max(0, TILE_H - tile.shape[0]), 0, 0, cv2.BORDER_CONSTANT)
+    small = cv2.resize(img, (TILE_W, int(img.shape[0] * scale)), interpolation=cv2.INTER_AREA)
+    tile = np.zeros((max(TILE_H, small.shape[0]), TILE_W, 3), np.uint8)
+    tile[: small.shape[0]] = small
     for d in change.recorded:
         _box(tile, d, scale, RECORDED)
     for d in change.today:

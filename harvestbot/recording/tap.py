@@ -97,7 +97,7 @@ class RunTap:
         t = frame.timestamp_s
         put = self.recorder.put_proto
         dets = list(result.detections)
-        put(topics.DETECTIONS, t, messages.annotations, dets)
+        put(topics.DETECTIONS, t, messages.image_annotations, dets)
         put(topics.BERRIES, t, messages.berries, dets, BERRY_LIFETIME_S)
         i = frame.intrinsics
         self.recorder.put_json(
