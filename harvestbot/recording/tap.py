@@ -60,6 +60,7 @@ class RunTap:
         self.area_seq: int | None = None
         self.stats: RecordingStats | None = None
         self._sampler: asyncio.Task[None] | None = None
+        self._last_ir: dict[ArmId, tuple[Any, ...]] = {}
 
     # Wrapping the controller's collaborators ----------------------------------------------------
 
@@ -151,8 +152,13 @@ class RunTap:
         )
 
     def ir(self, arm: ArmId, reading: Any) -> None:
-        """An IR reading of a gripper."""
+        """An IR reading of a gripper (a repeat of the previous reading is not recorded: during
+        a 200 Hz search most readings are "nothing in the mouth")."""
         d = reading.distances_mm
+        seen = (d, reading.centroid_mm, reading.diameter_mm)
+        if self._last_ir.get(arm) == seen:
+            return
+        self._last_ir[arm] = seen
         self.recorder.put_json(
             topics.gripper_ir(int(arm)),
             reading.timestamp_s,
