@@ -235,3 +235,19 @@ async def test_the_foxglove_layout_shows_topics_and_fields_a_recording_has(tmp_p
     assert wanted <= set(by_topic), wanted - set(by_topic)
     for topic, field in fields:  # the plotted fields are in the messages
         assert field in f.decode(by_topic[topic][0]), (topic, field)
+
+
+def test_a_repeated_ir_reading_is_recorded_once(tmp_path):
+    from harvestbot.config import load_config
+    from harvestbot.core.clock import VirtualClock
+    from harvestbot.core.types import ArmId, IrReading
+    from harvestbot.recording.tap import RunTap
+
+    tap = RunTap(Recorder(tmp_path / "ir.mcap"), VirtualClock(), load_config(None))
+    nothing = IrReading((None, None, None), None, None, 0.0)
+    berry = IrReading((20.0, 22.0, None), (1.0, 2.0), 30.0, 0.01)
+    for reading in (nothing, nothing, berry, berry, nothing):
+        tap.ir(ArmId.ARM1, reading)
+    tap.ir(ArmId.ARM2, nothing)  # each gripper has its own last reading
+    stats = tap.recorder.close()
+    assert stats.messages == {topics.gripper_ir(1): 3, topics.gripper_ir(2): 1}
