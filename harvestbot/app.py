@@ -178,7 +178,9 @@ async def simulated_robot(
             coordinator.options.restock_hooks.append(hand.called)
             stack.push_async_callback(hand.close)
         if tap is not None:
-            tap.observe(events, arms, platform)
+            tap.observe(
+                events, arms, platform, getattr(extras.get("robot"), "tick_observers", None)
+            )
         yield SimRig(
             config, farm, clock, world, events, coordinator, camera, platform, store, extras
         )

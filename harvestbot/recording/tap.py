@@ -28,6 +28,8 @@ from harvestbot.recording.writer import Recorder, RecordingStats
 #: Arm status and frame transforms per second of the robot's clock (the drives report at 40 Hz;
 #: 10 Hz keeps the recorder's cost within a tenth of the fastest simulated run's).
 POSE_RATE_HZ = 10.0
+#: Status ticks of the simulated robot (40 Hz) per sample.
+TICKS_PER_SAMPLE = 4
 #: How long a detected berry stays drawn in Foxglove's 3D panel (robot seconds).
 BERRY_LIFETIME_S = 30.0
 
@@ -61,6 +63,9 @@ class RunTap:
         self.stats: RecordingStats | None = None
         self._sampler: asyncio.Task[None] | None = None
         self._last_ir: dict[ArmId, tuple[Any, ...]] = {}
+        self._last_arm: dict[int, tuple[Any, ...]] = {}
+        self._last_tf: tuple[Any, ...] | None = None
+        self._untick: Callable[[], None] | None = None
 
     # Wrapping the controller's collaborators ----------------------------------------------------
 
@@ -72,15 +77,36 @@ class RunTap:
             {arm: RecordingGripper(g, arm, self) for arm, g in grippers.items()},
         )
 
-    def observe(self, events: Any, arms: dict[ArmId, Any], platform: Any | None) -> None:
-        """Record the event log and sample the arms and the base (starts a task)."""
+    def observe(
+        self,
+        events: Any,
+        arms: dict[ArmId, Any],
+        platform: Any | None,
+        ticks: list[Callable[[], None]] | None = None,
+    ) -> None:
+        """Record the event log and sample the arms and the base: in the simulated robot's own
+        40 Hz status tick when ``ticks`` (its observer list) is given, every ``TICKS_PER_SAMPLE``
+        ticks, so the recorder adds no wake-ups to a virtual clock; else with a task of its own."""
         events.add_listener(self.event)
+        if ticks is not None:
+            count = iter(range(1 << 62))
+
+            def on_tick() -> None:
+                if next(count) % TICKS_PER_SAMPLE == 0:
+                    self._sample_once(arms, platform)
+
+            ticks.append(on_tick)
+            self._untick = lambda: ticks.remove(on_tick)
+            return
         self._sampler = asyncio.get_running_loop().create_task(
             self._sample(arms, platform), name="recording-sampler"
         )
 
     async def close(self) -> RecordingStats:
         """Stop sampling; write what is queued, the index and the summary; close the file."""
+        if self._untick is not None:
+            self._untick()
+            self._untick = None
         if self._sampler is not None:
             self._sampler.cancel()
             with contextlib.suppress(asyncio.CancelledError):
@@ -183,43 +209,44 @@ class RunTap:
             self.recorder.put_json(topic, time_s, {**dict(row), **extra})
 
     async def _sample(self, arms: dict[ArmId, Any], platform: Any | None) -> None:
-        period = 1.0 / POSE_RATE_HZ
-        last: dict[int, tuple[Any, ...]] = {}
-        last_tf: tuple[Any, ...] | None = None
         while True:
-            t = self.clock.now()
-            positions = {}
-            for arm_id, arm in arms.items():
-                s = arm.status()
-                a = int(arm_id)
-                positions[a] = s.position.as_tuple()
-                state = (positions[a], s.speed_mm_s, s.target_reached, s.homed, s.health)
-                if last.get(a) == state:
-                    continue  # an arm standing still: its last status still holds
-                last[a] = state
-                self.recorder.put_json(
-                    topics.arm_status(a),
-                    t,
-                    {
-                        "position_mm": list(positions[a]),
-                        "speed_mm_s": s.speed_mm_s,
-                        "target_reached": s.target_reached,
-                        "homed": s.homed,
-                        "health": s.health.value,
-                        "fault_reason": s.fault_reason,
-                    },
-                )
-            pose = None
-            if platform is not None:
-                p = platform.pose()
-                pose = (p.x_m, p.y_m, p.yaw_rad)
-            tf = (pose, tuple(sorted(positions.items())))
-            if tf != last_tf:  # frames that have not moved keep their last transform
-                last_tf = tf
-                self.recorder.put_proto(
-                    topics.TF, t, messages.transforms, pose, positions, self.camera_pose
-                )
-            await self.clock.sleep(period)
+            self._sample_once(arms, platform)
+            await self.clock.sleep(1.0 / POSE_RATE_HZ)
+
+    def _sample_once(self, arms: dict[ArmId, Any], platform: Any | None) -> None:
+        """The arms' status and the transforms, where they changed since the last sample."""
+        t = self.clock.now()
+        positions = {}
+        for arm_id, arm in arms.items():
+            s = arm.status()
+            a = int(arm_id)
+            positions[a] = s.position.as_tuple()
+            state = (positions[a], s.speed_mm_s, s.target_reached, s.homed, s.health)
+            if self._last_arm.get(a) == state:
+                continue  # an arm standing still: its last status still holds
+            self._last_arm[a] = state
+            self.recorder.put_json(
+                topics.arm_status(a),
+                t,
+                {
+                    "position_mm": list(positions[a]),
+                    "speed_mm_s": s.speed_mm_s,
+                    "target_reached": s.target_reached,
+                    "homed": s.homed,
+                    "health": s.health.value,
+                    "fault_reason": s.fault_reason,
+                },
+            )
+        pose = None
+        if platform is not None:
+            p = platform.pose()
+            pose = (p.x_m, p.y_m, p.yaw_rad)
+        tf = (pose, tuple(sorted(positions.items())))
+        if tf != self._last_tf:  # frames that have not moved keep their last transform
+            self._last_tf = tf
+            self.recorder.put_proto(
+                topics.TF, t, messages.transforms, pose, positions, self.camera_pose
+            )
 
 
 class RecordingPerception:
