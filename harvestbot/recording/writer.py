@@ -1,8 +1,11 @@
 """The recorder: one MCAP file written by one thread from a bounded queue.
 
-The control loop only enqueues (``put_proto``/``put_json`` never block): when the queue is full, or
-already holds ``MAX_PENDING_FRAMES`` camera frames, the message is dropped and counted instead of
-the loop waiting. The writer thread encodes, serialises and writes.
+The control loop only appends to a deque (``put_proto``/``put_json`` never block, and never wake
+the writer: a ``queue.Queue`` signals its consumer on every put, and that hand-over of the GIL cost
+the loop about a millisecond per message); the writer thread polls every ``POLL_S``. When the
+queue holds ``MAX_QUEUE`` messages, or already ``MAX_PENDING_FRAMES`` camera frames, the message
+is dropped and counted instead of the loop waiting. The writer thread encodes, serialises and
+writes.
 
 Crash safety: the thread closes a chunk and flushes it to the operating system every
 ``CHUNK_BYTES`` of messages or ``FLUSH_S`` seconds of wall time, whichever comes first. A process
@@ -15,10 +18,9 @@ from __future__ import annotations
 
 import json
 import logging
-import queue
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,13 +41,14 @@ FLUSH_S = 0.5
 #: Queue bound (messages) and the most camera frames waiting at once (each ~1 MB).
 MAX_QUEUE = 20_000
 MAX_PENDING_FRAMES = 8
+#: How long the writer sleeps when it finds the queue empty (wall s).
+POLL_S = 0.01
 PROFILE = "harvestbot"
 
 _LOG = logging.getLogger("harvestbot.recording")
 # msgspec encodes a small dict in about a tenth of json.dumps's time: the writer thread holds the
 # GIL for less of the control loop's time.
 _JSON = msgspec.json.Encoder(enc_hook=str)
-_STOP = object()
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,7 +115,9 @@ class Recorder:
         self._chunk_bytes = chunk_bytes
         self._flush_s = flush_s
         self._max_frames = max_pending_frames
-        self._queue: queue.Queue[Any] = queue.Queue(maxsize=max_queue)
+        self._items: deque[_Item] = deque()
+        self._max_queue = max_queue
+        self._stopping = False
         self._lock = threading.Lock()
         self._pending_frames = 0
         self._dropped: Counter[str] = Counter()
@@ -146,22 +151,19 @@ class Recorder:
         return self._put(_Item(topic, time_s, None, (data,), False))
 
     def _put(self, item: _Item) -> bool:
-        with self._lock:
-            if self._closed:
-                return False
-            if item.frame:
+        if self._closed:
+            return False
+        if len(self._items) >= self._max_queue:
+            with self._lock:
+                self._dropped[item.topic] += 1
+            return False
+        if item.frame:
+            with self._lock:
                 if self._pending_frames >= self._max_frames:
                     self._dropped[item.topic] += 1
                     return False
                 self._pending_frames += 1
-        try:
-            self._queue.put_nowait(item)
-        except queue.Full:
-            with self._lock:
-                self._dropped[item.topic] += 1
-                if item.frame:
-                    self._pending_frames -= 1
-            return False
+        self._items.append(item)  # atomic; the writer finds it within POLL_S
         return True
 
     # The writer thread --------------------------------------------------------------------------
@@ -169,16 +171,15 @@ class Recorder:
     def _run(self) -> None:
         pending = 0
         last_flush = time.monotonic()
+        items = self._items
         while True:
-            try:
-                item = self._queue.get(timeout=self._flush_s)
-            except queue.Empty:
-                item = None
-            if item is _STOP:
+            if items:
+                pending += self._write(items.popleft())
+            elif self._stopping:
                 self._cpu_s = time.thread_time()
                 break
-            if item is not None:
-                pending += self._write(item)
+            else:
+                time.sleep(POLL_S)
             now = time.monotonic()
             if pending and (pending >= self._chunk_bytes or now - last_flush >= self._flush_s):
                 self._flush()
@@ -258,7 +259,7 @@ class Recorder:
             if self._closed:
                 return self.stats()
             self._closed = True
-        self._queue.put(_STOP)
+        self._stopping = True  # the thread writes what is queued, then ends
         self._thread.join()
         with self._lock:
             dropped = dict(self._dropped)
