@@ -94,6 +94,8 @@ class Verdict:
     berry_id: str | None
     outcome: PickOutcome
     cause: FailureCause | None
+    # Other berries the attempt's cut severed with it (ids of the judge's world), if it knows.
+    swallowed: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -105,6 +107,7 @@ class AttemptReport:
     berry_id: str | None
     outcome: PickOutcome
     cause: FailureCause | None
+    swallowed: tuple[str, ...] = ()  # what the cut took along (the judge's ids)
 
 
 class AttemptJudge(Protocol):
@@ -556,6 +559,6 @@ class AreaHarvester:
             # The operator's stop cut this attempt short (its moves failed with "quick stop"):
             # not a failure of the method, kept apart from Tables 2-3.
             outcome, cause = PickOutcome.INTERRUPTED, None
-        report = AttemptReport(result, target, v.berry_id, outcome, cause)
+        report = AttemptReport(result, target, v.berry_id, outcome, cause, v.swallowed)
         area.reports.append(report)
         await self.sink(report)

@@ -814,7 +814,8 @@ class Coordinator:
                     berry_id=report.berry_id,
                     position_mm=t.position.as_tuple(),
                     diameter_mm=t.diameter_mm,
-                    detail=r.detail(),
+                    detail=r.detail()
+                    | ({"swallowed": list(report.swallowed)} if report.swallowed else {}),
                 ),
             )
             await asyncio.shield(write)

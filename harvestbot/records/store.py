@@ -304,18 +304,21 @@ class HarvestStore:
 
     def cut_berries(self, run_ids: tuple[int, ...]) -> frozenset[str]:
         """Scene berries (simulation truth) these runs cut off their plants: every picked
-        target and every target whose cut was verified in a failed attempt."""
+        target, every target whose cut was verified in a failed attempt, and what the cuts
+        swallowed with them (``detail.swallowed``)."""
         marks = ",".join("?" * len(run_ids))
         rows = self._db.execute(
             f"SELECT berry_id, outcome, detail FROM pick_attempts WHERE run_id IN ({marks}) "
             "AND berry_id IS NOT NULL",
             run_ids,
         ).fetchall()
-        return frozenset(
-            str(r["berry_id"])
-            for r in rows
-            if r["outcome"] == "picked" or json.loads(r["detail"] or "{}").get("cut_verified")
-        )
+        cut: set[str] = set()
+        for r in rows:
+            detail = json.loads(r["detail"] or "{}")
+            if r["outcome"] == "picked" or detail.get("cut_verified"):
+                cut.add(str(r["berry_id"]))
+            cut.update(str(b) for b in detail.get("swallowed", ()))
+        return frozenset(cut)
 
     def run_chain(self, run_id: int) -> tuple[int, ...]:
         """A run and every run it resumed, newest first."""

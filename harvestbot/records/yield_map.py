@@ -11,6 +11,7 @@ an area counted but never attempted are listed at the area's centre.
 
 from __future__ import annotations
 
+import json
 import math
 from collections import Counter, defaultdict
 from collections.abc import Iterable
@@ -163,8 +164,8 @@ def build_yield(
         )
     }
     attempts = store.query(
-        f"SELECT area_id, target_key, berry_id, attempt, outcome, failure_cause, x_mm, z_mm "
-        f"FROM pick_attempts WHERE run_id IN ({marks}) ORDER BY attempt_id",
+        f"SELECT area_id, target_key, berry_id, attempt, outcome, failure_cause, x_mm, z_mm, "
+        f"detail FROM pick_attempts WHERE run_id IN ({marks}) ORDER BY attempt_id",
         tuple(runs),
     )
     ymap = YieldMap(runs)
@@ -252,9 +253,18 @@ def _from_truth(
     for area in areas.values():
         start = float(area["offset_mm"] or 0.0) / 1000.0
         visited[str(area["row_name"])].append((start, start + AREA_WIDTH_MM / 1000.0))
+    # Ripe berries a cut took along with its own (``detail.swallowed``) went into the punnet.
+    taken = {
+        str(bid)
+        for attempts in targets.values()
+        for a in attempts
+        for bid in json.loads(a["detail"] or "{}").get("swallowed", ())
+    }
     for b in truth:
         attempts = by_berry.get(b.berry_id, [])
-        if attempts:
+        if b.berry_id in taken:
+            status, reason = PICKED, None
+        elif attempts:
             status, reason = _fate(attempts)
         elif any(lo <= b.x_m <= hi for lo, hi in visited.get(b.row, [])):
             status, reason = LEFT, NOT_ATTEMPTED

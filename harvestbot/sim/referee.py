@@ -20,7 +20,7 @@ Rules, in order (docs/simulation.md):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from harvestbot.control.area import Verdict
 from harvestbot.control.picker import PickResult
@@ -100,7 +100,13 @@ class SimReferee:
         ]
 
     def judge(self, target: Target, result: PickResult) -> Verdict:
-        """The verdict on one attempt (see the module docstring for the rules)."""
+        """The verdict on one attempt (see the module docstring for the rules), with the other
+        berries its cuts severed."""
+        verdict = self._verdict(target, result)
+        taken = tuple(b for c in self._cuts(result) for b in c.severed if b != verdict.berry_id)
+        return replace(verdict, swallowed=taken) if taken else verdict
+
+    def _verdict(self, target: Target, result: PickResult) -> Verdict:
         seen = self._seen.get(target.target_id, _Seen(None, None, None))
         berry = seen.berry_id
         if result.outcome is PickOutcome.SKIPPED:

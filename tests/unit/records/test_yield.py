@@ -40,11 +40,6 @@ async def test_the_yield_of_a_simulated_run_agrees_with_the_worlds_truth(tmp_pat
         await rig.coordinator.run()
         world = rig.world
         truth = {b: world.ground_truth_berry(b) for b in world.berry_ids()}
-        # Ripe berries a cut took along with another ripe berry: the records name only the
-        # attempt's own berry, so these read as left (docs/records.md, "yield").
-        with_another = {
-            b for c in world.cuts if len(c.ripe_swallowed) > 1 for b in c.ripe_swallowed
-        }
     store = HarvestStore(db)
     try:
         ymap = build_yield(store, select_runs(store, "last"), ripe_truth(farm, config))
@@ -58,12 +53,9 @@ async def test_the_yield_of_a_simulated_run_agrees_with_the_worlds_truth(tmp_pat
     for bid, b in listed.items():
         assert b.row == row_id
         assert b.x_m == pytest.approx(ripe[bid].scene_center_mm.x / 1000.0)
-        # Picked means severed into the gripper; left means still hanging, except a berry a cut
-        # took together with another ripe one.
-        if b.status == "picked":
-            assert ripe[bid].picked, (bid, b)
-        else:
-            assert not ripe[bid].picked or bid in with_another, (bid, b)
+        # Picked means severed into the gripper (a ripe berry a cut took along with another
+        # included: the attempt's detail names it); left means still hanging.
+        assert (b.status == "picked") == ripe[bid].picked, (bid, b)
         if b.status == "left":
             assert b.reason in {
                 "unreachable",
@@ -74,9 +66,7 @@ async def test_the_yield_of_a_simulated_run_agrees_with_the_worlds_truth(tmp_pat
                 "not visited",
             }
     totals = ymap.totals()
-    assert totals["picked"] == sum(
-        t.picked for b, t in ripe.items() if b not in with_another
-    ) + sum(1 for b in with_another if listed[b].status == "picked")
+    assert totals["picked"] == sum(t.picked for t in ripe.values())
     assert totals["picked"] > 0
     assert totals["left_by_reason"].get("not visited", 0) > 0  # max_areas=2 of three
     not_visited = [b for b in ymap.berries if b.reason == "not visited"]
