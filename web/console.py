@@ -5,12 +5,14 @@ share button and disables the share tunnel, builds the shared panels and the 3D 
 each browser its own GUI: a token entry (viewer) or the controls (operator). A render thread
 reads the link's newest Snapshot at a bounded rate and updates the scene and panels inside
 ``server.atomic()``; the point cloud and camera image are throttled to a few Hz. Controls only
-ever call ``link.send(Command(...))``.
+ever call ``link.send(Command(...))``. The edge (``web.wire``) checks every handshake and every
+client message before viser sees it; commands and refusals are audited on ``harvestbot.audit``.
 """
 
 from __future__ import annotations
 
 import logging
+import socket
 import threading
 import time
 from collections import deque
@@ -22,12 +24,15 @@ import viser.uplot
 
 from harvestbot.config.models import ConsoleConfig
 from harvestbot.core.errors import ConfigurationError
-from harvestbot.state import Command, Counters, RobotLink, RunState, Snapshot
+from harvestbot.state import Command, CommandKind, Counters, RobotLink, RunState, Snapshot
 from web import panels
-from web.auth import OperatorGate, check_bind
+from web.audit import log as audit
+from web.audit import who
+from web.auth import OperatorGate, check_bind, require_token
 from web.controls import ClientControls
 from web.guard import ClientGuard
 from web.scene3d import Scene3D
+from web.wire import Edge, EdgeCounts, EdgeHooks, serving
 
 log = logging.getLogger("web.console")
 
@@ -45,6 +50,10 @@ SIDE_PANEL_PX = 360
 LATENCY_SAMPLES = 4000
 #: How long ``stop`` waits for the render thread to finish a frame (s).
 RENDER_JOIN_TIMEOUT_S = 2.0
+#: Run states in which nothing moves: losing the operator's link then needs no emergency stop.
+_AT_REST = frozenset({RunState.IDLE, RunState.STOPPED, RunState.ESTOPPED, RunState.COMPLETED})
+#: The operator's own last command that leaves the robot stopped: no e-stop on link loss then.
+_STOPPING = frozenset({CommandKind.STOP, CommandKind.EMERGENCY_STOP})
 
 
 @dataclass(frozen=True, slots=True)
@@ -58,6 +67,10 @@ class ConsoleStats:
     rejected_messages: int
     refused_shares: int
     commands_sent: int
+    connections: int
+    edge: EdgeCounts
+    #: Per-client entries kept by the gate and the guard (0 once every client has left).
+    client_entries: int
 
 
 class Console:
@@ -77,13 +90,22 @@ class Console:
         label: str = "harvestbot",
     ) -> None:
         check_bind(config.host, token)
+        require_token(config, token)
         self._link = link
         self._config = config
         self._token = token
         self._render_period_s = 1.0 / render_hz
         self._label = label
         self.gate = OperatorGate(token)
-        self.guard = ClientGuard()
+        self.edge = Edge(
+            config,
+            EdgeHooks(
+                priority=self._priority, admit_widget=self._admit_widget,
+                is_operator=self.gate.is_operator, refuse_share=self._refuse_share,
+            ),
+            machine_names=_machine_names() if config.host in ("0.0.0.0", "::", "") else (),
+        )  # fmt: skip
+        self.guard = ClientGuard(self.edge.remote_of)
         self._server: viser.ViserServer | None = None
         self._scene3d: Scene3D | None = None
         self._clients: dict[int, ClientControls] = {}
@@ -104,9 +126,10 @@ class Console:
         """Start serving and (by default) the render thread."""
         if self._server is not None:
             return
-        server = viser.ViserServer(
-            host=self._config.host, port=self._config.port, label=self._label, verbose=False
-        )
+        with serving(self.edge):
+            server = viser.ViserServer(
+                host=self._config.host, port=self._config.port, label=self._label, verbose=False
+            )
         wanted = self._config.port
         if wanted != 0 and server.get_port() != wanted:
             # viser silently moves to the next free port; an operator's bookmark must not.
@@ -115,6 +138,7 @@ class Console:
             raise ConfigurationError(
                 f"port {wanted} is in use (viser would have moved to {got})", source="console.port"
             )
+        self.edge.attach(server._websock_server, server.get_port())
         self._server = server
         self.guard.install(server)
         server.gui.configure_theme(
@@ -185,6 +209,9 @@ class Console:
             rejected_messages=self.guard.rejected(),
             refused_shares=self.guard.refused_shares,
             commands_sent=self._sent,
+            connections=len(self.edge.peers()),
+            edge=self.edge.counts,
+            client_entries=self.gate.entries() + self.guard.entries(),
         )
 
     def status_latencies_s(self) -> list[float]:
@@ -194,27 +221,78 @@ class Console:
 
     # ------------------------------------------------------------------ clients
     def _on_connect(self, client: viser.ClientHandle) -> None:
+        # viser runs this on its pool: it may finish after _on_disconnect for the same client.
+        cid = client.client_id
+        remote = self.edge.remote_of(cid)
         snap = self._link.snapshot()
         controls = ClientControls(
             client, self._link, self.gate, self.guard,
             devices=lambda: sorted(self._link.snapshot().devices),
             nodes=lambda: _neighbours(self._link, self._link.snapshot().base_node),
-            on_sent=self._count_sent,
+            on_sent=self._count_sent, remote=remote,
         )  # fmt: skip
         with self._clients_lock:
-            self._clients[client.client_id] = controls
-        log.info("client %s connected (%s)", client.client_id, snap.run_state.value)
+            # viser drops a client from get_clients() before it runs the disconnect callbacks,
+            # so a client missing here has gone (or is going) and must leave nothing behind.
+            alive = cid in self.server.get_clients() if self._server is not None else False
+            if alive:
+                self._clients[cid] = controls
+        if not alive:
+            self._forget(cid)
+            return
+        audit.info("%s: connected (%s)", who(cid, remote), snap.run_state.value)
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
+        cid = client.client_id
         with self._clients_lock:
-            self._clients.pop(client.client_id, None)
-        self.gate.revoke(client.client_id)
-        self.guard.take_back(client.client_id)
+            controls = self._clients.pop(cid, None)
+        was_operator = self.gate.is_operator(cid) and controls is not None
+        self._forget(cid)
+        name = controls.who if controls is not None else who(cid, None)
+        audit.info("%s: disconnected", name)
+        if was_operator and controls is not None and self._config.estop_on_link_loss:
+            self._estop_on_link_loss(controls)
 
-    def _count_sent(self, command: Command) -> None:
+    def _forget(self, client_id: int) -> None:
+        self.gate.forget(client_id)
+        self.guard.forget(client_id)
+
+    def _estop_on_link_loss(self, controls: ClientControls) -> None:
+        """``console.estop_on_link_loss``: an operator's browser went away without stopping."""
+        state = self._link.snapshot().run_state
+        if controls.last_sent in _STOPPING or state in _AT_REST:
+            return
+        command = Command(CommandKind.EMERGENCY_STOP, source=f"console:{controls.client_id}:lost")
+        self._link.send(command)
+        audit.warning(
+            "%s: operator link lost while %s: sent emergency_stop (console.estop_on_link_loss)",
+            controls.who, state.value,
+        )  # fmt: skip
+        self._count_sent(command, log_it=False)
+
+    def _count_sent(self, command: Command, *, log_it: bool = True) -> None:
         with self._clients_lock:  # callbacks run on several pool threads at once
             self._sent += 1
-        log.info("sent %s from %s", command.kind.value, command.source)
+        if log_it:
+            controls = self.controls(_client_of(command.source))
+            name = controls.who if controls is not None else command.source
+            audit.info("%s: command %s%s", name, command.kind.value, _details(command))
+
+    # ------------------------------------------------------------------ the edge's hooks
+    def _priority(self, client_id: int, uuid: str) -> bool:
+        """On viser's loop, before anything queued: a click of that client's e-stop."""
+        with self._clients_lock:
+            controls = self._clients.get(client_id)
+        if controls is None or not controls.is_estop(uuid):
+            return False
+        controls.press_estop()
+        return True
+
+    def _admit_widget(self, client_id: int, uuid: str) -> bool:
+        return self.guard.audit(client_id, uuid, "a widget update")
+
+    def _refuse_share(self, client_id: int) -> None:
+        self.guard.refuse_share(client_id)
 
     # ------------------------------------------------------------------ panels
     def _build_panels(self, server: viser.ViserServer) -> None:
@@ -315,6 +393,35 @@ class Console:
             clients = list(self._clients.values())
         for c in clients:
             c.update_options(devices, nodes)
+
+
+def _machine_names() -> tuple[str, ...]:
+    """Names and addresses of this machine (the Host a browser may use for a wildcard bind)."""
+    names = {socket.gethostname(), socket.getfqdn()}
+    try:
+        for info in socket.getaddrinfo(socket.gethostname(), None):
+            names.add(str(info[4][0]))
+    except OSError:
+        pass
+    return tuple(sorted(n for n in names if n))
+
+
+def _client_of(source: str) -> int:
+    """The client id in a command's ``console:<id>`` source (-1 for any other source)."""
+    _, _, rest = source.partition(":")
+    head = rest.split(":", 1)[0]
+    return int(head) if head.isdigit() else -1
+
+
+def _details(command: Command) -> str:
+    """The fields a command carries, for the audit line."""
+    fields = (
+        ("device", command.device), ("arm", command.arm), ("arms", command.arms),
+        ("on", command.on), ("delta_mm", command.delta_mm), ("node", command.node),
+        ("path", command.path),
+    )  # fmt: skip
+    shown = [f"{k}={v!r}" for k, v in fields if v is not None]
+    return f" ({', '.join(shown)})" if shown else ""
 
 
 def _neighbours(link: RobotLink, node: str | None) -> list[str]:

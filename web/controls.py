@@ -2,13 +2,15 @@
 
 Everything here is added to ``client.gui`` (never ``server.gui``), so only that browser has the
 widgets, and viser routes their messages only from that browser. Each callback runs on viser's
-thread pool; it checks the gate again (defence in depth), then does one thing: ``send`` a
-Command on the link. It never touches controller state.
+thread pool; it checks the gate again (defence in depth), checks every value the browser sent
+(finite, in range, one of the offered options), then does one thing: ``send`` a Command on the
+link. It never touches controller state. The emergency stop also has a direct path
+(``press_estop``), which the console's edge calls on viser's loop before anything queued.
 """
 
 from __future__ import annotations
 
-import logging
+import math
 from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
@@ -17,12 +19,11 @@ import viser
 
 from harvestbot.core.types import ArmId
 from harvestbot.state import Command, CommandKind, RobotLink
-from web.auth import Attempt, OperatorGate
+from web.audit import log, who
+from web.auth import Attempt, OperatorGate, source_of
 from web.guard import ClientGuard
 
-log = logging.getLogger("web.console")
-
-#: Jog steps an operator may choose (mm); anything else a client sends is clamped to this range.
+#: Jog steps an operator may choose (mm); a step outside this range is refused, not clamped.
 JOG_MIN_MM, JOG_MAX_MM, JOG_DEFAULT_MM = 1.0, 50.0, 10.0
 #: Longest scene path accepted from the text box.
 MAX_PATH_CHARS = 500
@@ -30,9 +31,22 @@ _JOG_AXES = {"-X": (-1, 0, 0), "+X": (1, 0, 0), "-Y": (0, -1, 0), "+Y": (0, 1, 0
 _JOG_AXES |= {"-Z": (0, 0, -1), "+Z": (0, 0, 1)}
 #: The device dropdown's first entry: reset every faulted device (and clear an e-stop).
 RESET_ALL = "all faulted devices"
+#: The node dropdown's only entry when the map gives no neighbour.
+NO_NODE = "-"
 #: Order values that put the client's widgets above the shared panels.
 ORDER_LOGIN = -100.0
 ORDER_CONTROLS = -90.0
+_RUN_KINDS = {
+    "Start": CommandKind.START,
+    "Pause": CommandKind.PAUSE,
+    "Continue": CommandKind.CONTINUE,
+    "Stop": CommandKind.STOP,
+}
+_ARMS = {"One arm": 1, "Two arms": 2}
+
+
+class Refused(ValueError):
+    """A value from the browser that no Command may carry (the message says which and why)."""
 
 
 class ClientControls:
@@ -48,9 +62,14 @@ class ClientControls:
         devices: Callable[[], list[str]],
         nodes: Callable[[], list[str]],
         on_sent: Callable[[Command], None] | None = None,
+        remote: str | None = None,
     ) -> None:
         self.client = client
         self.client_id = client.client_id
+        self.remote = remote
+        self.who = who(self.client_id, remote)
+        self.last_sent: CommandKind | None = None
+        self._estop_uuid: str | None = None
         self._link = link
         self._gate = gate
         self._guard = guard
@@ -87,9 +106,9 @@ class ClientControls:
                 return
             candidate = self._token_box.value
             self._token_box.value = ""  # type: ignore[misc]  # never leave the token in the page
-            result = self._gate.attempt(self.client_id, candidate)
+            result = self._gate.attempt(self.client_id, candidate, source_of(self.remote))
             if result.outcome is Attempt.GRANTED:
-                log.info("client %s entered the operator token", self.client_id)
+                log.info("%s: login: entered the operator token", self.who)
                 self._guard.take_back(self.client_id, token, unlock)
                 for handle in reversed(self._login):
                     handle.remove()
@@ -100,7 +119,10 @@ class ClientControls:
                 )
             else:
                 why = "Wrong token." if result.outcome is Attempt.WRONG else "Too many attempts."
-                log.warning("client %s: %s", self.client_id, why.lower())
+                log.warning(
+                    "%s: login refused: %s (retry after %.0f s)", self.who, why.lower()[:-1],
+                    result.retry_after_s,
+                )  # fmt: skip
                 self.client.add_notification(
                     why, f"Try again in {result.retry_after_s:.0f} s.", color="red",
                     auto_close_seconds=4.0,
@@ -141,7 +163,7 @@ class ClientControls:
                 "Step (mm)", min=JOG_MIN_MM, max=JOG_MAX_MM, step=1.0, initial_value=JOG_DEFAULT_MM
             )
             jog = gui.add_button_group("Jog", tuple(_JOG_AXES))
-            node = gui.add_dropdown("Drive to node", tuple(self._nodes()) or ("-",))
+            node = gui.add_dropdown("Drive to node", tuple(self._nodes()) or (NO_NODE,))
             drive = gui.add_button("Drive one edge", icon=viser.Icon.ROUTE)
             added += [manual, arm, step, jog, node, drive]
         sim_folder = gui.add_folder("Simulation", order=ORDER_CONTROLS + 2, expand_by_default=False)
@@ -160,17 +182,18 @@ class ClientControls:
             path=path, load=load, lock=lock,
         )  # fmt: skip
 
+        self._estop_uuid = estop._impl.uuid
         estop.on_click(self._cb(lambda: Command(CommandKind.EMERGENCY_STOP)))
         home.on_click(self._cb(lambda: Command(CommandKind.HOME)))
         fresh.on_click(self._cb(lambda: Command(CommandKind.START, resume=False)))
         restocked.on_click(self._cb(lambda: Command(CommandKind.RESTOCK)))
-        run.on_click(self._cb(lambda: _run_command(str(run.value))))
-        arms.on_click(self._cb(lambda: Command(CommandKind.SET_ARMS, arms=_arms_of(arms.value))))
-        reset.on_click(self._cb(lambda: _reset_command(str(device.value))))
-        manual.on_update(self._cb(lambda: Command(CommandKind.MANUAL, on=bool(manual.value))))
-        jog.on_click(self._cb(lambda: _jog_command(str(arm.value), str(jog.value), step.value)))
-        drive.on_click(self._cb(lambda: Command(CommandKind.DRIVE_EDGE, node=str(node.value))))
-        load.on_click(self._cb(lambda: _load_command(str(path.value))))
+        run.on_click(self._cb(lambda: _run_command(run.value)))
+        arms.on_click(self._cb(lambda: _arms_command(arms.value)))
+        reset.on_click(self._cb(lambda: _reset_command(device.value, device.options)))
+        manual.on_update(self._cb(lambda: _manual_command(manual.value)))
+        jog.on_click(self._cb(lambda: _jog_command(arm.value, jog.value, step.value)))
+        drive.on_click(self._cb(lambda: _drive_command(node.value, node.options)))
+        load.on_click(self._cb(lambda: _load_command(path.value)))
 
         @lock.on_click
         def _(event: viser.GuiEvent[Any]) -> None:
@@ -185,7 +208,36 @@ class ClientControls:
             handle.remove()
         self._controls = []
         self.buttons.clear()
+        self._estop_uuid = None
+        log.info("%s: locked the controls", self.who)
         self._show_login()
+
+    def is_estop(self, uuid: str) -> bool:
+        """Whether ``uuid`` is this client's EMERGENCY STOP button."""
+        return uuid == self._estop_uuid
+
+    def press_estop(self) -> bool:
+        """The e-stop's direct path: send EMERGENCY_STOP now if this client is an operator.
+        Returns whether it was sent."""
+        return self._send(lambda: Command(CommandKind.EMERGENCY_STOP))
+
+    def _send(self, make: Callable[[], Command | None]) -> bool:
+        if not self._gate.is_operator(self.client_id):
+            log.warning("%s: ignored a control event (not an operator)", self.who)
+            return False
+        try:
+            command = make()
+        except Refused as e:
+            log.warning("%s: refused a control value: %s", self.who, e)
+            return False
+        if command is None:
+            return False
+        command = replace(command, source=f"console:{self.client_id}")
+        self._link.send(command)
+        self.last_sent = command.kind
+        if self._on_sent is not None:
+            self._on_sent(command)
+        return True
 
     def _cb(self, make: Callable[[], Command | None]) -> Callable[[viser.GuiEvent[Any]], None]:
         """A callback that sends ``make()`` if the click came from this operator."""
@@ -194,18 +246,7 @@ class ClientControls:
             # event.client_id is None only for in-process value changes (tests, the console).
             if event.client_id not in (None, self.client_id):
                 return
-            if not self._gate.is_operator(self.client_id):
-                log.warning(
-                    "ignored a control event from client %s (not an operator)", self.client_id
-                )
-                return
-            command = make()
-            if command is None:
-                return
-            command = replace(command, source=f"console:{self.client_id}")
-            self._link.send(command)
-            if self._on_sent is not None:
-                self._on_sent(command)
+            self._send(make)
 
         return callback
 
@@ -217,35 +258,64 @@ class ClientControls:
                 handle.options = tuple(options)
 
 
-def _run_command(label: str) -> Command | None:
-    kind = {
-        "Start": CommandKind.START,
-        "Pause": CommandKind.PAUSE,
-        "Continue": CommandKind.CONTINUE,
-        "Stop": CommandKind.STOP,
-    }.get(label)
-    return None if kind is None else Command(kind)
+def _text(value: object, what: str, *, longest: int = MAX_PATH_CHARS) -> str:
+    if not isinstance(value, str) or len(value) > longest or "\x00" in value:
+        raise Refused(f"{what}: expected text of at most {longest} characters")
+    return value
 
 
-def _reset_command(device: str) -> Command:
-    return Command(CommandKind.RESET, device=None if device == RESET_ALL else device)
+def _choice(value: object, options: object, what: str) -> str:
+    text = _text(value, what)
+    if not isinstance(options, tuple | list) or text not in options:
+        raise Refused(f"{what}: {text[:40]!r} is not one of the offered options")
+    return text
 
 
-def _arms_of(label: str) -> int:
-    return 1 if label == "One arm" else 2
+def _number(value: object, what: str, lo: float, hi: float) -> float:
+    """``value`` as a float, refused unless finite and within [lo, hi]."""
+    try:
+        x = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise Refused(f"{what}: expected a number, got {type(value).__name__}") from None
+    if not math.isfinite(x) or not lo <= x <= hi:
+        raise Refused(f"{what}: {x!r} is not a finite number in {lo:g}..{hi:g}")
+    return x
 
 
-def _jog_command(arm_label: str, axis: str, step_mm: float) -> Command | None:
-    direction = _JOG_AXES.get(axis)
-    if direction is None or arm_label not in ("arm1", "arm2"):
-        return None
-    step = min(max(float(step_mm), JOG_MIN_MM), JOG_MAX_MM)
+def _run_command(label: object) -> Command:
+    return Command(_RUN_KINDS[_choice(label, tuple(_RUN_KINDS), "Run")])
+
+
+def _arms_command(label: object) -> Command:
+    return Command(CommandKind.SET_ARMS, arms=_ARMS[_choice(label, tuple(_ARMS), "Arms")])
+
+
+def _reset_command(device: object, options: object) -> Command:
+    name = _choice(device, options, "Device")
+    return Command(CommandKind.RESET, device=None if name == RESET_ALL else name)
+
+
+def _manual_command(on: object) -> Command:
+    if not isinstance(on, bool):
+        raise Refused(f"Manual mode: expected true or false, got {type(on).__name__}")
+    return Command(CommandKind.MANUAL, on=on)
+
+
+def _jog_command(arm_label: object, axis: object, step_mm: object) -> Command:
+    direction = _JOG_AXES[_choice(axis, tuple(_JOG_AXES), "Jog")]
+    arm = _choice(arm_label, ("arm1", "arm2"), "Jog arm")
+    step = _number(step_mm, "Step (mm)", JOG_MIN_MM, JOG_MAX_MM)
     delta = (direction[0] * step, direction[1] * step, direction[2] * step)
-    return Command(CommandKind.JOG, arm=ArmId(int(arm_label[-1])), delta_mm=delta)
+    return Command(CommandKind.JOG, arm=ArmId(int(arm[-1])), delta_mm=delta)
 
 
-def _load_command(path: str) -> Command | None:
-    path = path.strip()
-    if not path or len(path) > MAX_PATH_CHARS:
-        return None
-    return Command(CommandKind.LOAD_SCENE, path=path)
+def _drive_command(node: object, options: object) -> Command:
+    name = _choice(node, options, "Drive to node")
+    if name == NO_NODE:
+        raise Refused("Drive to node: the map gives no node to drive to")
+    return Command(CommandKind.DRIVE_EDGE, node=name)
+
+
+def _load_command(path: object) -> Command | None:
+    text = _text(path, "Scene or farm file").strip()
+    return Command(CommandKind.LOAD_SCENE, path=text) if text else None

@@ -2,8 +2,10 @@
 
 viser already drops a GUI message whose widget is unknown to the sending client's scope (a
 viewer cannot reach an operator's per-client buttons). This module makes that visible and
-strict: each incoming GUI message is checked against the widgets the console gave that client;
-anything else is ignored by the console's own callbacks and logged. It also removes viser's
+strict: each incoming GUI message is checked against the widgets the console gave that client
+(by the edge, ``web.wire``, before viser sees it; and again by handlers on viser's server, in
+case a message gets past the edge); anything else is dropped and audited on
+``harvestbot.audit``. It also removes viser's
 ``ShareUrlRequest`` handler, which would otherwise open a public tunnel to share.viser.studio
 for any client that sends the message, hidden button or not.
 
@@ -13,15 +15,15 @@ tests in tests/unit/web check both, so a viser upgrade that changes them fails l
 
 from __future__ import annotations
 
-import logging
 import threading
 from collections import Counter
+from collections.abc import Callable
 from typing import Any
 
 import viser
 from viser import _messages as viser_messages
 
-log = logging.getLogger("web.console.guard")
+from web.audit import ThrottledWarnings, log, who
 
 #: Client messages that act on a GUI widget, and the field naming it.
 _GUI_MESSAGES: tuple[tuple[type[Any], str], ...] = (
@@ -35,10 +37,13 @@ _GUI_MESSAGES: tuple[tuple[type[Any], str], ...] = (
 class ClientGuard:
     """Remembers which widget belongs to which client and audits what clients send."""
 
-    def __init__(self) -> None:
+    def __init__(self, remote_of: Callable[[int | None], str | None] = lambda _: None) -> None:
         self._lock = threading.Lock()
         self._owner: dict[str, int] = {}
         self._rejected: Counter[int] = Counter()
+        self._rejected_total = 0
+        self._remote_of = remote_of
+        self._warn = ThrottledWarnings()
         self.refused_shares = 0
 
     def give(self, client_id: int, *handles: Any) -> None:
@@ -57,6 +62,18 @@ class ClientGuard:
                 for uuid in [u for u, c in self._owner.items() if c == client_id]:
                     del self._owner[uuid]
 
+    def forget(self, client_id: int) -> None:
+        """Drop everything kept about ``client_id`` (it disconnected); totals stay."""
+        self.take_back(client_id)
+        with self._lock:
+            self._rejected.pop(client_id, None)
+        self._warn.forget(client_id)
+
+    def entries(self) -> int:
+        """How many per-client entries are kept (widget owners, rejection counts, throttles)."""
+        with self._lock:
+            return len(self._owner) + len(self._rejected) + len(self._warn)
+
     def owns(self, client_id: int | None, uuid: str) -> bool:
         """Whether the widget ``uuid`` was given to ``client_id``."""
         with self._lock:
@@ -66,8 +83,8 @@ class ClientGuard:
         """How many messages were rejected (from ``client_id``, or from everyone)."""
         with self._lock:
             if client_id is None:
-                return sum(self._rejected.values())
-            return self._rejected[client_id]
+                return self._rejected_total
+            return self._rejected.get(client_id, 0)
 
     def audit(self, client_id: int, uuid: str, what: str) -> bool:
         """Check one incoming message; log and count it when it is not for a widget of the
@@ -76,9 +93,13 @@ class ClientGuard:
             return True
         with self._lock:
             self._rejected[client_id] += 1
+            self._rejected_total += 1
             owner = self._owner.get(uuid)
         whose = "another client's control" if owner is not None else "a widget it was not given"
-        log.warning("ignored %s from client %s for %s (%s)", what, client_id, whose, uuid)
+        self._warn.warn(
+            client_id, "%s: ignored %s for %s (%s)", who(client_id, self._remote_of(client_id)),
+            what, whose, uuid[:64],
+        )  # fmt: skip
         return False
 
     def install(self, server: viser.ViserServer) -> None:
@@ -91,7 +112,7 @@ class ClientGuard:
         for cls in (viser_messages.ShareUrlRequest, viser_messages.ShareUrlDisconnect):
             if cls in ws._incoming_handlers:
                 ws.unregister_handler(cls)
-        ws.register_handler(viser_messages.ShareUrlRequest, self._refuse_share)
+        ws.register_handler(viser_messages.ShareUrlRequest, lambda cid, _: self.refuse_share(cid))
         server.request_share_url = _share_disabled  # type: ignore[method-assign]
 
     def _make_handler(self, field: str, what: str) -> Any:
@@ -100,12 +121,14 @@ class ClientGuard:
 
         return handler
 
-    def _refuse_share(self, client_id: int, message: Any) -> None:
+    def refuse_share(self, client_id: int) -> None:
+        """Count and audit a share-tunnel request (sharing is disabled)."""
         with self._lock:
             self.refused_shares += 1
-        log.warning(
-            "refused a share-tunnel request from client %s (sharing is disabled)", client_id
-        )
+        self._warn.warn(
+            client_id, "%s: refused a share-tunnel request (sharing is disabled)",
+            who(client_id, self._remote_of(client_id)),
+        )  # fmt: skip
 
 
 def _share_disabled(*args: object, **kwargs: object) -> None:

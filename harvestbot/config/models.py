@@ -390,6 +390,20 @@ class ConsoleConfig(Section):
     port: Annotated[int, Field(ge=0, le=65535)] = 8080
     token_file: str | None = None
     token_env: str = "HARVESTBOT_TOKEN"
+    #: Refuse to start without an operator token, even on 127.0.0.1 (reverse proxies, ssh -L).
+    require_token: bool = False
+    #: Extra page origins allowed besides the console's own, e.g. "https://robot.example.org"
+    #: for a reverse proxy; their host names are accepted in the Host header too.
+    allowed_origins: tuple[Annotated[str, Field(pattern=r"^https?://[^/?#\s]+$")], ...] = ()
+    #: Open websockets at most; a new one evicts the oldest viewer (never an operator).
+    max_connections: Annotated[int, Field(ge=1, le=1000)] = 16
+    #: Largest message a browser may send (bytes); larger ones close that connection.
+    max_message_bytes: Annotated[int, Field(ge=1024, le=16 * 1024 * 1024)] = 64 * 1024
+    #: Messages per second per browser (token bucket of ``message_burst``); the e-stop is exempt.
+    messages_per_s: Annotated[float, Field(gt=0.0, le=10_000.0)] = 40.0
+    message_burst: Annotated[int, Field(ge=1, le=100_000)] = 80
+    #: Send EMERGENCY_STOP when an operator's browser disconnects without having stopped.
+    estop_on_link_loss: bool = False
 
 
 class RecordsConfig(Section):
