@@ -41,7 +41,7 @@ class ThrottledWarnings:
             start, n = self._windows.get(key, (now, 0))
             if now - start >= WINDOW_S:
                 if n > LINES_PER_WINDOW:
-                    log.warning("%s: %d more refusals not logged", key, n - LINES_PER_WINDOW)
+                    log.warning("%s: %d more refusals not logged", _name(key), n - LINES_PER_WINDOW)
                 start, n = now, 0
             self._windows[key] = (start, n + 1)
         if n < LINES_PER_WINDOW:
@@ -52,8 +52,16 @@ class ThrottledWarnings:
         with self._lock:
             _, n = self._windows.pop(key, (0.0, 0))
         if n > LINES_PER_WINDOW:
-            log.warning("%s: %d more refusals not logged", key, n - LINES_PER_WINDOW)
+            log.warning("%s: %d more refusals not logged", _name(key), n - LINES_PER_WINDOW)
 
     def __len__(self) -> int:
         with self._lock:
             return len(self._windows)
+
+
+def _name(key: object) -> str:
+    if isinstance(key, int):
+        return f"client {key}"
+    if isinstance(key, tuple):
+        return " ".join(str(k) for k in key)
+    return str(key)

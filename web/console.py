@@ -223,6 +223,9 @@ class Console:
     def _on_connect(self, client: viser.ClientHandle) -> None:
         # viser runs this on its pool: it may finish after _on_disconnect for the same client.
         cid = client.client_id
+        if not self._alive(cid):
+            self._forget(cid)
+            return
         remote = self.edge.remote_of(cid)
         snap = self._link.snapshot()
         controls = ClientControls(
@@ -234,13 +237,17 @@ class Console:
         with self._clients_lock:
             # viser drops a client from get_clients() before it runs the disconnect callbacks,
             # so a client missing here has gone (or is going) and must leave nothing behind.
-            alive = cid in self.server.get_clients() if self._server is not None else False
+            alive = self._alive(cid)
             if alive:
                 self._clients[cid] = controls
         if not alive:
             self._forget(cid)
             return
         audit.info("%s: connected (%s)", who(cid, remote), snap.run_state.value)
+
+    def _alive(self, client_id: int) -> bool:
+        server = self._server
+        return server is not None and client_id in server.get_clients()
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         cid = client.client_id

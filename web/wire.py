@@ -178,7 +178,14 @@ class Edge:
     def _refusal(self, connection: Any, request: Any) -> tuple[http.HTTPStatus, str] | None:
         if self._policy is None:
             return http.HTTPStatus.SERVICE_UNAVAILABLE, "the console is starting"
-        why = self._policy.refusal(request.headers)
+        headers: dict[str, str] = {}
+        for name in ("Host", "Origin"):
+            values = request.headers.get_all(name)
+            if len(values) > 1:
+                return http.HTTPStatus.FORBIDDEN, f"several {name} headers"
+            if values:
+                headers[name] = values[0]
+        why = self._policy.refusal(headers)
         if why is not None:
             return http.HTTPStatus.FORBIDDEN, why
         if _is_upgrade(request) and not self._make_room():

@@ -3,6 +3,7 @@ speak viser's protocol (to send what a crafted browser could send)."""
 
 from __future__ import annotations
 
+import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -62,16 +63,29 @@ def wait_until(predicate: Callable[[], Any], timeout_s: float = WAIT_S) -> Any:
     raise AssertionError(f"condition not met within {timeout_s} s")
 
 
+def open_ws(
+    port: int, *, origin: str | None = None, host: str | None = None, **kwargs: Any
+) -> ClientConnection:
+    """A websocket to the console on 127.0.0.1:``port`` with viser's subprotocol; ``origin``
+    sets the Origin header, ``host`` the Host header as given (as a rebinding DNS name or a
+    reverse proxy would send it)."""
+    sock = socket.create_connection(("127.0.0.1", port)) if host is not None else None
+    return connect(
+        f"ws://{host}/" if host is not None else f"ws://127.0.0.1:{port}",
+        sock=sock,
+        origin=origin,  # type: ignore[arg-type]
+        subprotocols=[f"viser-v{viser.__version__}"],  # type: ignore[list-item]
+        **kwargs,
+    )
+
+
 class RawClient:
     """A websocket client speaking viser 1.1.1's wire format, like a (possibly crafted) browser."""
 
     client_id: int
 
-    def __init__(self, port: int) -> None:
-        self.ws: ClientConnection = connect(
-            f"ws://127.0.0.1:{port}",
-            subprotocols=[f"viser-v{viser.__version__}"],  # type: ignore[list-item]
-        )
+    def __init__(self, port: int, *, origin: str | None = None, host: str | None = None) -> None:
+        self.ws: ClientConnection = open_ws(port, origin=origin, host=host)
         self._stop = threading.Event()
         self._reader = threading.Thread(target=self._drain, daemon=True)
         self._reader.start()
@@ -95,7 +109,12 @@ class RawClient:
                 return
 
     def send(self, message: Any) -> None:
-        self.ws.send(msgspec.msgpack.encode(message.as_serializable_dict()))
+        self.send_on(self.ws, message)
+
+    @staticmethod
+    def send_on(ws: ClientConnection, message: Any) -> None:
+        """Send a viser message as a browser encodes it."""
+        ws.send(msgspec.msgpack.encode(message.as_serializable_dict()))
 
     def set_value(self, uuid: str, value: Any) -> None:
         self.send(vm.GuiUpdateMessage(uuid=uuid, updates={"value": value}))
@@ -114,8 +133,8 @@ def link() -> RecordingLink:
 def make_console(link: RecordingLink) -> Iterator[Callable[..., Console]]:
     consoles: list[Console] = []
 
-    def make(token: str | None = TOKEN, host: str = "127.0.0.1") -> Console:
-        console = Console(link, ConsoleConfig(host=host, port=0), token=token)
+    def make(token: str | None = TOKEN, host: str = "127.0.0.1", **config: Any) -> Console:
+        console = Console(link, ConsoleConfig(host=host, port=0, **config), token=token)
         console.start(render_thread=False)
         consoles.append(console)
         return console
@@ -129,9 +148,9 @@ def make_console(link: RecordingLink) -> Iterator[Callable[..., Console]]:
 def raw_clients(make_console: Any) -> Iterator[Callable[[Console], RawClient]]:
     clients: list[RawClient] = []
 
-    def make(console: Console) -> RawClient:
+    def make(console: Console, **kwargs: Any) -> RawClient:
         before = set(console.server.get_clients())
-        client = RawClient(console.port)
+        client = RawClient(console.port, **kwargs)
         clients.append(client)
 
         def new_id() -> tuple[int] | None:

@@ -61,7 +61,7 @@ def test_token_file_open_to_the_group_is_refused_naming_file_and_fix(tmp_path, m
     f = tmp_path / "token"
     f.write_text(TOKEN)
     os.chmod(f, mode)
-    with pytest.raises(ConfigurationError, match=f"mode {mode:04o}.*chmod 600 {f}") as e:
+    with pytest.raises(ConfigurationError, match=rf"mode {mode:04o}.*chmod 600 {f}") as e:
         load_token(ConsoleConfig(), token_file=str(f), environ={})
     assert str(f) in str(e.value)
 
@@ -71,7 +71,7 @@ def test_token_file_of_another_user_is_refused(tmp_path, monkeypatch):
     f.write_text(TOKEN)
     os.chmod(f, 0o600)
     monkeypatch.setattr(os, "geteuid", lambda: f.stat().st_uid + 1)
-    with pytest.raises(ConfigurationError, match="belongs to uid .* chmod 600"):
+    with pytest.raises(ConfigurationError, match=r"belongs to uid .* chmod 600"):
         load_token(ConsoleConfig(), token_file=str(f), environ={})
 
 
@@ -80,7 +80,7 @@ def test_token_file_of_another_user_is_refused(tmp_path, monkeypatch):
 )
 def test_predictable_tokens_are_refused_saying_why(weak):
     assert token_bits(weak) < MIN_TOKEN_BITS
-    with pytest.raises(ConfigurationError, match="too predictable.*bits.*openssl rand"):
+    with pytest.raises(ConfigurationError, match=r"too predictable.*bits.*openssl rand"):
         load_token(ConsoleConfig(), environ={"HARVESTBOT_TOKEN": weak})
 
 
