@@ -273,10 +273,9 @@ def _choice(value: object, options: object, what: str) -> str:
 
 def _number(value: object, what: str, lo: float, hi: float) -> float:
     """``value`` as a float, refused unless finite and within [lo, hi]."""
-    try:
-        x = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise Refused(f"{what}: expected a number, got {type(value).__name__}") from None
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise Refused(f"{what}: expected a number, got {type(value).__name__}")
+    x = float(value)
     if not math.isfinite(x) or not lo <= x <= hi:
         raise Refused(f"{what}: {x!r} is not a finite number in {lo:g}..{hi:g}")
     return x

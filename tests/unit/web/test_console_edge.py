@@ -16,7 +16,6 @@ from websockets.exceptions import InvalidStatus
 from harvestbot.state import CommandKind
 from web.wire import ALLOWED_KINDS
 
-
 #: A new viewer's first download varies this little between two connections (zstd windows).
 DOWNLOAD_SLACK_BYTES = 1024
 

@@ -62,7 +62,7 @@ def test_crafted_message_for_a_control_not_given_is_ignored_and_logged(
     viewer, operator = raw_clients(console), raw_clients(console)
     _login(operator, console)
     buttons = console.controls(operator.client_id).buttons
-    caplog.set_level(logging.WARNING, logger="web.console.guard")
+    caplog.set_level(logging.WARNING, logger="harvestbot.audit")
     # The viewer replays the operator's widget ids: e-stop, start, jog.
     viewer.set_value(_uuid(buttons["estop"]), True)
     viewer.set_value(_uuid(buttons["run"]), "Start")
@@ -90,7 +90,7 @@ def test_wrong_tokens_over_the_wire_are_rate_limited(make_console, raw_clients):
 def test_share_requests_are_refused(make_console, raw_clients, caplog):
     console = make_console()
     client = raw_clients(console)
-    caplog.set_level(logging.WARNING, logger="web.console.guard")
+    caplog.set_level(logging.WARNING, logger="harvestbot.audit")
     client.send(vm.ShareUrlRequest())
     wait_until(lambda: console.guard.refused_shares == 1)
     assert console.server._share_tunnel is None
@@ -117,3 +117,29 @@ def test_without_token_local_browsers_control(make_console, raw_clients, link):
     client.set_value(_uuid(buttons["run"]), "Start")
     wait_until(lambda: link.commands())
     assert link.commands()[0].kind is CommandKind.START
+
+
+def test_audit_log_names_who_and_what(make_console, raw_clients, link, caplog):
+    console = make_console()
+    caplog.set_level(logging.INFO, logger="harvestbot.audit")
+    client = raw_clients(console)
+    controls = console.controls(client.client_id)
+    client.set_value(_uuid(controls._token_box), "wrong-token-aaa")
+    client.set_value(_uuid(controls.buttons["unlock"]), True)
+    wait_until(lambda: "login refused" in caplog.text)
+    console.gate._client_next_ok_s.clear()  # skip the back-off
+    _login(client, console)
+    client.set_value(_uuid(console.controls(client.client_id).buttons["run"]), "Start")
+    wait_until(lambda: link.commands())
+    wait_until(lambda: "command start" in caplog.text)
+    audit = [r for r in caplog.records if r.name == "harvestbot.audit"]
+    remote = console.edge.remote_of(client.client_id)
+    assert remote is not None and remote.startswith("127.0.0.1:")
+    me = f"client {client.client_id} ({remote})"
+    lines = [r.getMessage() for r in audit]
+    assert f"{me}: login refused: wrong token (retry after 1 s)" in lines
+    assert f"{me}: login: entered the operator token" in lines
+    assert f"{me}: command start" in lines
+    levels = {r.getMessage().split(": ", 1)[1].split(":")[0]: r.levelname for r in audit}
+    assert levels["login refused"] == "WARNING" and levels["command start"] == "INFO"
+    assert TOKEN not in caplog.text and "wrong-token-aaa" not in caplog.text
