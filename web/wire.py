@@ -104,6 +104,7 @@ class EdgeCounts:
     dropped_kinds: Counter[str] = field(default_factory=Counter)
     rate_limited: int = 0
     malformed: int = 0
+    oversized: int = 0
     refused_widgets: int = 0
     priority: int = 0
 
@@ -236,6 +237,9 @@ class Edge:
             finally:
                 with self._lock:
                     self._peers.pop(connection, None)
+                if getattr(connection, "close_code", None) == CloseCode.MESSAGE_TOO_BIG:
+                    self.counts.oversized += 1
+                    self._refuse(peer, "sent a message over console.max_message_bytes; closed")
                 self._warn.forget(peer.client_id)
 
         return handler

@@ -71,6 +71,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "on the fake link",
     )  # fmt: skip
     parser.add_argument(
+        "--attack", action="store_true",
+        help="instead: what unauthenticated clients cost (issue 18: 40 x 1 MiB form messages, "
+        "300 connect/close cycles; memory, client state and a new viewer's download)",
+    )  # fmt: skip
+    parser.add_argument(
         "--sim-speed", type=float, default=2.0,
         help="with --sim: simulation speed-up (default 2; e-stop times are reported in wall and "
         "in simulated time)",
@@ -154,23 +159,38 @@ def status_summary(lat: list[float], ticks: list[float]) -> dict[str, float]:
     }
 
 
+def open_viser_ws(port: int) -> Any:
+    """A websocket to the console on 127.0.0.1 with viser's subprotocol (no size limit)."""
+    import viser
+    from websockets.sync.client import connect
+
+    return connect(
+        f"ws://127.0.0.1:{port}",
+        subprotocols=[f"viser-v{viser.__version__}"],  # type: ignore[list-item]
+        max_size=None,
+    )
+
+
+def send_camera(ws: Any) -> None:
+    """The camera message a browser sends first (viser registers the client on it)."""
+    import msgspec.msgpack
+    from viser import _messages as vm
+
+    camera = vm.ViewerCameraMessage(
+        wxyz=(1.0, 0.0, 0.0, 0.0), position=(0.6, -1.4, 0.7), fov=1.0, near=0.01, far=100.0,
+        image_height=720, image_width=1280, look_at=(0.6, 0.3, 0.3), up_direction=(0, 0, 1),
+    )  # fmt: skip
+    ws.send(msgspec.msgpack.encode(camera.as_serializable_dict()))
+
+
 @contextmanager
 def raw_clients(port: int, n: int) -> Iterator[list[Any]]:
     """``n`` websocket clients speaking viser's protocol, each reading everything it is sent."""
-    import msgspec.msgpack
-    import viser
-    from viser import _messages as vm
-    from websockets.sync.client import connect
-
     stop = threading.Event()
     conns, threads = [], []
     for _ in range(n):
-        ws = connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"])  # type: ignore[list-item]
-        camera = vm.ViewerCameraMessage(
-            wxyz=(1.0, 0.0, 0.0, 0.0), position=(0.6, -1.4, 0.7), fov=1.0, near=0.01, far=100.0,
-            image_height=720, image_width=1280, look_at=(0.6, 0.3, 0.3), up_direction=(0, 0, 1),
-        )  # fmt: skip
-        ws.send(msgspec.msgpack.encode(camera.as_serializable_dict()))
+        ws = open_viser_ws(port)
+        send_camera(ws)
 
         def drain(ws: Any = ws) -> None:
             while not stop.is_set():
@@ -264,6 +284,10 @@ def simulated_link(speed: float) -> Iterator[RobotLink]:
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Measure both targets on the fake link (or, with --sim, on the real controller)."""
+    if args.attack:
+        from harvestbot.cli.bench_console_edge import run_attack
+
+        return {"attack": run_attack()}
     if args.sim:
         with simulated_link(args.sim_speed) as sim_link:
             return _measure(args, sim_link, "controller+sim (wire emulators)")
@@ -371,6 +395,10 @@ def _estop_over_websocket(console: Console, link: RobotLink, trials: int) -> lis
 
 def report(result: dict[str, Any]) -> str:
     """The figures for a person."""
+    if "attack" in result:
+        from harvestbot.cli.bench_console_edge import report_attack
+
+        return report_attack(result["attack"])
     cb, ws = result["estop_callback_ms"], result["estop_websocket_ms"]
     lines = [
         f"link: {result['link']}",
