@@ -120,6 +120,7 @@ class Console:
         self._latencies: deque[float] = deque(maxlen=LATENCY_SAMPLES)
         self._next = {"panel": 0.0, "cloud": 0.0, "image": 0.0, "plot": 0.0}
         self._panel_text: dict[str, str] = {}
+        self._drawn_state: RunState | None = None
 
     # ------------------------------------------------------------------ lifecycle
     def start(self, *, render_thread: bool = True) -> None:
@@ -360,8 +361,10 @@ class Console:
                     scene3d.draw_snapshot(snap)
                 if self._due("cloud", now, CLOUD_HZ):
                     scene3d.draw_frame(self._link.frame())
-                if self._due("panel", now, PANEL_HZ):
+                # A new run state (an e-stop above all) is shown at once, not at the panel rate.
+                if self._due("panel", now, PANEL_HZ) or snap.run_state is not self._drawn_state:
                     self._draw_panels(snap)
+                    self._drawn_state = snap.run_state
                 if self._due("image", now, IMAGE_HZ):
                     frame = self._link.frame()
                     if frame is not None:

@@ -71,6 +71,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "on the fake link",
     )  # fmt: skip
     parser.add_argument(
+        "--halt-trials", type=int, default=3,
+        help="with --sim: e-stop press-to-halt trials in each of Home, Reset, jog, pick "
+        "(default 3; 0 skips)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--halt-only", action="store_true",
+        help="with --sim: only the press-to-halt measure (not issue 8's e-stop and status)",
+    )  # fmt: skip
+    parser.add_argument(
         "--attack", action="store_true",
         help="instead: what unauthenticated clients cost (issue 18: 40 x 1 MiB form messages, "
         "300 connect/close cycles; memory, client state and a new viewer's download)",
@@ -244,7 +253,7 @@ def browser_pages(url: str, n: int) -> Iterator[list[Any]]:
 
 
 @contextmanager
-def simulated_link(speed: float) -> Iterator[RobotLink]:
+def simulated_link(speed: float) -> Iterator[tuple[RobotLink, Any]]:
     """The real controller's link over the simulated robot (wire emulators), its asyncio loop in
     a thread of its own, as ``harvestbot run --sim`` runs it; shut down on exit."""
     import asyncio
@@ -276,7 +285,7 @@ def simulated_link(speed: float) -> Iterator[RobotLink]:
     if not ready.wait(60.0):
         raise RuntimeError("the simulated robot did not start within 60 s")
     try:
-        yield held["link"]
+        yield held["link"], held["rig"]
     finally:
         held["loop"].call_soon_threadsafe(held["rig"].coordinator.request_shutdown, "bench over")
         thread.join(30.0)
@@ -289,8 +298,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
         return {"attack": run_attack()}
     if args.sim:
-        with simulated_link(args.sim_speed) as sim_link:
-            return _measure(args, sim_link, "controller+sim (wire emulators)")
+        with simulated_link(args.sim_speed) as (sim_link, rig):
+            if args.halt_only:
+                return {"link": "controller+sim (wire emulators)",
+                        "halt": _press_to_halt(args, sim_link, rig)}  # fmt: skip
+            result = _measure(args, sim_link, "controller+sim (wire emulators)")
+            if args.halt_trials > 0:
+                result["halt"] = _press_to_halt(args, sim_link, rig)
+            return result
     fake = FakeRobotLink()
     fake.start()
     try:
@@ -355,6 +370,36 @@ def _measure(args: argparse.Namespace, link: RobotLink, name: str) -> dict[str, 
     }
 
 
+def _press_to_halt(args: argparse.Namespace, link: RobotLink, rig: Any) -> dict[str, Any]:
+    """The e-stop in Home, Reset, a jog and a pick (bench_console_halt), clicked by a browser."""
+    import msgspec.msgpack
+    from viser import _messages as vm
+
+    from harvestbot.cli.bench_console_halt import BadgeWatcher, measure_halts, summarise
+
+    console = Console(link, ConsoleConfig(host="127.0.0.1", port=0), token=None)
+    console.start()
+    try:
+        before = set(console.server.get_clients())
+        ws = open_viser_ws(console.port)
+        send_camera(ws)
+        watcher = BadgeWatcher(ws)
+        try:
+            controls = console.controls(_new_client(console, before))
+            assert controls is not None
+            uuid = controls.buttons["estop"]._impl.uuid
+            click = msgspec.msgpack.encode(
+                vm.GuiUpdateMessage(uuid=uuid, updates={"value": True}).as_serializable_dict()
+            )
+            per_state = measure_halts(link, rig, lambda: ws.send(click), watcher, args.halt_trials)
+        finally:
+            watcher.close()
+            ws.close()
+    finally:
+        console.stop()
+    return {"per_state": summarise(per_state), "trials": per_state, "sim_speed": args.sim_speed}
+
+
 def _summary(values: list[float]) -> dict[str, float]:
     ms = [1000 * v for v in values]
     return {
@@ -399,6 +444,10 @@ def report(result: dict[str, Any]) -> str:
         from harvestbot.cli.bench_console_edge import report_attack
 
         return report_attack(result["attack"])
+    if "estop_callback_ms" not in result:
+        from harvestbot.cli.bench_console_halt import report_halts
+
+        return "\n".join([f"link: {result['link']}", *report_halts(result["halt"]["per_state"])])
     cb, ws = result["estop_callback_ms"], result["estop_websocket_ms"]
     lines = [
         f"link: {result['link']}",
@@ -420,4 +469,8 @@ def report(result: dict[str, Any]) -> str:
         f"(target <= +{100 * STATUS_GROWTH_LIMIT:.0f} %: "
         f"{'OK' if result['status_ok'] else 'MISSED'})"
     )
+    if "halt" in result:
+        from harvestbot.cli.bench_console_halt import report_halts
+
+        lines += report_halts(result["halt"]["per_state"])
     return "\n".join(lines)
