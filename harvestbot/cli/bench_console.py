@@ -276,6 +276,7 @@ def simulated_link(speed: float) -> Iterator[tuple[RobotLink, Any]]:
                 rig.coordinator, rig.clock, farm.map, lambda: world_view(rig.world)
             )
             async with running(link):
+                await asyncio.sleep(0.1)  # let the link's refresh task start (send needs it)
                 held.update(link=link, rig=rig, loop=asyncio.get_running_loop())
                 ready.set()
                 await rig.coordinator.run()
@@ -375,9 +376,15 @@ def _press_to_halt(args: argparse.Namespace, link: RobotLink, rig: Any) -> dict[
     import msgspec.msgpack
     from viser import _messages as vm
 
-    from harvestbot.cli.bench_console_halt import BadgeWatcher, measure_halts, summarise
+    from harvestbot.cli.bench_console_halt import (
+        BadgeWatcher,
+        TimedLink,
+        measure_halts,
+        summarise,
+    )
 
-    console = Console(link, ConsoleConfig(host="127.0.0.1", port=0), token=None)
+    timed = TimedLink(link, rig.clock)
+    console = Console(timed, ConsoleConfig(host="127.0.0.1", port=0), token=None)
     console.start()
     try:
         before = set(console.server.get_clients())
@@ -391,7 +398,7 @@ def _press_to_halt(args: argparse.Namespace, link: RobotLink, rig: Any) -> dict[
             click = msgspec.msgpack.encode(
                 vm.GuiUpdateMessage(uuid=uuid, updates={"value": True}).as_serializable_dict()
             )
-            per_state = measure_halts(link, rig, lambda: ws.send(click), watcher, args.halt_trials)
+            per_state = measure_halts(timed, rig, lambda: ws.send(click), watcher, args.halt_trials)
         finally:
             watcher.close()
             ws.close()

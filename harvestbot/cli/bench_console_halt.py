@@ -82,6 +82,29 @@ def _wait(ok: Callable[[], bool], what: str, timeout_s: float = STATE_TIMEOUT_S)
     raise RuntimeError(f"{what}: not reached within {timeout_s} s")
 
 
+class TimedLink:
+    """A RobotLink that notes when the console hands it the emergency stop (wall and sim)."""
+
+    def __init__(self, inner: RobotLink, clock: Any) -> None:
+        self._inner = inner
+        self._clock = clock
+        self.estop_at: tuple[float, float] | None = None
+
+    def snapshot(self) -> Any:
+        return self._inner.snapshot()
+
+    def scene(self) -> Any:
+        return self._inner.scene()
+
+    def frame(self) -> Any:
+        return self._inner.frame()
+
+    def send(self, command: Command) -> None:
+        if command.kind is CommandKind.EMERGENCY_STOP and self.estop_at is None:
+            self.estop_at = (time.perf_counter(), self._clock.now())
+        self._inner.send(command)
+
+
 class SimAxes:
     """Every drive of the CAN emulator and the base, read on the simulated clock."""
 
@@ -119,6 +142,7 @@ def _enter(state: str, link: RobotLink, axes: SimAxes) -> None:
         )
     _wait(lambda: bool(axes.moving()), f"{state}: a drive moving")
     time.sleep(PRESS_AFTER_S[state])
+    _wait(lambda: bool(axes.moving()), f"{state}: a drive still moving")
 
 
 def _ready(link: RobotLink, axes: SimAxes) -> None:
@@ -133,9 +157,9 @@ def _ready(link: RobotLink, axes: SimAxes) -> None:
 
 
 def measure_halts(
-    link: RobotLink, rig: Any, press: Callable[[], None], watcher: BadgeWatcher, trials: int
+    link: TimedLink, rig: Any, press: Callable[[], None], watcher: BadgeWatcher, trials: int
 ) -> dict[str, list[dict[str, Any]]]:
-    """Press-to-halt in each state, ``trials`` times each."""
+    """Press-to-halt in each state, ``trials`` times each (``link``: the console's)."""
     axes = SimAxes(rig)
     out: dict[str, list[dict[str, Any]]] = {s: [] for s in STATES}
     for state in STATES:
@@ -144,15 +168,19 @@ def measure_halts(
             _enter(state, link, axes)
             moving = axes.moving()
             watcher.arm()
+            link.estop_at = None
             t0, s0 = time.perf_counter(), axes.clock.now()
             press()
             _wait(lambda: not axes.moving(), f"{state}: every axis halted", 60.0)
             halted_sim = axes.clock.now() - s0
             _wait(lambda: watcher.shown_at is not None, f"{state}: badge shown", 30.0)
-            assert watcher.shown_at is not None
+            assert watcher.shown_at is not None and link.estop_at is not None
+            sent_wall, sent_sim = link.estop_at
             out[state].append(
                 {
                     "halted_sim_s": round(halted_sim, 4),
+                    "sent_wall_s": round(sent_wall - t0, 4),
+                    "halted_after_sent_sim_s": round(halted_sim - (sent_sim - s0), 4),
                     "shown_wall_s": round(watcher.shown_at - t0, 3),
                     "moving_at_press": moving,
                     "run_state": link.snapshot().run_state.value,
@@ -167,12 +195,16 @@ def summarise(per_state: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     for state, trials in per_state.items():
         halted = [t["halted_sim_s"] for t in trials]
         shown = [t["shown_wall_s"] for t in trials]
+        sent = [t["sent_wall_s"] for t in trials]
+        after = [t["halted_after_sent_sim_s"] for t in trials]
         rows[state] = {
             "trials": len(trials),
             "halted_sim_ms_median": round(1000 * statistics.median(halted), 1),
             "halted_sim_ms_max": round(1000 * max(halted), 1),
             "shown_wall_ms_median": round(1000 * statistics.median(shown), 1),
             "shown_wall_ms_max": round(1000 * max(shown), 1),
+            "click_to_sent_wall_ms_max": round(1000 * max(sent), 1),
+            "sent_to_halted_sim_ms_max": round(1000 * max(after), 1),
             "halted_ok": max(halted) <= HALT_TARGET_S,
             "shown_ok": max(shown) <= SHOWN_TARGET_S,
             "moving_at_press": sorted({n for t in trials for n in t["moving_at_press"]}),
@@ -193,6 +225,8 @@ def report_halts(rows: dict[str, Any]) -> list[str]:
             f"{r['halted_sim_ms_max']} ms sim ({ok[r['halted_ok']]}); shown median "
             f"{r['shown_wall_ms_median']} ms, max {r['shown_wall_ms_max']} ms wall "
             f"({ok[r['shown_ok']]}); {r['trials']} trials; moving: "
-            f"{', '.join(r['moving_at_press'])}"
+            f"{', '.join(r['moving_at_press'])}; of which click -> link.send max "
+            f"{r['click_to_sent_wall_ms_max']} ms wall, link.send -> halted max "
+            f"{r['sent_to_halted_sim_ms_max']} ms sim"
         )
     return lines
