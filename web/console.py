@@ -296,8 +296,17 @@ class Console:
         controls.press_estop()
         return True
 
-    def _admit_widget(self, client_id: int, uuid: str) -> bool:
-        return self.guard.audit(client_id, uuid, "a widget update")
+    def _admit_widget(self, client_id: int, uuid: str, value: object) -> bool:
+        if not self.guard.audit(client_id, uuid, "a widget update"):
+            return False
+        with self._clients_lock:
+            controls = self._clients.get(client_id)
+        if controls is not None and controls.accepts(uuid, value):
+            return True
+        self.guard.refuse(
+            client_id, f"refused a {type(value).__name__} value for a widget of another type"
+        )
+        return False
 
     def _refuse_share(self, client_id: int) -> None:
         self.guard.refuse_share(client_id)

@@ -212,6 +212,14 @@ class ClientControls:
         log.info("%s: locked the controls", self.who)
         self._show_login()
 
+    def accepts(self, uuid: str, value: object) -> bool:
+        """Whether ``value`` has the type of this client's widget ``uuid`` (viser would otherwise
+        fail casting it, in a task of its own, with a traceback)."""
+        for handle in (*self._login, *self._controls):
+            if handle._impl.uuid == uuid:
+                return _same_kind(getattr(handle._impl, "value", None), value)
+        return False
+
     def is_estop(self, uuid: str) -> bool:
         """Whether ``uuid`` is this client's EMERGENCY STOP button."""
         return uuid == self._estop_uuid
@@ -256,6 +264,15 @@ class ClientControls:
             handle = self.buttons.get(key)
             if handle is not None and options and tuple(handle.options) != tuple(options):
                 handle.options = tuple(options)
+
+
+def _same_kind(current: object, value: object) -> bool:
+    """``value`` may replace ``current`` (a widget's value): same type, an int for a float."""
+    if isinstance(current, bool) or isinstance(value, bool):
+        return isinstance(current, bool) and isinstance(value, bool)
+    if isinstance(current, float):
+        return isinstance(value, int | float)
+    return current is not None and isinstance(value, type(current))
 
 
 def _text(value: object, what: str, *, longest: int = MAX_PATH_CHARS) -> str:

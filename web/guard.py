@@ -121,6 +121,13 @@ class ClientGuard:
 
         return handler
 
+    def refuse(self, client_id: int, what: str) -> None:
+        """Count and audit (throttled) another refused message of ``client_id``."""
+        with self._lock:
+            self._rejected[client_id] += 1
+            self._rejected_total += 1
+        self._warn.warn(client_id, "%s: %s", who(client_id, self._remote_of(client_id)), what)
+
     def refuse_share(self, client_id: int) -> None:
         """Count and audit a share-tunnel request (sharing is disabled)."""
         with self._lock:

@@ -87,8 +87,9 @@ class EdgeHooks:
 
     #: (client id, widget uuid) -> handled as the emergency stop (sent already).
     priority: Callable[[int, str], bool]
-    #: (client id, widget uuid) -> that client was given the widget (refusals are audited).
-    admit_widget: Callable[[int, str], bool]
+    #: (client id, widget uuid, value) -> that client was given the widget and the value has
+    #: its type (refusals are audited).
+    admit_widget: Callable[[int, str, object], bool]
     #: client id -> holds control (never evicted).
     is_operator: Callable[[int], bool]
     #: client id -> a share-tunnel request arrived (refused, counted).
@@ -279,7 +280,7 @@ class Edge:
                 self.counts.dropped_kinds["GuiUpdateMessage(not a value)"] += 1
                 self._refuse(peer, "ignored a widget update that is not a value")
                 return Verdict.DROP
-            if not self._hooks.admit_widget(cid, head.uuid):
+            if not self._hooks.admit_widget(cid, head.uuid, (head.updates or {}).get("value")):
                 self.counts.refused_widgets += 1
                 return Verdict.DROP
         try:

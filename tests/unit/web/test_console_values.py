@@ -40,7 +40,7 @@ def test_nan_infinite_and_huge_values_to_each_control_build_no_bad_command(
     client = raw_clients(console)
     b = console.controls(client.client_id).buttons
     devices, nodes = tuple(b["device"].options), tuple(b["node"].options)
-    caplog.set_level(logging.WARNING, logger="harvestbot.audit")
+    caplog.set_level(logging.WARNING)
     # Each value-holding control gets the bad value, then its action is clicked.
     for value_key, action in (
         ("step", "jog"), ("jog_arm", "jog"), ("device", "reset"), ("node", "drive"),
@@ -51,11 +51,16 @@ def test_nan_infinite_and_huge_values_to_each_control_build_no_bad_command(
     # Button groups and the checkbox get the bad value as their click.
     for key in ("run", "arms", "jog", "manual"):
         client.set_value(_uuid(b[key]), bad)
-    wait_until(lambda: caplog.text.count("refused a control value") >= 6)
+    client.set_value(_uuid(b["home"]), True)  # a good click last: all before it was handled
+    wait_until(lambda: CommandKind.HOME in [c.kind for c in link.commands()])
+    # A value of the wrong type never reaches the widget (8 of them: text and choices get a
+    # number); the number for the step does, and the jog built with it is refused.
+    wait_until(lambda: console.guard.rejected(client.client_id) == 8)
+    wait_until(lambda: "refused a control value: Step (mm)" in caplog.text)
     for command in link.commands():
         _check(command, devices, nodes)
-    kinds = [c.kind for c in link.commands()]
-    assert CommandKind.JOG not in kinds and CommandKind.DRIVE_EDGE not in kinds
+    assert CommandKind.JOG not in [c.kind for c in link.commands()]
+    assert "Traceback" not in caplog.text
 
 
 @pytest.mark.parametrize("step", [*BAD, 0.0, 50.0001, -5.0, "10", None])
@@ -115,3 +120,19 @@ def test_a_viewer_leaving_sends_nothing(make_console, raw_clients, link, monkeyp
     viewer.close()
     wait_until(lambda: console.stats().clients == 0)
     assert link.commands() == []
+
+
+def test_a_value_of_the_wrong_type_is_refused_at_the_edge(make_console, raw_clients, caplog):
+    """viser would cast it in a task of its own and log the failure with a traceback."""
+    console = make_console(token=None)
+    client = raw_clients(console)
+    b = console.controls(client.client_id).buttons
+    caplog.set_level(logging.WARNING)
+    client.set_value(_uuid(b["step"]), "abc")
+    client.set_value(_uuid(b["manual"]), "yes")
+    client.set_value(_uuid(b["path"]), 5)
+    client.set_value(_uuid(b["step"]), [1, 2])
+    wait_until(lambda: console.guard.rejected(client.client_id) == 4)
+    assert b["step"].value == 10.0
+    assert "widget of another type" in caplog.text
+    assert not [r for r in caplog.records if r.levelno >= logging.ERROR]
