@@ -105,7 +105,7 @@ class Console:
             ),
             machine_names=_machine_names() if config.host in ("0.0.0.0", "::", "") else (),
         )  # fmt: skip
-        self.guard = ClientGuard(self.edge.remote_of)
+        self.guard = ClientGuard(self.edge.remote_of, self.edge.warnings)
         self._server: viser.ViserServer | None = None
         self._scene3d: Scene3D | None = None
         self._clients: dict[int, ClientControls] = {}

@@ -37,13 +37,17 @@ _GUI_MESSAGES: tuple[tuple[type[Any], str], ...] = (
 class ClientGuard:
     """Remembers which widget belongs to which client and audits what clients send."""
 
-    def __init__(self, remote_of: Callable[[int | None], str | None] = lambda _: None) -> None:
+    def __init__(
+        self,
+        remote_of: Callable[[int | None], str | None] = lambda _: None,
+        warnings: ThrottledWarnings | None = None,
+    ) -> None:
         self._lock = threading.Lock()
         self._owner: dict[str, int] = {}
         self._rejected: Counter[int] = Counter()
         self._rejected_total = 0
         self._remote_of = remote_of
-        self._warn = ThrottledWarnings()
+        self._warn = ThrottledWarnings() if warnings is None else warnings
         self.refused_shares = 0
 
     def give(self, client_id: int, *handles: Any) -> None:

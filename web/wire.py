@@ -141,6 +141,12 @@ class Edge:
         self._ws = websock_server
 
     @property
+    def warnings(self) -> ThrottledWarnings:
+        """The throttled audit lines of this console (shared with its guard: one budget per
+        client)."""
+        return self._warn
+
+    @property
     def origins(self) -> frozenset[str]:
         """The Origin headers accepted (empty before ``attach``)."""
         return frozenset() if self._policy is None else self._policy.origins

@@ -5,9 +5,10 @@ Per trial the robot is reset (homed, idle), the state is entered (Home; Reset of
 manual mode and a 50 mm jog; a started run with an arm moving), and once a drive moves the
 e-stop is clicked as a browser does: a GuiUpdateMessage on an operator's websocket. Measured:
 
-- **halted (simulated s)**: from the click to the first moment every drive of the CAN emulator
-  (both arms' x, y, z and the punnet station) and the base stand still, on the simulated clock
-  (the drives' velocity is updated on the emulator's tick, so this is late by up to one tick);
+- **halted (simulated s)**: from the click to the moment every drive of the CAN emulator (both
+  arms' x, y, z and the punnet station) stands still: the end of the last drive's demand
+  profile (its quick-stop ramp), read once all stand still, on the simulated clock; the base is
+  polled (it does not move in these states). The polled time is kept as an upper bound;
 - **shown (wall s)**: from the click to the websocket delivering the run-state badge
   ``estopped`` to that browser.
 
@@ -113,6 +114,10 @@ class SimAxes:
         self._platform = rig.platform
         self.clock = rig.clock
 
+    def profile_end(self) -> float:
+        """Simulated time at which the last drive's demand trajectory ends."""
+        return max(d.motion.end_time for d in self._drives.values())
+
     def moving(self) -> list[str]:
         """Names of what moves now."""
         now = self.clock.now()
@@ -172,13 +177,15 @@ def measure_halts(
             t0, s0 = time.perf_counter(), axes.clock.now()
             press()
             _wait(lambda: not axes.moving(), f"{state}: every axis halted", 60.0)
-            halted_sim = axes.clock.now() - s0
+            polled_sim = axes.clock.now() - s0
+            halted_sim = max(0.0, axes.profile_end() - s0)
             _wait(lambda: watcher.shown_at is not None, f"{state}: badge shown", 30.0)
             assert watcher.shown_at is not None and link.estop_at is not None
             sent_wall, sent_sim = link.estop_at
             out[state].append(
                 {
                     "halted_sim_s": round(halted_sim, 4),
+                    "halted_polled_sim_s": round(polled_sim, 4),
                     "sent_wall_s": round(sent_wall - t0, 4),
                     "halted_after_sent_sim_s": round(halted_sim - (sent_sim - s0), 4),
                     "shown_wall_s": round(watcher.shown_at - t0, 3),
@@ -196,11 +203,13 @@ def summarise(per_state: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
         halted = [t["halted_sim_s"] for t in trials]
         shown = [t["shown_wall_s"] for t in trials]
         sent = [t["sent_wall_s"] for t in trials]
+        polled = [t["halted_polled_sim_s"] for t in trials]
         after = [t["halted_after_sent_sim_s"] for t in trials]
         rows[state] = {
             "trials": len(trials),
             "halted_sim_ms_median": round(1000 * statistics.median(halted), 1),
             "halted_sim_ms_max": round(1000 * max(halted), 1),
+            "halted_polled_sim_ms_max": round(1000 * max(polled), 1),
             "shown_wall_ms_median": round(1000 * statistics.median(shown), 1),
             "shown_wall_ms_max": round(1000 * max(shown), 1),
             "click_to_sent_wall_ms_max": round(1000 * max(sent), 1),
@@ -222,7 +231,8 @@ def report_halts(rows: dict[str, Any]) -> list[str]:
     for state, r in rows.items():
         lines.append(
             f"  {state:6s} halted median {r['halted_sim_ms_median']} ms, max "
-            f"{r['halted_sim_ms_max']} ms sim ({ok[r['halted_ok']]}); shown median "
+            f"{r['halted_sim_ms_max']} ms sim ({ok[r['halted_ok']]}; polled max "
+            f"{r['halted_polled_sim_ms_max']} ms); shown median "
             f"{r['shown_wall_ms_median']} ms, max {r['shown_wall_ms_max']} ms wall "
             f"({ok[r['shown_ok']]}); {r['trials']} trials; moving: "
             f"{', '.join(r['moving_at_press'])}; of which click -> link.send max "

@@ -169,15 +169,18 @@ def test_an_operators_flood_is_rate_limited_but_the_estop_overtakes_it(
     assert console.edge.counts.priority == 1
 
 
-def test_a_viewer_cannot_drain_anything_and_its_floods_are_counted(make_console, raw_clients, link):
+def test_a_viewers_flood_is_counted_and_logs_a_few_lines(make_console, raw_clients, link, caplog):
     console = make_console()
     viewer = raw_clients(console)
-    for i in range(200):
+    caplog.set_level(logging.INFO, logger="harvestbot.audit")
+    for i in range(300):
         viewer.set_value(f"made-up-{i}", True)
     wait_until(
-        lambda: console.edge.counts.rate_limited + console.edge.counts.refused_widgets == 200
+        lambda: console.edge.counts.rate_limited + console.edge.counts.refused_widgets == 300
     )
     assert link.commands() == []
+    refusals = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(refusals) <= 5  # throttled per client: 5 lines per 10 s, then a count
 
 
 def test_connection_cap_evicts_the_oldest_viewer_never_an_operator(make_console, raw_clients):
