@@ -384,7 +384,9 @@ def _press_to_halt(args: argparse.Namespace, link: RobotLink, rig: Any) -> dict[
     )
 
     timed = TimedLink(link, rig.clock)
-    console = Console(timed, ConsoleConfig(host="127.0.0.1", port=0), token=None)
+    console = Console(
+        timed, ConsoleConfig(host="127.0.0.1", port=0), token=None, render_hz=args.render_hz
+    )
     console.start()
     try:
         before = set(console.server.get_clients())
@@ -404,7 +406,10 @@ def _press_to_halt(args: argparse.Namespace, link: RobotLink, rig: Any) -> dict[
             ws.close()
     finally:
         console.stop()
-    return {"per_state": summarise(per_state), "trials": per_state, "sim_speed": args.sim_speed}
+    return {
+        "per_state": summarise(per_state), "trials": per_state, "sim_speed": args.sim_speed,
+        "render_hz": args.render_hz,
+    }  # fmt: skip
 
 
 def _summary(values: list[float]) -> dict[str, float]:

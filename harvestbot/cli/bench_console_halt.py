@@ -32,6 +32,7 @@ STATES = ("home", "reset", "jog", "pick")
 #: A drive moves when its profile velocity is not 0 (counts/s); waits for a state (wall s).
 STATE_TIMEOUT_S = 120.0
 POLL_S = 0.0005
+READY_ATTEMPTS = 3
 ESTOPPED_BADGE = b'data-state="estopped"'
 #: Wall seconds from the first drive moving to the press (Home then e-stop 0.3 s later, as the
 #: issue found it; a 50 mm jog lasts 0.8 s simulated, so it is caught mid-way).
@@ -151,14 +152,23 @@ def _enter(state: str, link: RobotLink, axes: SimAxes) -> None:
 
 
 def _ready(link: RobotLink, axes: SimAxes) -> None:
-    """Reset (which homes) and wait until idle with nothing moving."""
-    link.send(Command(CommandKind.RESET, source="bench"))
-    time.sleep(0.2)
-    _wait(
-        lambda: link.snapshot().run_state is RunState.IDLE and not axes.moving(),
-        "idle after reset",
-    )
-    time.sleep(0.2)  # the reset command's task ends after the state turns idle
+    """Reset (which homes) and wait until idle with nothing moving; a reset that fails (on a
+    loaded machine an emulated drive may miss a heartbeat) is repeated."""
+    for attempt in range(READY_ATTEMPTS):
+        link.send(Command(CommandKind.RESET, source="bench"))
+        time.sleep(0.2)
+        try:
+            _wait(
+                lambda: link.snapshot().run_state is RunState.IDLE and not axes.moving(),
+                "idle after reset",
+                STATE_TIMEOUT_S / READY_ATTEMPTS,
+            )
+        except RuntimeError:
+            if attempt == READY_ATTEMPTS - 1:
+                raise
+            continue
+        time.sleep(0.2)  # the reset command's task ends after the state turns idle
+        return
 
 
 def measure_halts(
