@@ -244,7 +244,7 @@ class Edge:
             finally:
                 with self._lock:
                     self._peers.pop(connection, None)
-                if getattr(connection, "close_code", None) == CloseCode.MESSAGE_TOO_BIG:
+                if _close_sent(connection) == CloseCode.MESSAGE_TOO_BIG:
                     self.counts.oversized += 1
                     self._refuse(peer, "sent a message over console.max_message_bytes; closed")
                 self._warn.forget(peer.client_id)
@@ -335,6 +335,12 @@ def _address(connection: Any) -> str:
         return "unknown"
     host, port = addr[0], addr[1]
     return f"[{host}]:{port}" if ":" in str(host) else f"{host}:{port}"
+
+
+def _close_sent(connection: Any) -> int | None:
+    """The code of the close frame the server sent on ``connection``, if any."""
+    frame = getattr(getattr(connection, "protocol", None), "close_sent", None)
+    return None if frame is None else int(frame.code)
 
 
 def _is_upgrade(request: Any) -> bool:

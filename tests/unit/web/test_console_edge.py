@@ -128,6 +128,7 @@ def test_an_oversized_message_closes_only_its_sender(make_console, raw_clients):
     big.send(vm.GuiFormDirtyMessage(uuid="x" * 10_000))
     wait_until(lambda: big.client_id not in console.server.get_clients())
     assert other.client_id in console.server.get_clients()
+    wait_until(lambda: console.edge.counts.oversized == 1)
 
 
 def test_malformed_frames_close_the_sender_with_one_line_and_no_traceback(
