@@ -1,8 +1,9 @@
 """``harvestbot bench console --sim``: press-to-halt of the console's EMERGENCY STOP during Home,
 Reset, a jog and a pick, on the real controller driving the simulated robot (issue 18).
 
-Per trial the robot is reset (homed, idle), the state is entered (Home; Reset of every device;
-manual mode and a 50 mm jog; a started run with an arm moving), and once a drive moves the
+Per trial the robot is reset (homed, idle), the state is entered (Home after a run was started
+and stopped with the arms out; Reset of every device after a run was e-stopped with the arms
+out; manual mode and a 50 mm jog; a started run with an arm moving), and once a drive moves the
 e-stop is clicked as a browser does: a GuiUpdateMessage on an operator's websocket. Measured:
 
 - **halted (simulated s)**: from the click to the moment every drive of the CAN emulator (both
@@ -33,6 +34,10 @@ STATES = ("home", "reset", "jog", "pick")
 STATE_TIMEOUT_S = 120.0
 POLL_S = 0.0005
 READY_ATTEMPTS = 3
+#: Wall seconds a run goes on before Home/Reset trials stop it: the arms are then out.
+AWAY_S = 1.0
+#: Wall seconds for a stopped run's task to end (Reset is refused while it runs).
+SETTLE_S = 1.0
 ESTOPPED_BADGE = b'data-state="estopped"'
 #: Wall seconds from the first drive moving to the press (Home then e-stop 0.3 s later, as the
 #: issue found it; a 50 mm jog lasts 0.8 s simulated, so it is caught mid-way).
@@ -129,26 +134,36 @@ class SimAxes:
 
 
 def _enter(state: str, link: RobotLink, axes: SimAxes) -> None:
-    """Put the robot into ``state`` with something moving."""
+    """Put the robot into ``state`` with something moving. Home and Reset start with the arms
+    out in the row (a run started, then stopped or e-stopped), so homing has a way to go."""
     send = link.send
-    if state == "home":
-        send(Command(CommandKind.HOME, source="bench"))
-    elif state == "reset":
-        send(Command(CommandKind.RESET, source="bench"))
+    if state in ("home", "reset"):
+        _start_picking(link)
+        time.sleep(AWAY_S)
+        send(Command(CommandKind.STOP if state == "home" else CommandKind.EMERGENCY_STOP,
+                     source="bench"))  # fmt: skip
+        at_rest = RunState.STOPPED if state == "home" else RunState.ESTOPPED
+        _wait(lambda: link.snapshot().run_state is at_rest and not axes.moving(), "arms out")
+        time.sleep(SETTLE_S)  # the run's task winds down after the state changed
+        send(Command(CommandKind.HOME if state == "home" else CommandKind.RESET, source="bench"))
     elif state == "jog":
         send(Command(CommandKind.MANUAL, source="bench", on=True))
         _wait(lambda: link.snapshot().run_state is RunState.MANUAL, "manual mode")
         send(Command(CommandKind.JOG, source="bench", arm=ArmId(1), delta_mm=(50.0, 0.0, 0.0)))
     else:
-        send(Command(CommandKind.START, source="bench", resume=False))
-        _wait(lambda: link.snapshot().run_state is RunState.RUNNING, "running", STATE_TIMEOUT_S)
-        _wait(
-            lambda: any(a.activity not in ("idle", "") for a in link.snapshot().arms),
-            "an arm picking",
-        )
+        _start_picking(link)
     _wait(lambda: bool(axes.moving()), f"{state}: a drive moving")
     time.sleep(PRESS_AFTER_S[state])
     _wait(lambda: bool(axes.moving()), f"{state}: a drive still moving")
+
+
+def _start_picking(link: RobotLink) -> None:
+    link.send(Command(CommandKind.START, source="bench", resume=False))
+    _wait(lambda: link.snapshot().run_state is RunState.RUNNING, "running")
+    _wait(
+        lambda: any(a.activity not in ("idle", "") for a in link.snapshot().arms),
+        "an arm picking",
+    )
 
 
 def _ready(link: RobotLink, axes: SimAxes) -> None:
