@@ -239,6 +239,10 @@ class StationInWorld:
         self.world.set_station_up(False)
         await self.station.down()
 
+    async def quick_stop(self) -> None:
+        """Stop the lift at once (the emergency stop)."""
+        await self.station.quick_stop()
+
 
 def _render_inputs(world: World) -> RenderInputs:
     live = world.render_inputs()

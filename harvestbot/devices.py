@@ -123,6 +123,10 @@ class PunnetStation(Protocol):
         """Return to the lower position."""
         ...
 
+    async def quick_stop(self) -> None:
+        """Stop the lift at once (the emergency stop); homing is needed again afterwards."""
+        ...
+
 
 @runtime_checkable
 class Gripper(Protocol):

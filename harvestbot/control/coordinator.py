@@ -445,12 +445,16 @@ class Coordinator:
         )
 
     async def emergency_stop(self, reason: str) -> None:
-        """Quick stop of every axis and the base at once, whatever the robot is doing, then
+        """Quick stop of every axis (the arms' and the station's) and the base at once, whatever
+        the robot is doing, then
         cancel the command in progress (Home, Reset, a jog) and end the run; reset needed."""
         # Set first: moves in flight now fail with "quick stop" and must not read as a fault.
         self._estop_reason = reason
         platform = self.devices.platform
-        stops: list[Awaitable[object]] = [self._all_arms(lambda a: a.quick_stop())]
+        stops: list[Awaitable[object]] = [
+            self._all_arms(lambda a: a.quick_stop()),
+            self.devices.station.quick_stop(),
+        ]
         if platform is not None:
             stops.append(platform.stop())
         await asyncio.gather(*stops, return_exceptions=True)

@@ -375,6 +375,11 @@ class DirectStation:
             raise DeviceError("station", "not homed: home() first")
         await self._go(self.config.down_mm, STATION_SPEED_MM_S)
 
+    async def quick_stop(self) -> None:
+        """Stop the lift now; homing needed again."""
+        self.mover.stop()
+        self.homed = False
+
     async def reset(self) -> None:
         """Clear a fault; homing needed again."""
         self.faulted = False

@@ -65,6 +65,10 @@ class CanPunnetStation:
         """Return to the lower position."""
         await self._move(self.config.down_mm)
 
+    async def quick_stop(self) -> None:
+        """CiA 402 quick stop of the lift; reset() and home() are needed afterwards."""
+        self.axis.quick_stop()
+
     async def reset(self) -> None:
         """Fault reset and re-enable; homing is needed again."""
         await self.axis.recover()
