@@ -243,6 +243,10 @@ class StationInWorld:
         """Stop the lift at once (the emergency stop)."""
         await self.station.quick_stop()
 
+    async def reset(self) -> None:
+        """Clear a fault or a quick stop."""
+        await self.station.reset()
+
 
 def _render_inputs(world: World) -> RenderInputs:
     live = world.render_inputs()

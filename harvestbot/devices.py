@@ -124,7 +124,11 @@ class PunnetStation(Protocol):
         ...
 
     async def quick_stop(self) -> None:
-        """Stop the lift at once (the emergency stop); homing is needed again afterwards."""
+        """Stop the lift at once (the emergency stop); reset and homing needed afterwards."""
+        ...
+
+    async def reset(self) -> None:
+        """Clear a fault or a quick stop and re-enable; homing is needed again."""
         ...
 
 

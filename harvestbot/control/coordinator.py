@@ -497,6 +497,7 @@ class Coordinator:
                 await arm.reset()
                 await arm.home()
         if device in (None, "station"):
+            await self.devices.station.reset()
             await self.devices.station.home()
         for arm_id, arm in self.devices.arms.items():
             self.guard.place(arm_id, arm.status().position.x)
@@ -634,9 +635,11 @@ class Coordinator:
     def _fault_watch(self) -> FaultWatch:
         d = self.devices
         sources = [*d.arms.values(), d.station, *d.grippers.values(), d.camera, d.platform]
-        return FaultWatch(
+        watch = FaultWatch(
             d.arms, d.station, self.clock, self.incidents, self._device_fault, sources
         )
+        watch.own_stop = lambda: self._estop_reason is not None
+        return watch
 
     async def _device_fault(self, device: str, reason: str) -> None:
         """A fault on any axis, moving or not: quick stop of the faulted arm, halt of the others

@@ -80,6 +80,9 @@ class FaultWatch:
         self.sources = [c for c in counters if isinstance(c, CountsFaults)]
         self._seen: dict[tuple[str, str], int] = {}
         self.fault: DeviceError | None = None
+        # True while the controller's own emergency stop is under way: what its quick stops
+        # do to the devices (the station reads faulted) is not a fault.
+        self.own_stop: Callable[[], bool] = lambda: False
 
     async def run(self) -> None:
         """Watch until cancelled; raises DeviceError at the first fault (after ``on_fault``)."""
@@ -115,6 +118,8 @@ class FaultWatch:
             queue.put_nowait(status)
 
     async def _check(self, status: ArmStatus) -> None:
+        if self.own_stop():
+            return
         label = status.arm.label
         if status.health in FAULTY and not (status.fault_reason or "").endswith(OWN_QUICK_STOP):
             axis, reason = split_reason(status.fault_reason)

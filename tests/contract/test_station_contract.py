@@ -49,3 +49,7 @@ async def test_a_quick_stop_stops_the_lift_and_needs_homing_again(rig):
     assert station.position_mm == pytest.approx(stopped_at, abs=0.01)
     with pytest.raises(DeviceError):
         await station.up()  # homing (and on the drive a reset) first
+    await station.reset()
+    await station.home()
+    await station.up()
+    assert station.position_mm == pytest.approx(180.0, abs=0.6)
