@@ -6,7 +6,10 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import time
 from collections.abc import Callable
+from dataclasses import replace
+from typing import Protocol
 
 import cv2
 import numpy as np
@@ -20,6 +23,7 @@ from harvestbot.state import (
     Command,
     FrameView,
     MapView,
+    PlantView,
     SceneView,
     Snapshot,
     TargetState,
@@ -27,13 +31,29 @@ from harvestbot.state import (
 
 #: Snapshots are refreshed at the arms' status rate.
 SNAPSHOT_PERIOD_S = 0.025
-#: The slow-changing scene (plants, map) is rebuilt this often.
-SCENE_PERIOD_S = 0.5
+#: The scene (plants, berries, the base offset) is looked at this often (real seconds: a sped-up
+#: simulation must not cost the browser more); a new SceneView (a new version) is made only when
+#: something in it changed.
+SCENE_PERIOD_S = 0.2
 #: Camera image scale for the console and the point-cloud decimation (every n-th pixel).
 FRAME_SCALE = 0.5
 CLOUD_STRIDE = 8
 
-SceneSource = Callable[[], tuple[tuple[BoxView, ...], tuple[BerryView, ...]]]
+
+class RowSource(Protocol):
+    """The row as the simulator shows it (``harvestbot.sim.scene_view.RowView``)."""
+
+    @property
+    def boxes(self) -> tuple[BoxView, ...]: ...
+    @property
+    def plants(self) -> tuple[PlantView, ...]: ...
+    @property
+    def berries(self) -> tuple[BerryView, ...]: ...
+    @property
+    def base_offset_mm(self) -> float: ...
+
+
+SceneSource = Callable[[], RowSource]
 
 
 def map_view(tmap: TopoMap) -> MapView:
@@ -41,6 +61,7 @@ def map_view(tmap: TopoMap) -> MapView:
     return MapView(
         tuple((n.name, n.x_m, n.y_m, n.kind.value) for n in tmap.nodes()),
         tuple((e.source, e.target, e.action.value) for e in tmap.edges()),
+        tuple((r.row_id, r.start, r.end) for r in tmap.rows.values()),
     )
 
 
@@ -93,7 +114,7 @@ class ControllerLink:
         next_scene = 0.0
         while True:
             self._snapshot = self.coordinator.snapshot()
-            now = self.clock.now()
+            now = time.monotonic()
             if now >= next_scene:
                 self._refresh_scene()
                 next_scene = now + SCENE_PERIOD_S
@@ -101,16 +122,22 @@ class ControllerLink:
             await self.clock.sleep(SNAPSHOT_PERIOD_S)
 
     def _refresh_scene(self) -> None:
-        boxes: tuple[BoxView, ...] = ()
-        berries: tuple[BerryView, ...] = ()
+        """A new SceneView only when its content changed (observers redraw on a new version)."""
+        old = self._scene
         if self._scene_source is not None:
-            boxes, berries = self._scene_source()
-        else:  # the real robot: only what it perceived
+            row = self._scene_source()
+            new = replace(
+                old, boxes=row.boxes, plants=row.plants, berries=row.berries,
+                base_offset_mm=row.base_offset_mm,
+            )  # fmt: skip
+        else:  # the real robot: only what it perceived, in the arm frame (offset 0)
             berries = tuple(
                 BerryView(t.key, t.position_mm, t.diameter_mm, 1.0, _state_name(t.state))
                 for t in self._snapshot.targets
             )
-        self._scene = SceneView(self._scene.version + 1, boxes, berries, self._map)
+            new = replace(old, berries=berries)
+        if new != old:
+            self._scene = replace(new, version=old.version + 1)
 
     def _refresh_frame(self) -> None:
         perceiver = self.coordinator.perceiver

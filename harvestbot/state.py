@@ -199,6 +199,50 @@ class Counters:
 
 
 @dataclass(frozen=True, slots=True)
+class Progress:
+    """How far the run has got along its tour, and what is left (what the operator asks first).
+
+    ``expected`` and ``remaining_s`` are extrapolated from the image areas done so far (the robot
+    cannot know the berries of areas it has not seen); None until one area is done."""
+
+    row: int  # 1-based position of the current row in the tour, 0 before the first area
+    rows: int
+    row_name: str | None
+    area: int  # 1-based position of the current image area in the tour, 0 before the first
+    areas: int
+    areas_done: int  # including areas a resumed run did before
+    done_nodes: tuple[str, ...]  # the map nodes of the image areas done
+    picked: int
+    attempted: int  # targets attempted at least once
+    expected: int | None  # targets the whole tour should give, extrapolated
+    punnets: int  # punnets filled this run
+    elapsed_s: float  # run time on the controller's clock since Start
+    remaining_s: float | None  # extrapolated run time left
+
+    def line(self) -> str:
+        """The figures in one line (the headless progress line; the console shows the same)."""
+        row = f"row {self.row} of {self.rows}" if self.row else f"{self.rows} row(s)"
+        if self.row_name:
+            row += f" ({self.row_name})"
+        area = f"image area {self.area} of {self.areas}" if self.area else f"{self.areas} areas"
+        expected = "" if self.expected is None else f", ~{self.expected} expected"
+        left = "" if self.remaining_s is None else f", ~{clock(self.remaining_s)} left"
+        return (
+            f"{row} · {area} ({self.areas_done} done) · {self.picked} picked of "
+            f"{self.attempted} attempted{expected} · {self.punnets} punnet(s) filled · "
+            f"run time {clock(self.elapsed_s)}{left}"
+        )
+
+
+def clock(seconds: float) -> str:
+    """A duration as h:mm:ss, or m:ss under an hour."""
+    s = max(0, round(seconds))
+    h, rem = divmod(s, 3600)
+    m, sec = divmod(rem, 60)
+    return f"{h}:{m:02d}:{sec:02d}" if h else f"{m}:{sec:02d}"
+
+
+@dataclass(frozen=True, slots=True)
 class Snapshot:
     """Everything an observer may know about the robot at one moment. Immutable: observers can
     keep it, compare it or render it from another thread without locks."""
@@ -225,6 +269,12 @@ class Snapshot:
     run_id: int | None = None  # the records' run id of the current (or last) run
     # What Start would resume ("run 3: 12 of 40 image areas done"), None when Start begins anew.
     resumable: str | None = None
+    progress: Progress | None = None
+    # time.time() when the snapshot was taken and, per event in ``events``, when it was logged:
+    # the console shows wall-clock times beside run times (``time_s`` may run faster in simulation).
+    wall_time_s: float | None = None
+    event_wall_s: tuple[float | None, ...] = ()
+    run_started_s: float | None = None  # controller clock at the run's Start
 
 
 @dataclass(frozen=True, slots=True)
@@ -233,7 +283,7 @@ class BerryView:
     exist; in simulation the world's berries with their true ripeness and state."""
 
     berry_id: str
-    position_mm: tuple[float, float, float]  # arm frame at the current base offset
+    position_mm: tuple[float, float, float]  # row frame (SceneView.base_offset_mm)
     diameter_mm: float
     ripeness: float
     state: str  # hanging, target, picked, failed, skipped
@@ -242,7 +292,7 @@ class BerryView:
 
 @dataclass(frozen=True, slots=True)
 class BoxView:
-    """An axis-aligned box in the arm frame (mm): the gutter, the punnet station."""
+    """An axis-aligned box in the row frame (mm): the gutter, the punnet station."""
 
     name: str
     center_mm: tuple[float, float, float]
@@ -251,7 +301,7 @@ class BoxView:
 
 @dataclass(frozen=True, slots=True)
 class PlantView:
-    """A plant of the world as the console draws it: its crown and leaf centres (arm frame, mm)."""
+    """A plant of the world as the console draws it: its crown and leaf centres (row frame, mm)."""
 
     plant_id: str
     crown_mm: tuple[float, float, float]
@@ -264,18 +314,23 @@ class MapView:
 
     nodes: tuple[tuple[str, float, float, str], ...]  # name, x_m, y_m, kind
     edges: tuple[tuple[str, str, str], ...]  # from, to, action
+    rows: tuple[tuple[str, str, str], ...] = ()  # row name, start node, end node
 
 
 @dataclass(frozen=True, slots=True)
 class SceneView:
-    """What changes slowly: the plants in front of the robot and the map. ``version`` increases
-    whenever any of it changes, so observers redraw only then."""
+    """What changes slowly: the plants of the row and the map. ``version`` increases whenever
+    any of it changes, so observers look again only then (and redraw only the parts that did).
+
+    Boxes, berries and plants are in the row frame: ``x_arm = x_row - base_offset_mm``
+    (docs/conventions.md), so the base driving along the row changes only ``base_offset_mm``."""
 
     version: int
     boxes: tuple[BoxView, ...]
     berries: tuple[BerryView, ...]
     map: MapView
     plants: tuple[PlantView, ...] = ()
+    base_offset_mm: float = 0.0
 
 
 @dataclass(frozen=True, slots=True, eq=False)

@@ -18,20 +18,19 @@ import time
 from collections import deque
 from dataclasses import dataclass
 
-import numpy as np
 import viser
-import viser.uplot
 
 from harvestbot.config.models import ConsoleConfig
 from harvestbot.core.errors import ConfigurationError
-from harvestbot.state import Command, CommandKind, Counters, RobotLink, RunState, Snapshot
+from harvestbot.state import Command, CommandKind, FrameView, RobotLink, RunState, Snapshot
 from web import panels
 from web.audit import log as audit
 from web.audit import who
 from web.auth import OperatorGate, check_bind, require_token
 from web.controls import ClientControls
 from web.guard import ClientGuard
-from web.scene3d import Scene3D
+from web.scene3d import FOLLOW_CAMERA, Scene3D
+from web.view_panels import ClientView, SharedPanels
 from web.wire import Edge, EdgeCounts, EdgeHooks, serving
 
 log = logging.getLogger("web.console")
@@ -43,9 +42,6 @@ PANEL_HZ = 4.0
 CLOUD_HZ = 3.0
 IMAGE_HZ = 3.0
 PLOT_HZ = 1.0
-#: Widths of the right (controls, run, counters) and left (camera, devices, log) panels (px).
-MAIN_PANEL_PX = 380
-SIDE_PANEL_PX = 360
 #: Status latencies kept for the benchmark (s).
 LATENCY_SAMPLES = 4000
 #: How long ``stop`` waits for the render thread to finish a frame (s).
@@ -119,8 +115,8 @@ class Console:
         self._last_snapshot_time: float | None = None
         self._latencies: deque[float] = deque(maxlen=LATENCY_SAMPLES)
         self._next = {"panel": 0.0, "cloud": 0.0, "image": 0.0, "plot": 0.0}
-        self._panel_text: dict[str, str] = {}
         self._drawn_state: RunState | None = None
+        self._views: dict[int, ClientView] = {}
 
     # ------------------------------------------------------------------ lifecycle
     def start(self, *, render_thread: bool = True) -> None:
@@ -145,9 +141,8 @@ class Console:
         server.gui.configure_theme(
             show_share_button=False, control_width="large", brand_color=(200, 30, 60)
         )
-        server.initial_camera.position = (0.6, -1.25, 0.62)
-        server.initial_camera.look_at = (0.6, 0.3, 0.25)
-        self._build_panels(server)
+        server.initial_camera.position, server.initial_camera.look_at = FOLLOW_CAMERA
+        self._panels = SharedPanels(server)
         self._scene3d = Scene3D(server)
         server.on_client_connect(self._on_connect)
         server.on_client_disconnect(self._on_disconnect)
@@ -241,6 +236,8 @@ class Console:
             alive = self._alive(cid)
             if alive:
                 self._clients[cid] = controls
+                if self._scene3d is not None:
+                    self._views[cid] = ClientView(client, self.guard, self._scene3d)
         if not alive:
             self._forget(cid)
             return
@@ -254,6 +251,7 @@ class Console:
         cid = client.client_id
         with self._clients_lock:
             controls = self._clients.pop(cid, None)
+            self._views.pop(cid, None)
         was_operator = self.gate.is_operator(cid) and controls is not None
         self._forget(cid)
         name = controls.who if controls is not None else who(cid, None)
@@ -311,38 +309,6 @@ class Console:
     def _refuse_share(self, client_id: int) -> None:
         self.guard.refuse_share(client_id)
 
-    # ------------------------------------------------------------------ panels
-    def _build_panels(self, server: viser.ViserServer) -> None:
-        """Shared, read-only panels: run state, counters and plot on the right (with the
-        client's own controls above them), camera, devices and the event log on the left."""
-        gui = server.gui
-        gui.main_panel.dock_right()
-        gui.main_panel.set_width(MAIN_PANEL_PX)
-        with gui.add_folder("Run", order=0):
-            self._state_html = gui.add_html("")
-        with gui.add_folder("Counters", order=1):
-            self._counters_html = gui.add_html("")
-        with gui.add_folder("Cycle times", order=2):
-            self._plot = gui.add_uplot(
-                panels.cycle_series(_EMPTY),
-                (
-                    viser.uplot.Series(label="t (s)"),
-                    viser.uplot.Series(label="arm 1 (s)", stroke="#2856c8", width=2),
-                    viser.uplot.Series(label="arm 2 (s)", stroke="#c8781e", width=2),
-                ),
-                scales={"x": viser.uplot.Scale(time=False, auto=True)},
-                height=140,
-            )
-        side = gui.add_panel()
-        with side.add_tab("Camera and log", viser.Icon.CAMERA):
-            self._image = gui.add_image(np.zeros((24, 32, 3), np.uint8), format="jpeg")
-            with gui.add_folder("Devices", expand_by_default=True):
-                self._devices_md = gui.add_html("")
-            with gui.add_folder("Event log"):
-                self._events_md = gui.add_markdown("")
-        side.dock_left()
-        side.set_width(SIDE_PANEL_PX)
-
     # ------------------------------------------------------------------ rendering
     def _run(self) -> None:
         while not self._stopping.is_set():
@@ -372,14 +338,13 @@ class Console:
                     scene3d.draw_frame(self._link.frame())
                 # A new run state (an e-stop above all) is shown at once, not at the panel rate.
                 if self._due("panel", now, PANEL_HZ) or snap.run_state is not self._drawn_state:
-                    self._draw_panels(snap)
+                    self._panels.draw_text(snap)
+                    self._panels.draw_map(snap, view)
                     self._drawn_state = snap.run_state
                 if self._due("image", now, IMAGE_HZ):
-                    frame = self._link.frame()
-                    if frame is not None:
-                        self._image.image = panels.annotate(frame)
+                    self._draw_camera(self._link.frame())
                 if self._due("plot", now, PLOT_HZ):
-                    self._plot.data = panels.cycle_series(snap)
+                    self._panels.draw_plot(snap)
             if new_status:
                 self._last_snapshot_time = snap.time_s
                 sampled = snap.time_s if snap.sampled_at_s is None else snap.sampled_at_s
@@ -394,16 +359,14 @@ class Console:
         self._next[what] = now + 1.0 / hz
         return True
 
-    def _draw_panels(self, snap: Snapshot) -> None:
-        for key, handle, text in (
-            ("state", self._state_html, panels.state_html(snap)),
-            ("counters", self._counters_html, panels.counters_html(snap)),
-            ("devices", self._devices_md, panels.devices_html(snap)),
-            ("events", self._events_md, panels.events_markdown(snap)),
-        ):
-            if self._panel_text.get(key) != text:
-                handle.content = text
-                self._panel_text[key] = text
+    def _draw_camera(self, frame: FrameView | None) -> None:
+        if frame is None:
+            return
+        self._panels.image.image = panels.annotate(frame)
+        with self._clients_lock:
+            views = list(self._views.values())
+        for v in views:
+            v.draw_camera(frame)
 
     def _refresh_options(self, snap: Snapshot) -> None:
         devices = sorted(snap.devices)
@@ -412,6 +375,10 @@ class Console:
             clients = list(self._clients.values())
         for c in clients:
             c.update_options(devices, nodes)
+        with self._clients_lock:
+            views = list(self._views.values())
+        for v in views:
+            v.keep_given()
 
 
 def _machine_names() -> tuple[str, ...]:
@@ -448,14 +415,3 @@ def _neighbours(link: RobotLink, node: str | None) -> list[str]:
     edges = link.scene().map.edges
     out = sorted({b for a, b, _ in edges if a == node})
     return out or [n for n, *_ in link.scene().map.nodes]
-
-
-def _empty_snapshot() -> Snapshot:
-    return Snapshot(
-        time_s=0.0, run_state=RunState.IDLE, message="", arms_mode=2, arms=(), devices={},
-        counters=Counters(), targets=(), base_pose=(0.0, 0.0, 0.0), base_node=None,
-        tour_ahead=(), rail_gap_mm=None, rail_violation=False, cycle_times=(), events=(),
-    )  # fmt: skip
-
-
-_EMPTY = _empty_snapshot()

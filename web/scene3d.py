@@ -1,9 +1,11 @@
 """The live 3D view: tunnel, plants, berries, point cloud, targets, arms, rail zone, map.
 
-Drawn in the arm frame (docs/conventions.md) converted to metres for viser; the topological map
-(world frame, m) is drawn as a scaled inset in front of the robot. All calls go to the
-server-scoped scene, so every browser sees the same view. Called only from the console's render
-thread; it remembers what it last sent and only sends changes.
+Drawn in the arm frame (docs/conventions.md) converted to metres for viser. The row (table,
+plants, berries: row frame) hangs off one node the base offset moves, so the robot stays in the
+middle of the view and the row goes by; the map of the farm is a panel (web.farm_map). All calls
+go to the server-scoped scene, so every browser sees the same view. Called only from the
+console's render thread; it remembers what it last sent and only sends changes: the plants once
+per row, the berries' changed arrays, the arms at the status rate, the point cloud at a few Hz.
 """
 
 from __future__ import annotations
@@ -15,7 +17,16 @@ import numpy as np
 import numpy.typing as npt
 import viser
 
-from harvestbot.state import FrameView, SceneView, Snapshot, TargetState, TargetView
+from harvestbot.state import (
+    BerryView,
+    BoxView,
+    FrameView,
+    PlantView,
+    SceneView,
+    Snapshot,
+    TargetState,
+    TargetView,
+)
 from web.geometry import BLOCK_ORDER, STATE_RGB, block_bounds, ripeness_rgb
 
 MM = 0.001  # viser units are metres
@@ -28,10 +39,17 @@ ARM_RGB = {1: (40, 90, 200), 2: (200, 120, 30)}
 ZONE_HEIGHT_MM = 150.0
 ZONE_OK_RGB = (60, 200, 90)
 ZONE_BAD_RGB = (230, 30, 30)
-#: The map inset is a vertical "wall map" behind the table: world x along arm x, world y up.
-#: Where world (0, 0) sits (arm frame, mm) and how many mm one world metre becomes.
-MAP_ORIGIN_MM = (-150.0, 750.0, 640.0)
-MAP_MM_PER_M = 120.0
+#: The mobile base under the rail (arm frame, mm): it stays put, the row moves past it.
+BASE_SIZE_MM = (1300.0, 500.0, 120.0)
+BASE_RGB = (230, 180, 20)
+TABLE_RGB = (150, 120, 90)
+#: The following camera (metres, arm frame): behind and above the robot, looking at the plants
+#: in front of the arms. The row moves under the robot, so this view follows the base.
+FOLLOW_CAMERA = ((0.6, -1.25, 0.62), (0.6, 0.3, 0.25))
+CROWN_RGB = (60, 120, 40)
+LEAF_RGB = (70, 150, 60)
+STALK_RGB = (80, 130, 50)
+STATION_RGB = (170, 170, 190)
 #: Gripper colour while it cuts (the operator sees the cut happen).
 CUT_RGB = (230, 40, 40)
 
@@ -75,18 +93,6 @@ def _icosphere(subdivisions: int = 1) -> tuple[npt.NDArray[np.float32], npt.NDAr
 _SPHERE_V, _SPHERE_F = _icosphere(2)
 
 
-def yaw_wxyz(yaw_rad: float) -> tuple[float, float, float, float]:
-    """Quaternion (w, x, y, z: viser's order) of a world yaw drawn on the wall map: world +z
-    (up out of the map) is arm -y there, so the rotation is about -y."""
-    return (math.cos(yaw_rad / 2), 0.0, -math.sin(yaw_rad / 2), 0.0)
-
-
-def map_point_mm(x_m: float, y_m: float) -> tuple[float, float, float]:
-    """Where a world-frame map point is drawn (arm frame, mm) on the wall map."""
-    ox, oy, oz = MAP_ORIGIN_MM
-    return (ox + x_m * MAP_MM_PER_M, oy, oz + y_m * MAP_MM_PER_M)
-
-
 class Scene3D:
     """Keeps the server's 3D scene in step with the newest SceneView, Snapshot and FrameView."""
 
@@ -96,13 +102,19 @@ class Scene3D:
         self._frame_id: int | None = None
         self._target_keys: dict[int, tuple[str, str, int] | None] = {}
         self._target_nodes: dict[int, list[Any]] = {}
-        self._map: Any = None
         self._violation: bool | None = None
-        self._tour: tuple[str | None, tuple[str, ...]] | None = None
-        self._nodes: dict[str, tuple[float, float]] = {}
         self._arm_handles: dict[int, dict[str, Any]] = {}
-        self._base: Any = None
+        # What was last sent of the scene view (compared to send only changes).
+        self._offset_mm: float | None = None
+        self._boxes: tuple[BoxView, ...] = ()
+        self._box_handles: list[Any] = []
+        self._plants: tuple[PlantView, ...] | None = None
+        self._berries: tuple[BerryView, ...] = ()
+        self._berry_handles: tuple[Any, ...] = ()
+        self._berry_pos: npt.NDArray[np.float32] = np.zeros((0, 3), np.float32)
         self._build_static()
+        # The row (table, plants, berries) hangs off one frame that the base offset moves.
+        self._row = self._s.add_frame("/row", show_axes=False)
 
     # ------------------------------------------------------------------ static parts
     def _build_static(self) -> None:
@@ -137,7 +149,12 @@ class Scene3D:
             opacity=0.3,
             position=_m((600.0, RAIL_Y_MM, RAIL_Z_MM + ZONE_HEIGHT_MM / 2)),
         )
-        s.add_label("/map/title", "topological map", position=_m(map_point_mm(1.0, 2.3)))
+        s.add_box(
+            "/base/platform",
+            color=BASE_RGB,
+            dimensions=_m(BASE_SIZE_MM),
+            position=_m((600.0, RAIL_Y_MM - 60.0, RAIL_Z_MM - 60.0 - BASE_SIZE_MM[2] / 2)),
+        )
 
     def _arm(self, arm: int) -> dict[str, Any]:
         if arm not in self._arm_handles:
@@ -156,140 +173,161 @@ class Scene3D:
 
     # ------------------------------------------------------------------ scene view
     def draw_scene(self, view: SceneView) -> bool:
-        """Redraw the slow parts when ``view.version`` changed; returns whether it did."""
+        """Send what changed since the last ``view``: the row's offset (one pose), the boxes and
+        plants (only when the row itself changes), the berries (only the properties that changed:
+        positions, colours, halos). Returns whether anything was sent."""
         if view.version == self._scene_version:
             return False
         self._scene_version = view.version
-        s = self._s
-        for box in view.boxes:
-            colour = (150, 120, 90) if box.name == "table" else (170, 170, 190)
-            s.add_box(
-                f"/tunnel/{box.name}",
-                color=colour,
+        sent = False
+        if view.base_offset_mm != self._offset_mm:
+            self._offset_mm = view.base_offset_mm
+            self._row.position = (-view.base_offset_mm * MM, 0.0, 0.0)
+            sent = True
+        if view.boxes != self._boxes:
+            self._draw_boxes(view.boxes)
+            sent = True
+        if view.plants != self._plants:
+            self._draw_plants(view.plants)
+            sent = True
+        if view.berries != self._berries:
+            self._draw_berries(view.berries)
+            sent = True
+        return sent
+
+    def row_extent_mm(self) -> tuple[float, float] | None:
+        """x range (arm frame, mm) of the row drawn now: what the whole-row view frames."""
+        if not self._boxes:
+            return None
+        lo = min(b.center_mm[0] - b.size_mm[0] / 2 for b in self._boxes)
+        hi = max(b.center_mm[0] + b.size_mm[0] / 2 for b in self._boxes)
+        return (lo - self._offset_mm, hi - self._offset_mm)
+
+    def whole_row_camera(
+        self,
+    ) -> tuple[tuple[float, float, float], tuple[float, float, float]] | None:
+        """(position, look_at) of a camera that sees the whole row (metres), None before the
+        row is known."""
+        extent = self.row_extent_mm()
+        if extent is None:
+            return None
+        lo, hi = extent[0] * MM, extent[1] * MM
+        centre, length = (lo + hi) / 2, max(hi - lo, 1.0)
+        back = 0.55 * length + 0.8  # a 50 degree view across the row's length
+        return ((centre, -back, 0.45 * back), (centre, 0.45, 0.2))
+
+    def _draw_boxes(self, boxes: tuple[BoxView, ...]) -> None:
+        for handle in self._box_handles:
+            handle.remove()
+        self._boxes = boxes
+        self._box_handles = [
+            self._s.add_box(
+                f"/row/boxes/{box.name}",
+                color=TABLE_RGB
+                if box.name in ("table", "gutter") or "gutter" in box.name
+                else (170, 170, 190),
                 dimensions=_m(box.size_mm),
                 position=_m(box.center_mm),
                 opacity=0.9,
             )
-        if view.plants:
-            crowns = np.array([_m(p.crown_mm) for p in view.plants], dtype=np.float32)
-            s.add_batched_meshes_simple(
-                "/tunnel/crowns",
-                _SPHERE_V,
-                _SPHERE_F,
-                lod="off",
-                batched_wxyzs=np.tile([1.0, 0, 0, 0], (len(crowns), 1)),
-                batched_positions=crowns,
-                batched_scales=np.full(len(crowns), 0.03),
-                batched_colors=(60, 120, 40),
-            )
-            leaves = [_m(c) for p in view.plants for c in p.leaves_mm]
-            if leaves:
-                s.add_batched_meshes_simple(
-                    "/tunnel/leaves",
-                    _SPHERE_V,
-                    _SPHERE_F,
-                    lod="off",
-                    batched_wxyzs=np.tile([1.0, 0, 0, 0], (len(leaves), 1)),
-                    batched_positions=np.array(leaves, dtype=np.float32),
-                    batched_scales=np.tile([0.06, 0.045, 0.008], (len(leaves), 1)),
-                    batched_colors=(70, 150, 60),
-                    opacity=0.85,
-                )
-        if view.berries:
-            pos = np.array([_m(b.position_mm) for b in view.berries], dtype=np.float32)
-            radius = np.array([b.diameter_mm / 2 * MM for b in view.berries], dtype=np.float32)
-            ripe = np.array([ripeness_rgb(b.ripeness) for b in view.berries], dtype=np.uint8)
-            faded = np.array([0.35 if b.state == "picked" else 1.0 for b in view.berries])
-            quat = np.tile([1.0, 0, 0, 0], (len(pos), 1))
-            s.add_batched_meshes_simple(
-                "/berries/body",
-                _SPHERE_V,
-                _SPHERE_F,
-                lod="off",
-                batched_wxyzs=quat,
-                batched_positions=pos,
-                batched_scales=radius,
-                batched_colors=ripe,
-                batched_opacities=faded.astype(np.float32),
-                opacity=1.0,
-            )
-            marked = [i for i, b in enumerate(view.berries) if b.state != "hanging"]
-            if marked:
-                state_rgb = np.array(
-                    [STATE_RGB.get(view.berries[i].state, (255, 255, 255)) for i in marked],
-                    dtype=np.uint8,
-                )
-                s.add_batched_meshes_simple(
-                    "/berries/state",
-                    _SPHERE_V,
-                    _SPHERE_F,
-                    lod="off",
-                    batched_wxyzs=quat[marked],
-                    batched_positions=pos[marked],
-                    batched_scales=radius[marked] * 1.45,
-                    batched_colors=state_rgb,
-                    wireframe=True,
-                )
-            else:
-                s.add_frame("/berries/state", show_axes=False)  # nothing marked: clear the node
-            anchored = [b for b in view.berries if b.anchor_mm is not None]
-            if anchored:
-                seg = np.array(
-                    [[_m(b.anchor_mm), _m(b.position_mm)] for b in anchored if b.anchor_mm],
-                    dtype=np.float32,
-                )
-                s.add_line_segments(
-                    "/tunnel/peduncles",
-                    seg,
-                    colors=(80, 130, 50),
-                    thickness=1.5,
-                    thickness_units="screen",
-                )
-        self._draw_map(view)
-        return True
-
-    def _draw_map(self, view: SceneView) -> None:
-        if view.map == self._map:
-            return  # berries change with every pick; the map hardly ever
-        self._map = view.map
-        s = self._s
-        self._nodes = {n: (x, y) for n, x, y, _ in view.map.nodes}
-        if not self._nodes:
-            return
-        pts = np.array([_m(map_point_mm(x, y)) for x, y in self._nodes.values()], np.float32)
-        s.add_batched_meshes_simple(
-            "/map/nodes",
-            _SPHERE_V,
-            _SPHERE_F,
-            lod="off",
-            batched_wxyzs=np.tile([1.0, 0, 0, 0], (len(pts), 1)),
-            batched_positions=pts,
-            batched_scales=np.full(len(pts), 0.018),
-            batched_colors=(90, 90, 110),
-        )
-        segs = [
-            [_m(map_point_mm(*self._nodes[a])), _m(map_point_mm(*self._nodes[b]))]
-            for a, b, _ in view.map.edges
-            if a in self._nodes and b in self._nodes
+            for box in boxes
         ]
-        if segs:
-            s.add_line_segments(
-                "/map/edges",
-                np.array(segs, np.float32),
-                colors=(130, 130, 150),
-                thickness=2.0,
-                thickness_units="screen",
+
+    def _draw_plants(self, plants: tuple[PlantView, ...]) -> None:
+        self._plants = plants
+        s = self._s
+        crowns = np.array([_m(p.crown_mm) for p in plants], dtype=np.float32).reshape(-1, 3)
+        leaves = np.array([_m(c) for p in plants for c in p.leaves_mm], dtype=np.float32).reshape(
+            -1, 3
+        )
+        for name, pts, scale, rgb in (
+            ("crowns", crowns, np.full(len(crowns), 0.03, np.float32), CROWN_RGB),
+            (
+                "leaves",
+                leaves,
+                np.tile(np.float32([0.06, 0.045, 0.008]), (len(leaves), 1)),
+                LEAF_RGB,
+            ),
+        ):
+            if len(pts) == 0:
+                s.add_frame(f"/row/{name}", show_axes=False)  # none: clear the node
+                continue
+            s.add_batched_meshes_simple(
+                f"/row/{name}",
+                _SPHERE_V,
+                _SPHERE_F,
+                lod="off",
+                batched_wxyzs=np.tile(np.float32([1.0, 0, 0, 0]), (len(pts), 1)),
+                batched_positions=pts,
+                batched_scales=scale,
+                batched_colors=rgb,
             )
-        self._tour = None  # redraw the tour on the new map
+
+    def _draw_berries(self, berries: tuple[BerryView, ...]) -> None:
+        """The same berries as before: update the arrays that changed; others: send anew."""
+        old = self._berries
+        self._berries = berries
+        pos = np.array([_m(b.position_mm) for b in berries], dtype=np.float32).reshape(-1, 3)
+        ripe = np.array([ripeness_rgb(b.ripeness) for b in berries], dtype=np.uint8).reshape(-1, 3)
+        faded = np.array([0.35 if b.state == "picked" else 1.0 for b in berries], np.float32)
+        halo_rgb = np.array(
+            [STATE_RGB.get(b.state, (255, 255, 255)) for b in berries], dtype=np.uint8
+        ).reshape(-1, 3)
+        # A hanging berry has no halo: a vanishing scale keeps one node with one row per berry.
+        halo_scale = np.array(
+            [b.diameter_mm / 2 * MM * 1.45 if b.state != "hanging" else 1e-6 for b in berries],
+            dtype=np.float32,
+        )
+        seg = np.array(
+            [[_m(b.anchor_mm or b.position_mm), _m(b.position_mm)] for b in berries], np.float32
+        ).reshape(-1, 2, 3)
+        same_set = [b.berry_id for b in old] == [b.berry_id for b in berries]
+        if same_set and self._berry_handles:
+            body, halo, stalks = self._berry_handles
+            if not np.array_equal(pos, self._berry_pos):
+                body.batched_positions = pos
+                halo.batched_positions = pos
+                stalks.points = seg
+                self._berry_pos = pos
+            if not np.array_equal(faded, body.batched_opacities):
+                body.batched_opacities = faded
+            if not np.array_equal(halo_rgb, halo.batched_colors):
+                halo.batched_colors = halo_rgb
+                halo.batched_scales = halo_scale
+            return
+        for handle in self._berry_handles:
+            handle.remove()
+        self._berry_handles = ()
+        self._berry_pos = pos
+        if not berries:
+            return
+        s = self._s
+        quat = np.tile(np.float32([1.0, 0, 0, 0]), (len(pos), 1))
+        radius = np.array([b.diameter_mm / 2 * MM for b in berries], dtype=np.float32)
+        body = s.add_batched_meshes_simple(
+            "/row/berries/body", _SPHERE_V, _SPHERE_F, lod="off", batched_wxyzs=quat,
+            batched_positions=pos, batched_scales=radius, batched_colors=ripe,
+            batched_opacities=faded, opacity=1.0,
+        )  # fmt: skip
+        halo = s.add_batched_meshes_simple(
+            "/row/berries/state", _SPHERE_V, _SPHERE_F, lod="off", batched_wxyzs=quat,
+            batched_positions=pos, batched_scales=halo_scale, batched_colors=halo_rgb,
+            wireframe=True,
+        )  # fmt: skip
+        stalks = s.add_line_segments(
+            "/row/berries/peduncles", seg, colors=STALK_RGB, thickness=1.5,
+            thickness_units="screen",
+        )  # fmt: skip
+        self._berry_handles = (body, halo, stalks)
 
     # ------------------------------------------------------------------ snapshot
     def draw_snapshot(self, snap: Snapshot) -> None:
-        """Move the arms, the rail zone, the targets and the base to ``snap``."""
+        """Move the arms, the rail zone and the targets to ``snap`` (the base is where the arm
+        frame is: the row moves under it, ``draw_scene``)."""
         for a in snap.arms:
             self._draw_arm(int(a.arm), a.position_mm, a.activity)
         self._draw_zone(snap)
         self._draw_targets(snap.targets, {int(a.arm): a.target_key for a in snap.arms})
-        self._draw_base(snap)
 
     def _draw_arm(self, arm: int, p: tuple[float, float, float], activity: str) -> None:
         h = self._arm(arm)
@@ -362,31 +400,6 @@ class Scene3D:
                     thickness_units="screen",
                 )
                 nodes.append(path)
-
-    def _draw_base(self, snap: Snapshot) -> None:
-        x, y, yaw = snap.base_pose
-        tour = (snap.base_node, snap.tour_ahead)
-        if tour != self._tour:
-            self._tour = tour
-            names = [n for n in (snap.base_node, *snap.tour_ahead) if n in self._nodes]
-            if len(names) >= 2:
-                pts = [_m(map_point_mm(*self._nodes[n])) for n in names]
-                segs = np.array([[pts[i], pts[i + 1]] for i in range(len(pts) - 1)], np.float32)
-                self._s.add_line_segments(
-                    "/map/tour",
-                    segs,
-                    colors=(240, 140, 20),
-                    thickness=4.0,
-                    thickness_units="screen",
-                )
-            else:
-                self._s.add_frame("/map/tour", show_axes=False)
-        if self._base is None:
-            self._base = self._s.add_box(
-                "/map/base", color=(230, 180, 20), dimensions=(0.06, 0.02, 0.04)
-            )
-        self._base.position = _m(map_point_mm(x, y))
-        self._base.wxyz = yaw_wxyz(yaw)
 
     # ------------------------------------------------------------------ frame
     def draw_frame(self, frame: FrameView | None) -> bool:

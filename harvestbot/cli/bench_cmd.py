@@ -26,6 +26,7 @@ BENCHES: dict[str, str] = {
     "physics": "physics cost of the simulated world per simulated second (scripted picks)",
     "can": "CAN status latency under perception load, frames lost, pause / quick-stop latency",
     "console": "console: e-stop click-to-halt time and 40 Hz status latency with 0 and 3 browsers",
+    "view": "console 3D view: bytes/s the browser receives and its frame rate, idle and in a run",
     "harvest": "the simulated harvest: speed over real time (direct and wire), safety, memory",
 }
 

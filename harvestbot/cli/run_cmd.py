@@ -20,7 +20,10 @@ from harvestbot.config.models import RobotConfig
 from harvestbot.control.area import HarvestSettings
 from harvestbot.core.errors import ConfigurationError
 from harvestbot.records import HarvestStore, format_summary, summarise
-from harvestbot.state import Event
+from harvestbot.state import ACTIVE_STATES, Event
+
+#: Real seconds between the headless progress lines on stderr.
+PROGRESS_PERIOD_S = 5.0
 
 
 def register(sub: Any) -> None:
@@ -133,6 +136,7 @@ async def _run_sim(config: RobotConfig, args: argparse.Namespace) -> int:
                     links=rig.extras.get("links"),  # type: ignore[arg-type]
                 )
             )
+        ticker = asyncio.create_task(_progress_lines(coordinator), name="progress-line")
         console = None
         link_ctx: Any = contextlib.nullcontext()
         if not args.headless:
@@ -147,6 +151,7 @@ async def _run_sim(config: RobotConfig, args: argparse.Namespace) -> int:
             try:
                 await coordinator.run()
             finally:
+                ticker.cancel()
                 if console is not None:
                     console.stop()
                 if plan is not None:
@@ -236,6 +241,21 @@ def _printer(quiet: bool) -> Any:
             print(text, file=sys.stderr, flush=True)
 
     return say
+
+
+async def _progress_lines(coordinator: Any) -> None:
+    """Every PROGRESS_PERIOD_S of real time while a run is active: where the tour is and what is
+    left, one line on stderr (the console's progress panel in words)."""
+    last = ""
+    while True:
+        await asyncio.sleep(PROGRESS_PERIOD_S)
+        snap = coordinator.snapshot()
+        if snap.progress is None or snap.run_state not in ACTIVE_STATES:
+            continue
+        line = f"progress: {snap.progress.line()}"
+        if line != last:
+            print(line, file=sys.stderr, flush=True)
+            last = line
 
 
 def _progress(event: Event) -> None:

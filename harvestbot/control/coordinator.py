@@ -138,6 +138,7 @@ class Coordinator:
         self.options = options
         self.commands: asyncio.Queue[Command] = asyncio.Queue()
         self.tracker = Tracker(clock, events, arms_mode=settings.arms)
+        self.tracker.tour_stops = tuple((s.node, s.row) for s in tour.stops)
         limits = {a.id: (a.x.min_mm, a.x.max_mm) for a in config.arms}
         self.guard = RailGuard(config.rail.safety_distance_mm, limits)
         self.workers = {
@@ -230,6 +231,8 @@ class Coordinator:
             self.punnet_fill,
             run_id=self.run_id,
             resumable=self.resumable(),
+            done_seqs=frozenset(self.done_seqs),
+            run_areas_done=self.areas_done,
         )
 
     def resumable(self) -> str | None:

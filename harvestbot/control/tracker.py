@@ -19,6 +19,8 @@ from harvestbot.records.summary import tally
 from harvestbot.state import (
     ArmView,
     Counters,
+    Event,
+    Progress,
     RunState,
     Snapshot,
     TargetState,
@@ -28,6 +30,8 @@ from harvestbot.state import (
 
 #: Cycle times kept for the console's time plot.
 CYCLE_HISTORY = 300
+#: Wall-clock times kept for the newest events (the snapshot carries 40 of them).
+EVENT_WALL_HISTORY = 200
 
 
 @dataclass
@@ -54,6 +58,9 @@ class Tracker:
     base_node: str | None = None
     tour_ahead: tuple[str, ...] = ()
     frame_id: int | None = None
+    # The tour's image areas in order: (node, row); progress counts along it.
+    tour_stops: tuple[tuple[str, str], ...] = ()
+    run_started_s: float | None = None
     # This run's attempts as the records hold them: the counters are their ``tally``.
     _rows: list[dict[str, object]] = field(default_factory=list)
     _area: int | None = None
@@ -61,6 +68,16 @@ class Tracker:
         default_factory=lambda: deque(maxlen=CYCLE_HISTORY)
     )
     _targets: dict[str, _TargetRecord] = field(default_factory=dict)
+    # id(event) -> time.time() when it was logged (events are kept alive by the log's history).
+    _event_wall: dict[int, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.events.add_listener(self._stamp)
+
+    def _stamp(self, event: Event) -> None:
+        self._event_wall[id(event)] = time.time()
+        if len(self._event_wall) > EVENT_WALL_HISTORY:
+            del self._event_wall[next(iter(self._event_wall))]
 
     def set_state(self, state: RunState, message: str = "") -> None:
         """Change the run state (and say why); the lifecycle's rules are checked."""
@@ -76,6 +93,7 @@ class Tracker:
         self.image_areas = 0
         self.punnets_filled = 0
         self._area = None
+        self.run_started_s = self.clock.now()
 
     def area_started(self, seq: int) -> None:
         """The run arrived at the image area at tour position ``seq`` (a records row)."""
@@ -148,8 +166,11 @@ class Tracker:
         punnet_fill: dict[ArmId, float],
         run_id: int | None = None,
         resumable: str | None = None,
+        done_seqs: frozenset[int] = frozenset(),
+        run_areas_done: int = 0,
     ) -> Snapshot:
-        """Freeze the current state for observers."""
+        """Freeze the current state for observers. ``done_seqs`` are the tour positions of the
+        image areas done (with those of a resumed run), ``run_areas_done`` counts this run's."""
         views = []
         for arm_id, arm in sorted(arms.items()):
             s = arm.status()
@@ -169,6 +190,8 @@ class Tracker:
             )
         gap = rail_gap_mm(arms)
         pose = platform.pose() if platform is not None else None
+        counters = self.counters()
+        events = self.events.recent(40)
         return Snapshot(
             time_s=self.clock.now(),
             run_state=self.run_state,
@@ -176,7 +199,7 @@ class Tracker:
             arms_mode=self.arms_mode,
             arms=tuple(views),
             devices=dict(devices),
-            counters=self.counters(),
+            counters=counters,
             targets=tuple(self._target_views(workers)),
             base_pose=(pose.x_m, pose.y_m, pose.yaw_rad) if pose else (0.0, 0.0, 0.0),
             base_node=self.base_node,
@@ -184,11 +207,51 @@ class Tracker:
             rail_gap_mm=gap,
             rail_violation=gap is not None and gap < safety_distance_mm,
             cycle_times=tuple(self._cycles),
-            events=self.events.recent(40),
+            events=events,
             frame_id=self.frame_id,
             sampled_at_s=time.monotonic(),
             run_id=run_id,
             resumable=resumable,
+            progress=self.progress(counters, done_seqs, run_areas_done),
+            wall_time_s=time.time(),
+            event_wall_s=tuple(self._event_wall.get(id(e)) for e in events),
+            run_started_s=self.run_started_s,
+        )
+
+    def progress(
+        self, counters: Counters, done_seqs: frozenset[int], run_areas_done: int
+    ) -> Progress:
+        """Where the run is on its tour and what is left, extrapolated from this run's areas."""
+        stops = self.tour_stops
+        areas_done = len(done_seqs)
+        rows = list(dict.fromkeys(row for _, row in stops))
+        seq = self._area
+        here = stops[seq] if seq is not None and 0 <= seq < len(stops) else None
+        elapsed = 0.0
+        if self.run_started_s is not None:
+            elapsed = max(0.0, self.clock.now() - self.run_started_s)
+        left = max(len(stops) - areas_done, 0)
+        expected = remaining = None
+        if run_areas_done > 0:
+            per_area = counters.targets / run_areas_done
+            # The area in progress has shown its targets already: count what is left after it.
+            ahead = left - 1 if self.run_state in _WORKING and here is not None else left
+            expected = counters.targets + round(per_area * max(ahead, 0))
+            remaining = elapsed / run_areas_done * left
+        return Progress(
+            row=rows.index(here[1]) + 1 if here is not None else 0,
+            rows=len(rows),
+            row_name=here[1] if here is not None else None,
+            area=seq + 1 if here is not None and seq is not None else 0,
+            areas=len(stops),
+            areas_done=areas_done,
+            done_nodes=tuple(stops[i][0] for i in sorted(done_seqs) if 0 <= i < len(stops)),
+            picked=counters.picked,
+            attempted=counters.targets,
+            expected=expected,
+            punnets=self.punnets_filled,
+            elapsed_s=elapsed,
+            remaining_s=remaining,
         )
 
     def _target_views(self, workers: dict[ArmId, ArmWorker]) -> list[TargetView]:
@@ -212,6 +275,10 @@ class Tracker:
                 )
             )
         return out
+
+
+#: States in which the current image area is still being worked on.
+_WORKING = frozenset({RunState.STARTING, RunState.RUNNING, RunState.PAUSED, RunState.WAITING})
 
 
 def _fraction(percent: float | None) -> float | None:

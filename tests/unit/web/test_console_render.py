@@ -41,9 +41,11 @@ def test_event_log_is_newest_first_and_escaped():
     assert "gripper\\_2" in lines[0] and "\\*bold\\*" in lines[0] and "first" in lines[1]
 
 
-def test_cycle_series_are_aligned_per_arm():
+def test_cycle_series_are_aligned_per_arm_on_run_time_in_minutes():
     t, a1, a2 = panels.cycle_series(
-        _snapshot(cycle_times=((1.0, 1, 5.0), (2.0, 2, 6.0), (3.0, 1, 4.0)))
+        _snapshot(
+            cycle_times=((70.0, 1, 5.0), (130.0, 2, 6.0), (190.0, 1, 4.0)), run_started_s=10.0
+        )
     )
     assert t.tolist() == [1.0, 2.0, 3.0]
     assert a1.tolist() == [5.0, 5.0, 4.0] and a2.tolist() == [0.0, 6.0, 6.0]
@@ -56,11 +58,29 @@ def test_detections_are_drawn_scaled_on_the_image():
         frame_id=1, time_s=0.0, image_bgr=img, scale=0.5, detections=(((40, 40, 120, 120), 0.9),),
         points_mm=np.zeros((0, 3), np.float32), colors_rgb=np.zeros((0, 3), np.uint8),
     )  # fmt: skip
-    out = panels.annotate(frame)
+    out = panels.annotate(frame, width_px=100)
     assert out.shape == (100, 100, 3)
-    assert out[20, 40:60].any() and out[60, 20].any()  # box edges at the scaled position
+    assert out[19:23, 40:50].any() and out[55:65, 19:23].any()  # box edges, scaled
     assert not out[40, 40].any()  # inside the box stays untouched
     assert not img.any()  # the link's frame is not modified
+
+
+def test_detection_labels_do_not_overlap_and_images_are_drawn_wide():
+    """Three detections side by side: their labels are stacked apart, the image is 640 px."""
+    img = np.zeros((120, 160, 3), np.uint8)
+    dets = tuple(((20 + 4 * i, 60, 40 + 4 * i, 80), 0.9) for i in range(3))
+    frame = FrameView(
+        frame_id=1, time_s=0.0, image_bgr=img, scale=1.0, detections=dets,
+        points_mm=np.zeros((0, 3), np.float32), colors_rgb=np.zeros((0, 3), np.uint8),
+    )  # fmt: skip
+    out = panels.annotate(frame)
+    assert out.shape == (480, 640, 3)
+    placed: list[tuple[int, int, int, int]] = []
+    for (x0, y0, _x1, y1), _ in dets:
+        spot = panels._free_spot(placed, x0 * 4, y0 * 4 - 20, y1 * 4 + 2, 60, 18, 640, 480)
+        assert not any(panels._overlap(spot, p) for p in placed)
+        placed.append(spot)
+    assert len({p[1] for p in placed}) == 3  # three different rows of labels
 
 
 def test_render_of_a_snapshot_moves_arms_and_colours_the_rail_zone(make_console, link):

@@ -1,0 +1,103 @@
+"""The 3D view and the panels through a two-arm run of the real simulated robot, in headless
+Chromium: at every sample the plants' and berries' nodes are in the viser scene (the server's
+side: what every browser gets) and were sent once, not re-created; the row moves under the robot
+(the view follows the base); the progress and the map are shown. Screenshots go to
+out/browser-artifacts/; with HARVESTBOT_DOC_SCREENSHOTS=1 the ones docs/console.md shows are
+written to docs/screenshots/ too (commit them)."""
+
+from __future__ import annotations
+
+import os
+import re
+import time
+from collections import Counter
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from browser_helpers import ARTIFACTS, LOAD_TIMEOUT_MS
+from playwright.sync_api import expect
+from viser import _messages as vm
+
+from harvestbot.cli.bench_view import SimConsole
+from harvestbot.state import Command, CommandKind, RunState
+
+pytestmark = pytest.mark.browser
+
+DOCS = Path(__file__).resolve().parents[2] / "docs" / "screenshots"
+#: The nodes that must never go missing: the plants and the berries of the row.
+STATIC_NODES = ("/row/crowns", "/row/leaves", "/row/berries/body", "/row/berries/state")
+SAMPLES = 16
+SAMPLE_PERIOD_S = 1.0
+VIEWPORT = {"width": 1600, "height": 1000}
+
+
+@pytest.fixture
+def sim(tmp_path) -> Iterator[SimConsole]:
+    with SimConsole(tmp_path / "view.sqlite", speed=20.0, render_hz=8.0) as s:
+        yield s
+
+
+def _count_creations(sim: SimConsole) -> Counter[str]:
+    """Count every scene node the console creates from now on, by name."""
+    created: Counter[str] = Counter()
+    ws = sim.console.server.scene._websock_interface
+    queue = ws.queue_message
+
+    def counting(message: Any) -> None:
+        if isinstance(message, vm._CreateSceneNodeMessage):
+            created[message.name] += 1
+        queue(message)
+
+    ws.queue_message = counting
+    return created
+
+
+def _save(page, name: str, docs: bool = False) -> None:
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / f"view-{name}.png"))
+    if docs and os.environ.get("HARVESTBOT_DOC_SCREENSHOTS") == "1":
+        page.screenshot(path=str(DOCS / f"console-{name}.png"))
+
+
+def test_plants_and_berries_stay_on_screen_through_a_two_arm_run(sim, browser):
+    context = browser.new_context(viewport=VIEWPORT)
+    page = context.new_page()
+    try:
+        page.goto(sim.url, timeout=LOAD_TIMEOUT_MS)
+        page.locator("#hb-run-state").wait_for(timeout=LOAD_TIMEOUT_MS)
+        page.get_by_role("button", name="Follow the robot").wait_for(timeout=LOAD_TIMEOUT_MS)
+        scene = sim.console.server.scene
+        handles = {n: scene._handle_from_node_name.get(n) for n in STATIC_NODES}
+        assert all(handles.values()), f"missing before the run: {handles}"
+        _save(page, "idle", docs=True)
+        created = _count_creations(sim)
+        sim.send(Command(CommandKind.START, source="test"))
+        offsets = set()
+        missing = []
+        for i in range(SAMPLES):
+            time.sleep(SAMPLE_PERIOD_S)
+            present = {n: scene._handle_from_node_name.get(n) for n in STATIC_NODES}
+            missing += [(i, n) for n, h in present.items() if h is None]
+            offsets.add(round(float(scene._handle_from_node_name["/row"].position[0]), 3))
+            _save(page, f"run-{i:02d}", docs=i == SAMPLES - 1)
+        assert not missing, f"nodes absent at samples: {missing}"
+        # Sent once: neither re-created nor replaced while the robot harvested and drove.
+        assert not {n: created[n] for n in STATIC_NODES if created[n]}, created
+        assert len(offsets) >= 2, "the row did not move under the robot (the base stood still)"
+        # Progress and place, read from the page.
+        expect(page.locator("#hb-tour")).to_contain_text(re.compile(r"image area \d of 5"))
+        expect(page.locator("#hb-berries")).to_contain_text("picked")
+        page.get_by_role("button", name="Enlarge camera").click()
+        expect(page.get_by_text("Camera (large)").first).to_be_visible()
+        page.wait_for_timeout(1500)
+        _save(page, "camera-large", docs=True)
+        page.get_by_role("button", name="Close", exact=True).click()
+        page.get_by_role("button", name="Whole row").click()
+        page.wait_for_timeout(1500)
+        _save(page, "whole-row", docs=True)
+        assert sim.state() in (RunState.RUNNING, RunState.COMPLETED, RunState.STARTING)
+        assert not sim.errors
+    finally:
+        context.close()
