@@ -342,7 +342,7 @@ def legend_html() -> str:
         ("berry: ripeness", "linear-gradient(90deg,#3caa3c,#dcdcd2,#f02828)"),
         ("halo: target", "#ffc800"), ("active", "#ff7800"), ("picked", "#28c83c"),
         ("failed", "#dc1e1e"), ("skipped", "#5a5aff"),
-        ("arm 1", "#2856c8"), ("arm 2", "#c8781e"), ("base", "#e6b414"),
+        ("arm 1", "#2856c8"), ("arm 2", "#c8781e"), ("base", "#967d28"),
         ("blocks: free", "#50c878"), ("occupied", "#e63232"),
     ]  # fmt: skip
     cells = "".join(

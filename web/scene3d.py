@@ -40,8 +40,8 @@ ZONE_HEIGHT_MM = 150.0
 ZONE_OK_RGB = (60, 200, 90)
 ZONE_BAD_RGB = (230, 30, 30)
 #: The mobile base under the rail (arm frame, mm): it stays put, the row moves past it.
-BASE_SIZE_MM = (1300.0, 500.0, 120.0)
-BASE_RGB = (230, 180, 20)
+BASE_SIZE_MM = (1300.0, 260.0, 40.0)
+BASE_RGB = (150, 125, 40)
 TABLE_RGB = (150, 120, 90)
 #: The following camera (metres, arm frame): behind and above the robot, looking at the plants
 #: in front of the arms. The row moves under the robot, so this view follows the base.
@@ -153,7 +153,7 @@ class Scene3D:
             "/base/platform",
             color=BASE_RGB,
             dimensions=_m(BASE_SIZE_MM),
-            position=_m((600.0, RAIL_Y_MM - 60.0, RAIL_Z_MM - 60.0 - BASE_SIZE_MM[2] / 2)),
+            position=_m((600.0, RAIL_Y_MM - 40.0, RAIL_Z_MM - 50.0 - BASE_SIZE_MM[2] / 2)),
         )
 
     def _arm(self, arm: int) -> dict[str, Any]:

@@ -66,6 +66,8 @@ class SharedPanels:
                         viser.uplot.Axis(label="run time (min)", size=40),
                         viser.uplot.Axis(label="s per pick", size=50),
                     ),
+                    # The legend names the arms' colours; values only while the cursor is over it.
+                    legend=viser.uplot.Legend(show=True, live=False),
                     height=170,
                 )
             with gui.add_folder("Colours", expand_by_default=False):
@@ -118,9 +120,13 @@ class ClientView:
         self._large: tuple[Any, Any] | None = None  # (panel, image)
         gui = client.gui
         with gui.add_folder("3D view", order=ORDER_VIEW):
-            follow = gui.add_button("Follow the robot", icon=viser.Icon.FOCUS_CENTERED)
-            whole = gui.add_button("Whole row", icon=viser.Icon.ZOOM_OUT_AREA)
-            enlarge = gui.add_button("Enlarge camera", icon=viser.Icon.ARROWS_MAXIMIZE)
+            follow = gui.add_button(
+                "Follow the robot", icon=viser.Icon.FOCUS_CENTERED, color="gray"
+            )
+            whole = gui.add_button("Whole row", icon=viser.Icon.ZOOM_OUT_AREA, color="gray")
+            enlarge = gui.add_button(
+                "Enlarge camera", icon=viser.Icon.ARROWS_MAXIMIZE, color="gray"
+            )
         follow.on_click(lambda _e: self.follow())
         whole.on_click(lambda _e: self.whole_row())
         enlarge.on_click(lambda _e: self.open_camera())
@@ -152,7 +158,7 @@ class ClientView:
             panel = gui.add_panel()
             with panel.add_tab("Camera (large)", viser.Icon.CAMERA):
                 image = gui.add_image(np.zeros((24, 32, 3), np.uint8), format="jpeg")
-                close = gui.add_button("Close", icon=viser.Icon.X)
+                close = gui.add_button("Close", icon=viser.Icon.X, color="gray")
             w, h = LARGE_CAMERA_PX
             panel.float(x=-20, y=20, width=w, height=h)
             close.on_click(lambda _e: self.close_camera())

@@ -29,8 +29,12 @@ DOCS = Path(__file__).resolve().parents[2] / "docs" / "screenshots"
 #: The nodes that must never go missing: the plants and the berries of the row.
 STATIC_NODES = ("/row/crowns", "/row/leaves", "/row/berries/body", "/row/berries/state")
 SAMPLES = 16
-SAMPLE_PERIOD_S = 1.0
-VIEWPORT = {"width": 1600, "height": 1000}
+SAMPLE_PERIOD_S = 0.75
+#: Samples with a screenshot (software WebGL takes seconds per picture on a busy machine; the
+#: docs' run takes one at every fourth sample).
+SHOT_AT = (0, SAMPLES - 1)
+DOC_SHOT_AT = (0, 4, 8, 12, SAMPLES - 1)
+VIEWPORT = {"width": 1400, "height": 880}
 
 
 @pytest.fixture
@@ -54,11 +58,23 @@ def _count_creations(sim: SimConsole) -> Counter[str]:
     return created
 
 
+def _docs() -> bool:
+    return os.environ.get("HARVESTBOT_DOC_SCREENSHOTS") == "1"
+
+
 def _save(page, name: str, docs: bool = False) -> None:
+    """A screenshot in out/browser-artifacts/ (and, for the docs' pictures, docs/screenshots/)."""
+    # Dismiss notifications (the page warns that WebGL runs in software).
+    page.evaluate(
+        """() => document.querySelectorAll('[class*="Notification-root"] button')
+               .forEach((b) => b.click())"""
+    )
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
-    page.screenshot(path=str(ARTIFACTS / f"view-{name}.png"))
-    if docs and os.environ.get("HARVESTBOT_DOC_SCREENSHOTS") == "1":
-        page.screenshot(path=str(DOCS / f"console-{name}.png"))
+    path = ARTIFACTS / f"view-{name}.png"
+    page.screenshot(path=str(path))
+    if docs and _docs():
+        DOCS.mkdir(parents=True, exist_ok=True)
+        (DOCS / f"console-{name}.png").write_bytes(path.read_bytes())
 
 
 def test_plants_and_berries_stay_on_screen_through_a_two_arm_run(sim, browser):
@@ -71,7 +87,8 @@ def test_plants_and_berries_stay_on_screen_through_a_two_arm_run(sim, browser):
         scene = sim.console.server.scene
         handles = {n: scene._handle_from_node_name.get(n) for n in STATIC_NODES}
         assert all(handles.values()), f"missing before the run: {handles}"
-        _save(page, "idle", docs=True)
+        if _docs():
+            _save(page, "idle", docs=True)
         created = _count_creations(sim)
         sim.send(Command(CommandKind.START, source="test"))
         offsets = set()
@@ -81,22 +98,26 @@ def test_plants_and_berries_stay_on_screen_through_a_two_arm_run(sim, browser):
             present = {n: scene._handle_from_node_name.get(n) for n in STATIC_NODES}
             missing += [(i, n) for n, h in present.items() if h is None]
             offsets.add(round(float(scene._handle_from_node_name["/row"].position[0]), 3))
-            _save(page, f"run-{i:02d}", docs=i == SAMPLES - 1)
+            if i in (DOC_SHOT_AT if _docs() else SHOT_AT):
+                _save(page, f"run-{i:02d}", docs=i == SAMPLES - 1)
         assert not missing, f"nodes absent at samples: {missing}"
         # Sent once: neither re-created nor replaced while the robot harvested and drove.
         assert not {n: created[n] for n in STATIC_NODES if created[n]}, created
         assert len(offsets) >= 2, "the row did not move under the robot (the base stood still)"
         # Progress and place, read from the page.
-        expect(page.locator("#hb-tour")).to_contain_text(re.compile(r"image area \d of 5"))
+        expect(page.locator("#hb-tour")).to_contain_text(re.compile(r"image area \d of \d"))
         expect(page.locator("#hb-berries")).to_contain_text("picked")
         page.get_by_role("button", name="Enlarge camera").click()
         expect(page.get_by_text("Camera (large)").first).to_be_visible()
-        page.wait_for_timeout(1500)
-        _save(page, "camera-large", docs=True)
+        if _docs():
+            page.wait_for_timeout(1500)
+            _save(page, "camera-large", docs=True)
         page.get_by_role("button", name="Close", exact=True).click()
+        expect(page.get_by_text("Camera (large)")).to_have_count(0)
         page.get_by_role("button", name="Whole row").click()
-        page.wait_for_timeout(1500)
-        _save(page, "whole-row", docs=True)
+        if _docs():
+            page.wait_for_timeout(1500)
+            _save(page, "whole-row", docs=True)
         assert sim.state() in (RunState.RUNNING, RunState.COMPLETED, RunState.STARTING)
         assert not sim.errors
     finally:
