@@ -152,6 +152,8 @@ async def _run_sim(config: RobotConfig, args: argparse.Namespace) -> int:
                 await coordinator.run()
             finally:
                 ticker.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await ticker
                 if console is not None:
                     console.stop()
                 if plan is not None:
