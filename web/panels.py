@@ -59,7 +59,8 @@ def state_html(s: Snapshot) -> str:
         f'<div id="hb-run-state" data-state="{s.run_state.value}" '
         f'style="background:{colour};color:white;padding:6px 10px;border-radius:6px;'
         f'font-weight:700;font-size:1.1em">RUN: {s.run_state.value.upper()}</div>'
-        f'<div id="hb-run-message" style="margin-top:4px">{_why(s)}{_html(s.message)}</div>'
+        f'<div id="hb-run-message" style="margin-top:4px">{_why(s)}'
+        f"{_html(_humanise(s.message))}</div>"
         + _run_line(s)
         + f'<div style="font-size:0.85em;color:#555">{s.arms_mode}-arm mode · base at '
         f"{_html(s.base_node or 'its start (no image area yet)')} · tour ahead: "

@@ -18,6 +18,7 @@ import numpy.typing as npt
 import viser
 
 from harvestbot.state import (
+    ArmView,
     BerryView,
     BoxView,
     FrameView,
@@ -52,6 +53,7 @@ STALK_RGB = (80, 130, 50)
 STATION_RGB = (170, 170, 190)
 #: Gripper colour while it cuts (the operator sees the cut happen).
 CUT_RGB = (230, 40, 40)
+GRIPPER_RGB = (230, 230, 230)
 
 
 def _m(p: tuple[float, float, float]) -> tuple[float, float, float]:
@@ -91,6 +93,35 @@ def _icosphere(subdivisions: int = 1) -> tuple[npt.NDArray[np.float32], npt.NDAr
 
 
 _SPHERE_V, _SPHERE_F = _icosphere(2)
+#: A unit cube centred on its origin (the arms' parts, scaled per instance).
+_CUBE_V = np.array(
+    [[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)], np.float32
+)
+_CUBE_F = np.array(
+    [[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+     [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]],
+    np.uint32,
+)  # fmt: skip
+
+
+#: The parts of an arm, in the order of the batched arm mesh's instances.
+ARM_PARTS = ("carriage", "mast", "boom", "gripper")
+_Part = tuple[tuple[float, float, float], tuple[float, float, float], tuple[int, int, int]]
+
+
+def _arm_parts(arm: int, p: tuple[float, float, float], cutting: bool) -> list[_Part]:
+    """(centre m, size m, colour) of an arm's carriage on the rail, mast, boom and gripper."""
+    rgb = ARM_RGB.get(arm, (120, 120, 120))
+    x, y, z = p
+    height = max(z - RAIL_Z_MM, 1.0)
+    reach = max(y - RAIL_Y_MM, 1.0)
+    gz = z - GRIPPER_MM[2] / 2
+    return [
+        (_m((x, RAIL_Y_MM, RAIL_Z_MM)), (0.12, 0.08, 0.05), rgb),
+        (_m((x, RAIL_Y_MM, RAIL_Z_MM + height / 2)), (0.03, 0.03, height * MM), rgb),
+        (_m((x, RAIL_Y_MM + reach / 2, gz)), (0.03, reach * MM, 0.03), rgb),
+        (_m((x, y, gz)), _m(GRIPPER_MM), CUT_RGB if cutting else GRIPPER_RGB),
+    ]
 
 
 class Scene3D:
@@ -103,7 +134,9 @@ class Scene3D:
         self._target_keys: dict[int, tuple[str, str, int] | None] = {}
         self._target_nodes: dict[int, list[Any]] = {}
         self._violation: bool | None = None
-        self._arm_handles: dict[int, dict[str, Any]] = {}
+        self._arm_ids: tuple[int, ...] = ()
+        self._arm_mesh: Any = None
+        self._arm_frames: dict[int, Any] = {}
         # What was last sent of the scene view (compared to send only changes).
         self._offset_mm: float | None = None
         self._boxes: tuple[BoxView, ...] = ()
@@ -156,21 +189,6 @@ class Scene3D:
             position=_m((600.0, RAIL_Y_MM - 40.0, RAIL_Z_MM - 50.0 - BASE_SIZE_MM[2] / 2)),
         )
 
-    def _arm(self, arm: int) -> dict[str, Any]:
-        if arm not in self._arm_handles:
-            s, rgb, base = self._s, ARM_RGB.get(arm, (120, 120, 120)), f"/arms/arm{arm}"
-            self._arm_handles[arm] = {
-                "carriage": s.add_box(f"{base}/carriage", color=rgb, dimensions=(0.12, 0.08, 0.05)),
-                "mast": s.add_box(f"{base}/mast", color=rgb, dimensions=(0.03, 0.03, 0.1)),
-                "boom": s.add_box(f"{base}/boom", color=rgb, dimensions=(0.03, 0.1, 0.03)),
-                "gripper": s.add_box(
-                    f"{base}/gripper", color=(230, 230, 230), dimensions=_m(GRIPPER_MM)
-                ),
-                "label": s.add_label(f"{base}/label", f"arm {arm}"),
-                "state": None,
-            }
-        return self._arm_handles[arm]
-
     # ------------------------------------------------------------------ scene view
     def draw_scene(self, view: SceneView) -> bool:
         """Send what changed since the last ``view``: the row's offset (one pose), the boxes and
@@ -213,8 +231,9 @@ class Scene3D:
             return None
         lo, hi = extent[0] * MM, extent[1] * MM
         centre, length = (lo + hi) / 2, max(hi - lo, 1.0)
-        back = 0.55 * length + 0.8  # a 50 degree view across the row's length
-        return ((centre, -back, 0.45 * back), (centre, 0.45, 0.2))
+        # Far enough back for a narrow canvas (between the side panels: ~35 degrees across).
+        back = 1.5 * length + 0.5
+        return ((centre, -back, 0.25 * back), (centre, 0.45, 0.3))
 
     def _draw_boxes(self, boxes: tuple[BoxView, ...]) -> None:
         for handle in self._box_handles:
@@ -324,27 +343,50 @@ class Scene3D:
     def draw_snapshot(self, snap: Snapshot) -> None:
         """Move the arms, the rail zone and the targets to ``snap`` (the base is where the arm
         frame is: the row moves under it, ``draw_scene``)."""
-        for a in snap.arms:
-            self._draw_arm(int(a.arm), a.position_mm, a.activity)
+        self._draw_arms(snap.arms)
         self._draw_zone(snap)
         self._draw_targets(snap.targets, {int(a.arm): a.target_key for a in snap.arms})
 
-    def _draw_arm(self, arm: int, p: tuple[float, float, float], activity: str) -> None:
-        h = self._arm(arm)
-        x, y, z = p
-        height = max(z - RAIL_Z_MM, 1.0)
-        h["carriage"].position = _m((x, RAIL_Y_MM, RAIL_Z_MM))
-        h["mast"].position = _m((x, RAIL_Y_MM, RAIL_Z_MM + height / 2))
-        h["mast"].dimensions = (0.03, 0.03, height * MM)
-        reach = max(y - RAIL_Y_MM, 1.0)
-        h["boom"].position = _m((x, RAIL_Y_MM + reach / 2, z - GRIPPER_MM[2] / 2))
-        h["boom"].dimensions = (0.03, reach * MM, 0.03)
-        h["gripper"].position = _m((x, y, z - GRIPPER_MM[2] / 2))
-        h["label"].position = _m((x, RAIL_Y_MM, RAIL_Z_MM - 40.0))
-        state = "cut" if activity == "cut" else "other"
-        if state != h["state"]:
-            h["gripper"].color = CUT_RGB if state == "cut" else (230, 230, 230)
-            h["state"] = state
+    def _draw_arms(self, arms: tuple[ArmView, ...]) -> None:
+        """Every arm's carriage, mast, boom and gripper as instances of one batched cube: a move
+        updates two small arrays (resizing a box would make the browser rebuild its geometry),
+        and each arm's label rides on a frame at its carriage."""
+        parts = [_arm_parts(int(a.arm), a.position_mm, a.activity == "cut") for a in arms]
+        ids = tuple(int(a.arm) for a in arms)
+        pos = np.array([p for arm in parts for p, _, _ in arm], np.float32).reshape(-1, 3)
+        size = np.array([d for arm in parts for _, d, _ in arm], np.float32).reshape(-1, 3)
+        rgb = np.array([c for arm in parts for _, _, c in arm], np.uint8).reshape(-1, 3)
+        if ids != self._arm_ids:
+            if self._arm_mesh is not None:
+                self._arm_mesh.remove()
+            for frame in self._arm_frames.values():
+                frame.remove()
+            self._arm_ids = ids
+            self._arm_mesh = self._s.add_batched_meshes_simple(
+                "/arms/links", _CUBE_V, _CUBE_F, lod="off",
+                batched_wxyzs=np.tile(np.float32([1.0, 0, 0, 0]), (len(pos), 1)),
+                batched_positions=pos, batched_scales=size, batched_colors=rgb,
+            )  # fmt: skip
+            self._arm_frames = {}
+            for arm in ids:
+                self._arm_frames[arm] = self._s.add_frame(f"/arms/arm{arm}", show_axes=False)
+                self._s.add_label(f"/arms/arm{arm}/label", f"arm {arm}", position=(0, 0, -0.04))
+        else:
+            mesh = self._arm_mesh
+            if not np.array_equal(pos, mesh.batched_positions):
+                mesh.batched_positions = pos
+            if not np.array_equal(size, mesh.batched_scales):
+                mesh.batched_scales = size
+            if not np.array_equal(rgb, mesh.batched_colors):
+                mesh.batched_colors = rgb
+        for arm, a in zip(ids, arms, strict=True):
+            self._arm_frames[arm].position = _m((a.position_mm[0], RAIL_Y_MM, RAIL_Z_MM))
+
+    def arm_part_m(self, arm: int, part: str) -> tuple[float, ...]:
+        """Where one part of an arm is drawn (metres): for tests."""
+        i = self._arm_ids.index(arm) * len(ARM_PARTS) + ARM_PARTS.index(part)
+        assert self._arm_mesh is not None
+        return tuple(float(v) for v in self._arm_mesh.batched_positions[i])
 
     def _draw_zone(self, snap: Snapshot) -> None:
         if len(snap.arms) < 2:

@@ -2,8 +2,12 @@
 Chromium: at every sample the plants' and berries' nodes are in the viser scene (the server's
 side: what every browser gets) and were sent once, not re-created; the row moves under the robot
 (the view follows the base); the progress and the map are shown. Screenshots go to
-out/browser-artifacts/; with HARVESTBOT_DOC_SCREENSHOTS=1 the ones docs/console.md shows are
-written to docs/screenshots/ too (commit them)."""
+out/browser-artifacts/; with HARVESTBOT_DOC_SCREENSHOTS=1 the ones docs/console.md and README.md
+show are written to docs/screenshots/ too (commit them):
+
+    HARVESTBOT_DOC_SCREENSHOTS=1 .venv/bin/pytest tests/browser/test_console_view_browser.py \
+        -p no:randomly -o timeout=180
+"""
 
 from __future__ import annotations
 
@@ -62,6 +66,10 @@ def _docs() -> bool:
     return os.environ.get("HARVESTBOT_DOC_SCREENSHOTS") == "1"
 
 
+#: The docs' name of a picture when it differs from the artifact's (README links this one).
+DOC_NAMES = {f"run-{SAMPLES - 1:02d}": "sim-two-arm-run"}
+
+
 def _save(page, name: str, docs: bool = False) -> None:
     """A screenshot in out/browser-artifacts/ (and, for the docs' pictures, docs/screenshots/)."""
     # Dismiss notifications (the page warns that WebGL runs in software).
@@ -74,7 +82,8 @@ def _save(page, name: str, docs: bool = False) -> None:
     page.screenshot(path=str(path))
     if docs and _docs():
         DOCS.mkdir(parents=True, exist_ok=True)
-        (DOCS / f"console-{name}.png").write_bytes(path.read_bytes())
+        doc_name = DOC_NAMES.get(name, f"console-{name}")
+        (DOCS / f"{doc_name}.png").write_bytes(path.read_bytes())
 
 
 def test_plants_and_berries_stay_on_screen_through_a_two_arm_run(sim, browser):

@@ -94,8 +94,7 @@ def test_render_of_a_snapshot_moves_arms_and_colours_the_rail_zone(make_console,
         rail_violation=True,
     )
     scene3d.draw_snapshot(moved)
-    gripper = scene3d._arm_handles[1]["gripper"]
-    assert np.allclose(gripper.position, (0.1, 0.2, 0.3 - 0.045))
+    assert np.allclose(scene3d.arm_part_m(1, "gripper"), (0.1, 0.2, 0.3 - 0.045))
     assert tuple(scene3d._zone.color) == ZONE_BAD_RGB
     scene3d.draw_snapshot(dataclasses.replace(moved, rail_violation=False))
     assert tuple(scene3d._zone.color) == ZONE_OK_RGB
