@@ -67,7 +67,7 @@ def _docs() -> bool:
 
 
 #: The docs' name of a picture when it differs from the artifact's (README links this one).
-DOC_NAMES = {f"run-{SAMPLES - 1:02d}": "sim-two-arm-run"}
+DOC_NAMES = {"run-04": "sim-two-arm-run", f"run-{SAMPLES - 1:02d}": "console-run-end"}
 
 
 def _save(page, name: str, docs: bool = False) -> None:
