@@ -20,7 +20,14 @@ def _picked(page) -> int:
 def test_page_loads_with_3d_canvas_and_panels(open_page, artifact):
     page = open_page()
     expect(page.locator("canvas").first).to_be_visible()
-    for panel in ("Run", "Counters", "Cycle times", "Devices", "Event log"):
+    for panel in (
+        "Run",
+        "Farm map",
+        "Counters",
+        "Cycle times (s per picked berry)",
+        "Devices",
+        "Event log",
+    ):
         expect(page.get_by_text(panel, exact=True).first).to_be_visible()
     expect(page.locator("#hb-run-state")).to_have_attribute("data-state", "idle")
     artifact(page, "loaded")
