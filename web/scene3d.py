@@ -175,13 +175,17 @@ class Scene3D:
             dimensions=(1.25, 0.05, 0.04),
             position=_m((600.0, RAIL_Y_MM, RAIL_Z_MM - 30.0)),
         )
-        self._zone = s.add_box(
-            "/rail/zone",
-            color=(60, 200, 90),
-            dimensions=(0.3, 0.07, ZONE_HEIGHT_MM * MM),
-            opacity=0.3,
+        # One scaled cube instance: the zone's length changes with every arm move, and resizing
+        # a box would make the browser rebuild its geometry each time.
+        self._zone = s.add_batched_meshes_simple(
+            "/rail/zone", _CUBE_V, _CUBE_F, lod="off",
+            batched_wxyzs=np.float32([[1.0, 0, 0, 0]]),
+            batched_positions=np.zeros((1, 3), np.float32),
+            batched_scales=np.float32([[0.3, 0.07, ZONE_HEIGHT_MM * MM]]),
+            batched_colors=np.uint8([ZONE_OK_RGB]), opacity=0.3,
             position=_m((600.0, RAIL_Y_MM, RAIL_Z_MM + ZONE_HEIGHT_MM / 2)),
-        )
+        )  # fmt: skip
+        self._zone_shown = True
         s.add_box(
             "/base/platform",
             color=BASE_RGB,
@@ -389,16 +393,20 @@ class Scene3D:
         return tuple(float(v) for v in self._arm_mesh.batched_positions[i])
 
     def _draw_zone(self, snap: Snapshot) -> None:
-        if len(snap.arms) < 2:
-            self._zone.visible = False
+        shown = len(snap.arms) >= 2
+        if shown != self._zone_shown:
+            self._zone.visible = self._zone_shown = shown
+        if not shown:
             return
         x1, x2 = snap.arms[0].position_mm[0], snap.arms[1].position_mm[0]
         lo, hi = min(x1, x2), max(x1, x2)
-        self._zone.visible = True
         self._zone.position = _m(((lo + hi) / 2, RAIL_Y_MM, RAIL_Z_MM + ZONE_HEIGHT_MM / 2))
-        self._zone.dimensions = (max(hi - lo - 120.0, 1.0) * MM, 0.07, ZONE_HEIGHT_MM * MM)
+        size = np.float32([[max(hi - lo - 120.0, 1.0) * MM, 0.07, ZONE_HEIGHT_MM * MM]])
+        if not np.array_equal(size, self._zone.batched_scales):
+            self._zone.batched_scales = size
         if snap.rail_violation != self._violation:
-            self._zone.color = ZONE_BAD_RGB if snap.rail_violation else ZONE_OK_RGB
+            rgb = ZONE_BAD_RGB if snap.rail_violation else ZONE_OK_RGB
+            self._zone.batched_colors = np.uint8([rgb])
             self._zone.opacity = 0.6 if snap.rail_violation else 0.3
             self._violation = snap.rail_violation
 

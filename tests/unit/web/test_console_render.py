@@ -95,9 +95,9 @@ def test_render_of_a_snapshot_moves_arms_and_colours_the_rail_zone(make_console,
     )
     scene3d.draw_snapshot(moved)
     assert np.allclose(scene3d.arm_part_m(1, "gripper"), (0.1, 0.2, 0.3 - 0.045))
-    assert tuple(scene3d._zone.color) == ZONE_BAD_RGB
+    assert tuple(scene3d._zone.batched_colors[0]) == ZONE_BAD_RGB
     scene3d.draw_snapshot(dataclasses.replace(moved, rail_violation=False))
-    assert tuple(scene3d._zone.color) == ZONE_OK_RGB
+    assert tuple(scene3d._zone.batched_colors[0]) == ZONE_OK_RGB
     # The slow parts are redrawn only when the scene version changes.
     assert not scene3d.draw_scene(link.scene())
 
