@@ -37,7 +37,7 @@ SAMPLE_PERIOD_S = 0.75
 #: Samples with a screenshot (software WebGL takes seconds per picture on a busy machine; the
 #: docs' run takes one at every fourth sample).
 SHOT_AT = (0, SAMPLES - 1)
-DOC_SHOT_AT = (0, 4, 8, 12, SAMPLES - 1)
+DOC_SHOT_AT = (0, SAMPLES - 1)
 VIEWPORT = {"width": 1400, "height": 880}
 
 
@@ -62,12 +62,22 @@ def _count_creations(sim: SimConsole) -> Counter[str]:
     return created
 
 
+def _picking(sim: SimConsole) -> bool:
+    """A run in progress with berries picked and an arm at a target (a picture worth showing)."""
+    snap = sim.rig.coordinator.snapshot()
+    return (
+        snap.run_state is RunState.RUNNING
+        and snap.counters.picked >= 3
+        and any(a.target_key for a in snap.arms)
+    )
+
+
 def _docs() -> bool:
     return os.environ.get("HARVESTBOT_DOC_SCREENSHOTS") == "1"
 
 
 #: The docs' name of a picture when it differs from the artifact's (README links this one).
-DOC_NAMES = {"run-04": "sim-two-arm-run", f"run-{SAMPLES - 1:02d}": "console-run-end"}
+DOC_NAMES = {"mid-run": "sim-two-arm-run", f"run-{SAMPLES - 1:02d}": "console-run-end"}
 
 
 def _save(page, name: str, docs: bool = False) -> None:
@@ -102,6 +112,7 @@ def test_plants_and_berries_stay_on_screen_through_a_two_arm_run(sim, browser):
         sim.send(Command(CommandKind.START, source="test"))
         offsets = set()
         missing = []
+        mid_run = False
         for i in range(SAMPLES):
             time.sleep(SAMPLE_PERIOD_S)
             present = {n: scene._handle_from_node_name.get(n) for n in STATIC_NODES}
@@ -109,6 +120,9 @@ def test_plants_and_berries_stay_on_screen_through_a_two_arm_run(sim, browser):
             offsets.add(round(float(scene._handle_from_node_name["/row"].position[0]), 3))
             if i in (DOC_SHOT_AT if _docs() else SHOT_AT):
                 _save(page, f"run-{i:02d}", docs=i == SAMPLES - 1)
+            if _docs() and not mid_run and _picking(sim):
+                _save(page, "mid-run", docs=True)  # the docs' picture of a run in progress
+                mid_run = True
         assert not missing, f"nodes absent at samples: {missing}"
         # Sent once: neither re-created nor replaced while the robot harvested and drove.
         assert not {n: created[n] for n in STATIC_NODES if created[n]}, created
