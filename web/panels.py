@@ -33,7 +33,6 @@ IMAGE_WIDTH_PX = 640
 LABEL_SCALE = 0.5
 #: Events shown in the log panel (newest first).
 EVENT_LINES = 12
-_LEVEL_MARK = {EventLevel.INFO: "·", EventLevel.WARNING: "⚠", EventLevel.ERROR: "**ERROR**"}
 
 
 def _html(text: str) -> str:
@@ -41,14 +40,6 @@ def _html(text: str) -> str:
     return (
         text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;").replace('"', "&quot;")
     )
-
-
-def _esc(text: str) -> str:
-    """Escape text for markdown: HTML first, then markdown's own characters."""
-    out = _html(text)
-    for ch in "\\`*_[]|#":
-        out = out.replace(ch, "\\" + ch)
-    return out
 
 
 def state_html(s: Snapshot) -> str:
@@ -147,18 +138,6 @@ def counters_html(s: Snapshot) -> str:
         f'<tr><td style="padding-right:8px;color:#555">{k}</td><td>{v}</td></tr>' for k, v in rows
     )
     return f'<table style="font-size:0.9em">{cells}</table>'
-
-
-def events_markdown(s: Snapshot, lines: int = EVENT_LINES) -> str:
-    """The newest events first, with time, severity mark, source and message."""
-    if not s.events:
-        return "_no events yet_"
-    out = []
-    for e in reversed(s.events[-lines:]):
-        mark = _LEVEL_MARK.get(e.level, "·")
-        text = f"`{e.time_s:7.1f}` {mark} **{_esc(e.source)}** {_esc(e.message)}"
-        out.append(f"- {text}")
-    return "\n".join(out)
 
 
 def cycle_series(s: Snapshot, arms: int = 2) -> tuple[npt.NDArray[np.float64], ...]:

@@ -34,11 +34,11 @@ def test_counters_and_devices_show_the_numbers():
 def test_event_log_is_newest_first_and_escaped():
     events = (
         Event(1.0, EventLevel.INFO, "arm1", "first"),
-        Event(2.0, EventLevel.ERROR, "gripper_2", "*bold* [link](x)"),
+        Event(2.0, EventLevel.ERROR, "gripper_2", "<b>x</b> & y"),
     )
-    md = panels.events_markdown(_snapshot(events=events))
-    lines = md.splitlines()
-    assert "gripper\\_2" in lines[0] and "\\*bold\\*" in lines[0] and "first" in lines[1]
+    html = panels.events_html(_snapshot(events=events))
+    assert "&lt;b&gt;x&lt;/b&gt; &amp; y" in html and "<b>x</b>" not in html
+    assert html.index("gripper 2") < html.index("first")  # newest first
 
 
 def test_cycle_series_are_aligned_per_arm_on_run_time_in_minutes():
