@@ -299,7 +299,10 @@ class Console:
             return False
         with self._clients_lock:
             controls = self._clients.get(client_id)
+            view = self._views.get(client_id)
         if controls is not None and controls.accepts(uuid, value):
+            return True
+        if view is not None and view.accepts(uuid, value):
             return True
         self.guard.refuse(
             client_id, f"refused a {type(value).__name__} value for a widget of another type"

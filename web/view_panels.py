@@ -131,7 +131,15 @@ class ClientView:
         whole.on_click(lambda _e: self.whole_row())
         enlarge.on_click(lambda _e: self.open_camera())
         self._handles = [follow, whole, enlarge]
+        self._close: list[Any] = []  # the large camera window's Close button, while open
         guard.give(client.client_id, *self._handles)
+
+    def accepts(self, uuid: str, value: object) -> bool:
+        """Whether ``value`` is a click of one of this client's view buttons (the console's edge
+        asks before viser sees a widget message)."""
+        with self._lock:
+            buttons = [*self._handles, *self._close]
+        return isinstance(value, bool) and any(h._impl.uuid == uuid for h in buttons)
 
     def keep_given(self) -> None:
         """Give the view widgets to this client again (a lock of the controls takes back all)."""
@@ -163,12 +171,16 @@ class ClientView:
             panel.float(x=-20, y=20, width=w, height=h)
             close.on_click(lambda _e: self.close_camera())
             self._large = (panel, image)
+            self._close = [close]
             self._guard.give(self._client.client_id, close)
 
     def close_camera(self) -> None:
         """Close the large camera window."""
         with self._lock:
             large, self._large = self._large, None
+            closed, self._close = self._close, []
+        if closed:
+            self._guard.take_back(self._client.client_id, *closed)
         if large is not None:
             large[0].remove()
 
