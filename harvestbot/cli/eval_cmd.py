@@ -10,6 +10,7 @@ configurations.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 from pathlib import Path
@@ -19,13 +20,16 @@ from harvestbot.cli._common import output_path
 from harvestbot.config import load_config
 from harvestbot.config.models import RobotConfig
 from harvestbot.core.errors import ConfigurationError
+from harvestbot.eval import protocol
 from harvestbot.eval.baseline import baseline_text, world_baseline
+from harvestbot.eval.cache import CACHE_ENV, ResultCache, default_cache_path
+from harvestbot.eval.cluster import parse_scheduler
 from harvestbot.eval.configs import configs_named
 from harvestbot.eval.evaluate import EvalOptions, evaluate
 from harvestbot.eval.protocol import paper_targets
 from harvestbot.eval.report import render_report
+from harvestbot.eval.runner import RunProgress
 from harvestbot.eval.text import summary_text
-from harvestbot.eval.trial import TrialResult
 
 #: The Table 4 test list (4 areas per arm count) is run this many times, each round on new areas:
 #: single areas are noisy (one failed pick in a 2-berry area doubles its time per berry) and with
@@ -64,7 +68,7 @@ def register(sub: Any) -> None:
             "knows a rate to about +-15 points; eight to about +-5)"
         ),
     )
-    p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    add_run_options(p)
     p.add_argument("--json", metavar="OUT", help="write the result document (JSON) here")
     p.add_argument("--report", metavar="OUT.html", help="write the HTML report here")
     p.add_argument(
@@ -97,13 +101,60 @@ def register(sub: Any) -> None:
     p.set_defaults(handler=_eval)
 
 
+def add_run_options(p: argparse.ArgumentParser) -> None:
+    """``--workers``, ``--scheduler``, ``--cache`` and ``--no-cache`` (eval and sweep)."""
+    p.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help=(
+            "run the trials on a Dask cluster instead: tcp://host:8786 (a running `dask "
+            "scheduler` with workers) or local:N (N worker processes on this machine)"
+        ),
+    )
+    p.add_argument(
+        "--cache",
+        metavar="FILE",
+        help=f"results cache (SQLite; default ${CACHE_ENV} or {default_cache_path()})",
+    )
+    p.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="run every trial, neither reading nor writing the results cache",
+    )
+
+
+def check_run_options(args: argparse.Namespace) -> None:
+    """ConfigurationError for a bad ``--workers`` / ``--scheduler`` / ``--cache`` choice."""
+    if args.workers < 1:
+        raise ConfigurationError(f"must be at least 1, got {args.workers}", key="--workers")
+    if args.scheduler is not None:
+        if args.workers != 1:
+            raise ConfigurationError(
+                "give --workers or --scheduler, not both (the cluster has its own workers)",
+                key="--scheduler",
+            )
+        parse_scheduler(args.scheduler)
+    if args.no_cache and args.cache:
+        raise ConfigurationError("give --cache FILE or --no-cache, not both", key="--no-cache")
+
+
+def open_cache(args: argparse.Namespace) -> ResultCache | None:
+    """The results cache the options ask for (None with ``--no-cache``)."""
+    if args.no_cache:
+        return None
+    cache = ResultCache(args.cache or default_cache_path())
+    if not args.quiet:
+        print(f"results cache: {cache.path} ({len(cache)} trials stored)", file=sys.stderr)
+    return cache
+
+
 def _eval(args: argparse.Namespace) -> int:
     if not 0.0 < args.scale <= 10.0:
         raise ConfigurationError("must be in (0, 10]", key="--scale")
     if args.cycle_repeats < 0:
         raise ConfigurationError("must be 0 or more", key="--cycle-repeats")
-    if args.workers < 1:
-        raise ConfigurationError(f"must be at least 1, got {args.workers}", key="--workers")
+    check_run_options(args)
     seeds = parse_seeds(args.seeds) if args.seeds is not None else [args.seed]
     if args.seeds is not None and args.world_baseline:
         raise ConfigurationError("the world baseline runs one seed: use --seed", key="--seeds")
@@ -113,15 +164,21 @@ def _eval(args: argparse.Namespace) -> int:
     report_out = output_path(args.report, "HTML report") if args.report else None
     if args.world_baseline:
         return _world_baseline(args, robot, json_out)
-    options = EvalOptions(
-        configs=configs,
-        seeds=seeds,
-        workers=args.workers,
-        targets=paper_targets(args.scale),
-        cycle_repeats=args.cycle_repeats,
-    )
-    progress = None if args.quiet else _Progress()
-    doc = evaluate(robot, options, progress)
+    progress = None if args.quiet else ProgressLine("eval")
+    with contextlib.ExitStack() as stack:
+        cache = open_cache(args)
+        if cache is not None:
+            stack.enter_context(cache)
+        options = EvalOptions(
+            configs=configs,
+            seeds=seeds,
+            workers=args.workers,
+            targets=paper_targets(args.scale),
+            cycle_repeats=args.cycle_repeats,
+            scheduler=args.scheduler,
+            cache=cache,
+        )
+        doc = evaluate(robot, options, progress)
     print(summary_text(doc))
     if json_out is not None:
         _write_json(json_out, doc)
@@ -133,23 +190,7 @@ def _eval(args: argparse.Namespace) -> int:
 
 def parse_seeds(text: str) -> list[int]:
     """``1-8`` or ``1,3,5`` (or a mix, ``1-3,7``) as a list of distinct seeds in that order."""
-    seeds: list[int] = []
-    for part in text.split(","):
-        lo, dash, hi = part.strip().partition("-")
-        try:
-            first, last = int(lo), int(hi) if dash else int(lo)
-        except ValueError:
-            raise ConfigurationError(
-                f"expected seeds like 1-8 or 1,3,5, got {text!r}", key="--seeds"
-            ) from None
-        if first < 0 or last < first:
-            raise ConfigurationError(
-                f"a range must go up from 0 or more, got {part.strip()!r}", key="--seeds"
-            )
-        seeds += [s for s in range(first, last + 1) if s not in seeds]
-    if len(seeds) > MAX_SEEDS:
-        raise ConfigurationError(f"at most {MAX_SEEDS} seeds, got {len(seeds)}", key="--seeds")
-    return seeds
+    return protocol.parse_seeds(text, "--seeds", MAX_SEEDS)
 
 
 def _world_baseline(args: argparse.Namespace, robot: RobotConfig, json_out: Path | None) -> int:
@@ -165,20 +206,24 @@ def _write_json(path: Path, doc: dict[str, Any]) -> None:
     print(f"wrote {path}", file=sys.stderr)
 
 
-class _Progress:
-    """One line on stderr every PROGRESS_EVERY_S and at the end."""
+class ProgressLine:
+    """One line on stderr every PROGRESS_EVERY_S and at the end, with the time left at the rate
+    of the trials run so far (trials from the cache take no time)."""
 
-    def __init__(self) -> None:
+    def __init__(self, command: str) -> None:
+        self.command = command
         self.last_s = -PROGRESS_EVERY_S
 
-    def __call__(self, done: int, total: int, result: TrialResult, elapsed_s: float) -> None:
-        if done < total and elapsed_s - self.last_s < PROGRESS_EVERY_S:
+    def __call__(self, p: RunProgress) -> None:
+        if p.done < p.total and p.elapsed_s - self.last_s < PROGRESS_EVERY_S:
             return
-        self.last_s = elapsed_s
-        eta = elapsed_s / done * (total - done)
+        self.last_s = p.elapsed_s
+        eta = p.eta_s
+        left = "" if eta is None else f", about {eta:.0f} s left"
+        cached = f" ({p.cached} from the cache)" if p.cached else ""
         print(
-            f"eval: {done}/{total} trials, {elapsed_s:.0f} s, about {eta:.0f} s left "
-            f"(last: {result.spec.label}, {result.run_state})",
+            f"{self.command}: {p.done}/{p.total} trials{cached}, {p.elapsed_s:.0f} s{left} "
+            f"(last: {p.result.spec.label}, {p.result.run_state})",
             file=sys.stderr,
             flush=True,
         )

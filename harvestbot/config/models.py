@@ -333,6 +333,9 @@ class PlanningConfig(Section):
     # Horizontal correction the scanning control may make around the planned lift (about the
     # mouth radius); the rail model reserves it on both sides of the gripper.
     scan_correction_mm: Annotated[float, Field(ge=0, le=100)] = 20.0
+    # How far under the target's tip the improved separation rule pushes when the vision sees
+    # an obstacle directly under the target (docs/separation.md; swept in docs/evaluation.md).
+    under_push_mm: Annotated[float, Field(ge=0, le=60)] = 5.0
 
 
 class PlatformConfig(Section):

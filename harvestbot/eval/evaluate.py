@@ -10,9 +10,10 @@ from dataclasses import asdict, dataclass, field
 from harvestbot.config.models import RobotConfig
 from harvestbot.core.errors import ConfigurationError
 from harvestbot.core.types import GrowthType
+from harvestbot.eval.cache import ResultCache
 from harvestbot.eval.configs import CONFIGS
 from harvestbot.eval.protocol import paper_targets, type_trials
-from harvestbot.eval.runner import Progress, run_trials
+from harvestbot.eval.runner import Progress, RunReport, run_trials
 from harvestbot.eval.tally import FORMAT, checks, paper_tables, tables_for
 from harvestbot.eval.testareas import cycle_trials
 
@@ -29,6 +30,8 @@ class EvalOptions:
     targets: dict[GrowthType, int] | None = None
     cycle_repeats: int = 1
     cycle_list: list[tuple[int, int]] | None = None  # (arms, ripe) tests instead of the paper's
+    scheduler: str | None = None  # a Dask cluster (tcp://host:port or local:N) instead of workers
+    cache: ResultCache | None = None  # finished trials are taken from and stored here
 
 
 def evaluate(
@@ -46,28 +49,27 @@ def evaluate(
             specs += cycle_trials(
                 options.configs, seed, robot, options.cycle_repeats, options.cycle_list
             )
-    wall0, cpu0 = time.monotonic(), time.process_time()
-    results = run_trials(specs, robot, options.workers, progress)
-    wall = time.monotonic() - wall0
+    cpu0 = time.process_time()
+    run = run_trials(
+        specs,
+        robot,
+        options.workers,
+        progress,
+        scheduler=options.scheduler,
+        cache=options.cache,
+    )
+    results = run.results
     tables = {name: tables_for(name, results) for name in options.configs}
-    load = os.getloadavg() if hasattr(os, "getloadavg") else (0.0, 0.0, 0.0)
     return {
         "format": FORMAT,
         "seed": seeds[0],
         "seeds": seeds,
-        "workers": options.workers,
+        "workers": run.workers,
         "configs": [CONFIGS[c].as_dict() for c in options.configs],
         "targets_per_type": {t.value: n for t, n in targets.items()},
         "cycle_repeats": options.cycle_repeats,
         "trials": len(results),
-        "timing": {
-            "wall_s": round(wall, 1),
-            "trial_cpu_s": round(sum(r.cpu_s for r in results), 1),
-            "parent_cpu_s": round(time.process_time() - cpu0, 1),
-            "cpus": os.cpu_count(),
-            "load_avg_1min_at_end": round(load[0], 2),
-            "python": platform.python_version(),
-        },
+        "timing": run_timing(run, cpu0),
         "results": {name: t.as_dict() for name, t in tables.items()},
         "paper": paper_tables(),
         "checks": [asdict(c) for c in checks(tables)],
@@ -88,6 +90,34 @@ def evaluate(
             }
             for r in results
         ],
+    }
+
+
+def run_timing(run: RunReport, parent_cpu0: float) -> dict[str, object]:
+    """The ``timing`` block of a result document: wall and CPU time, where the trials ran,
+    how many came from the cache, and the machine's load."""
+    ran = run.ran
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (0.0, 0.0, 0.0)
+    busy = sum(r.wall_s for r in ran)
+    n = len(ran)
+    return {
+        "wall_s": round(run.wall_s, 1),
+        "startup_s": round(run.startup_s, 2),
+        "compute_s": round(run.compute_s, 2),
+        "trial_cpu_s": round(sum(r.cpu_s for r in ran), 1),
+        "parent_cpu_s": round(time.process_time() - parent_cpu0, 1),
+        "where": run.where,
+        "cached_trials": run.cached,
+        "trials_run": n,
+        "trials_per_s": round(n / run.compute_s, 3) if n and run.compute_s > 0 else None,
+        # Per trial run, the workers' time beyond the trials' own (after the start-up):
+        # scheduling, transfer, the cache, starting local processes, idling at the end.
+        "overhead_ms_per_trial": (
+            round(1000 * (run.compute_s * run.workers - busy) / n, 1) if n else None
+        ),
+        "cpus": os.cpu_count(),
+        "load_avg_1min_at_end": round(load[0], 2),
+        "python": platform.python_version(),
     }
 
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from harvestbot.core.errors import ConfigurationError
 from harvestbot.core.types import GrowthType
 from harvestbot.sim.scene import Scene
 from harvestbot.sim.scenegen import generate_row, generate_type_scene
@@ -210,3 +211,28 @@ def cycle_tests(repeats: int = 1) -> list[tuple[int, int]]:
     """(arms, ripe berries) of the Table 4 test areas: the paper's tests, ``repeats`` times."""
     tests = [(arms, n) for arms, rows in PAPER_TABLE4.items() for n, _ in rows]
     return [t for _ in range(repeats) for t in tests]
+
+
+def parse_seeds(text: str, key: str = "--seeds", limit: int = 100) -> list[int]:
+    """``1-8`` or ``1,3,5`` (or a mix, ``1-3,7``) as a list of distinct seeds in that order;
+    ConfigurationError naming ``key`` for bad text or more than ``limit`` seeds."""
+    seeds: list[int] = []
+    for part in text.split(","):
+        lo, dash, hi = part.strip().partition("-")
+        try:
+            first, last = int(lo), int(hi) if dash else int(lo)
+        except ValueError:
+            raise ConfigurationError(
+                f"expected seeds like 1-8 or 1,3,5, got {text!r}", key=key
+            ) from None
+        if first < 0 or last < first:
+            raise ConfigurationError(
+                f"a range must go up from 0 or more, got {part.strip()!r}", key=key
+            )
+        if last - first >= limit:
+            raise ConfigurationError(f"at most {limit} seeds, got {part.strip()!r}", key=key)
+        seen = set(seeds)
+        seeds += [s for s in range(first, last + 1) if s not in seen]
+    if len(seeds) > limit:
+        raise ConfigurationError(f"at most {limit} seeds, got {len(seeds)}", key=key)
+    return seeds

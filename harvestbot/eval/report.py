@@ -9,7 +9,7 @@ from typing import Any
 
 from harvestbot.eval.protocol import CAUSE_LABELS, CAUSES, TYPES
 from harvestbot.eval.svg import grouped_bars, histograms, scatter
-from harvestbot.eval.text import or_dash, seeds_text
+from harvestbot.eval.text import or_dash, run_text, seeds_text
 
 #: Series colours: the paper's field figures, then one per configuration.
 PAPER_COLOR = "#555555"
@@ -238,7 +238,6 @@ def _not_better(doc: dict[str, Any]) -> str:
 
 def render_report(doc: dict[str, Any]) -> str:
     """The whole page as one HTML string (no external resources)."""
-    timing = doc["timing"]
     targets = ", ".join(f"{k} {v}" for k, v in doc["targets_per_type"].items())
     plots = [
         _success_plot(doc, "first_rate", "First-attempt success per growth type"),
@@ -252,9 +251,7 @@ def render_report(doc: dict[str, Any]) -> str:
         "<h1>The paper's field evaluation, in simulation</h1>"
         f"<p>Protocol of <b>{escape(seeds_text(doc))}</b>; targets per type: {escape(targets)}; "
         "Table 4 test list "
-        f"run {doc['cycle_repeats']} time(s); {doc['trials']} trials on {doc['workers']} "
-        f"worker(s) in {timing['wall_s']:.0f} s wall ({timing['trial_cpu_s']:.0f} s of trial "
-        f"CPU; {timing['cpus']} CPUs, load {timing['load_avg_1min_at_end']} at the end).</p>"
+        f"run {doc['cycle_repeats']} time(s); {escape(run_text(doc))} (load at the end).</p>"
         "<h2>Configurations</h2>"
         + _configs(doc)
         + "<h2>Checks</h2>"

@@ -105,14 +105,24 @@ def table4_text(doc: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def run_text(doc: dict[str, Any]) -> str:
+    """How the trials ran: ``362 trials (12 from the cache) on 2 worker(s) (local), 82 s wall,
+    158 s trial CPU, load 2.9 on 2 CPUs``."""
+    timing = doc["timing"]
+    cached = timing.get("cached_trials", 0)
+    from_cache = f" ({cached} from the cache)" if cached else ""
+    return (
+        f"{doc['trials']} trials{from_cache} on {doc['workers']} worker(s) "
+        f"({timing.get('where', 'local')}), {timing['wall_s']:.0f} s wall, "
+        f"{timing['trial_cpu_s']:.0f} s trial CPU, load {timing['load_avg_1min_at_end']} "
+        f"on {timing['cpus']} CPUs"
+    )
+
+
 def summary_text(doc: dict[str, Any]) -> str:
     """All three tables, the checks and the run's conditions."""
-    timing = doc["timing"]
     parts = [
-        f"harvestbot eval: {seeds_text(doc)}, {doc['trials']} trials, "
-        f"{doc['workers']} worker(s), {timing['wall_s']:.0f} s wall, "
-        f"{timing['trial_cpu_s']:.0f} s trial CPU, load {timing['load_avg_1min_at_end']} "
-        f"on {timing['cpus']} CPUs",
+        f"harvestbot eval: {seeds_text(doc)}, {run_text(doc)}",
         table2_text(doc),
         table3_text(doc),
         table4_text(doc),

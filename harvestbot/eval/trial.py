@@ -24,12 +24,13 @@ import math
 import time
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field, replace
+from typing import Any
 
 from harvestbot.app import SimOptions, simulated_robot
 from harvestbot.config.models import RobotConfig
 from harvestbot.control.area import AttemptReport
 from harvestbot.core.types import FailureCause, PickOutcome
-from harvestbot.eval.configs import CONFIGS
+from harvestbot.eval.configs import CONFIGS, EvalConfig
 from harvestbot.eval.protocol import TrialSpec, scene_for
 from harvestbot.sim.farm import scene_farm
 from harvestbot.sim.referee import merged_pair
@@ -95,6 +96,12 @@ class TrialResult:
     attempts_made: int = 0
     sim_time_s: float = 0.0
     cpu_s: float = field(default=0.0, compare=False)
+    wall_s: float = field(default=0.0, compare=False)  # real time the trial took where it ran
+    from_cache: bool = field(default=False, compare=False)  # read from the results cache
+
+    def marked_cached(self) -> TrialResult:
+        """The same result, marked as read from the results cache."""
+        return replace(self, from_cache=True)
 
     @property
     def per_berry_s(self) -> float | None:
@@ -109,6 +116,35 @@ class TrialResult:
         d["per_berry_s"] = self.per_berry_s
         return d
 
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TrialResult:
+        """The result ``as_dict`` described (the results cache stores that form)."""
+        targets = tuple(
+            TargetResult(
+                t["berry_id"],
+                t["diameter_mm"],
+                t["dx_mm"],
+                t["dz_mm"],
+                tuple(Attempt(**a) for a in t["attempts"]),
+            )
+            for t in d["targets"]
+        )
+        return cls(
+            TrialSpec(**d["spec"]),
+            d["run_state"],
+            d["message"],
+            targets,
+            tuple(d["pick_times_s"]),
+            tuple(d["fail_times_s"]),
+            d["ripe_in_view"],
+            d["picked"],
+            d["manipulation_s"],
+            d["attempts_made"],
+            d["sim_time_s"],
+            d["cpu_s"],
+            d.get("wall_s", 0.0),
+        )
+
 
 @contextlib.contextmanager
 def _quiet() -> Iterator[None]:
@@ -122,16 +158,19 @@ def _quiet() -> Iterator[None]:
         log.setLevel(level)
 
 
-def run_trial(spec: TrialSpec, robot: RobotConfig) -> TrialResult:
-    """Run one trial to completion in a fresh event loop (a worker process or the caller's)."""
-    t0 = time.process_time()
+def run_trial(spec: TrialSpec, robot: RobotConfig, config: EvalConfig | None = None) -> TrialResult:
+    """Run one trial to completion in a fresh event loop (a worker process or the caller's).
+
+    ``config`` is the evaluation configuration (default: the one ``spec.config`` names). The
+    result depends on nothing else: every random draw is seeded from ``spec.scene_seed`` and
+    the clock is virtual."""
+    t0, w0 = time.process_time(), time.perf_counter()
     with _quiet():
-        result = asyncio.run(_run(spec, robot))
-    return replace(result, cpu_s=time.process_time() - t0)
+        result = asyncio.run(_run(spec, robot, CONFIGS[spec.config] if config is None else config))
+    return replace(result, cpu_s=time.process_time() - t0, wall_s=time.perf_counter() - w0)
 
 
-async def _run(spec: TrialSpec, robot: RobotConfig) -> TrialResult:
-    config = CONFIGS[spec.config]
+async def _run(spec: TrialSpec, robot: RobotConfig, config: EvalConfig) -> TrialResult:
     scene = scene_for(spec)
     farm = scene_farm(scene, robot)
     options = SimOptions(

@@ -22,10 +22,10 @@ otherwise (eq. 6 can aim P into an occupied block, e.g. bottom F, LR and RR) it 
 direction of 16 closest to the paper's, and it reaches P from below the bottom blocks instead of
 sweeping through them at their height. When the vision sees an obstacle directly under the target
 (``ObstacleBlocks.under_occupied``, the under column of
-:func:`harvestbot.planning.blocks.under_box`) it pushes with the rim ``UNDER_PUSH_MM`` under the
-target's tip instead of at O's usual depth (``planning.approach_clearance_mm``, 60 mm), which
-passes beneath a berry hanging there: the fingers' outer wall sweeps that berry aside and holds it
-off while the mouth rises.
+:func:`harvestbot.planning.blocks.under_box`) it pushes with the rim ``planning.under_push_mm``
+(default ``UNDER_PUSH_MM``, 5 mm) under the target's tip instead of at O's usual depth
+(``planning.approach_clearance_mm``, 60 mm), which passes beneath a berry hanging there: the
+fingers' outer wall sweeps that berry aside and holds it off while the mouth rises.
 """
 
 from __future__ import annotations
@@ -60,10 +60,11 @@ _IMPROVED_DIRECTIONS = 16
 #: The improved rule passes this far (mm) below the bottom blocks on its way to P.
 _BELOW_BLOCKS_MM = 10.0
 #: With an obstacle directly under the target the improved rule pushes with the rim this far
-#: (mm) under the target's tip: above the widest section of a berry hanging there (its centre
-#: is 5-23 mm under the tip in the generated scenes), below the target's own tip. `harvestbot`'s
-#: E first attempt pooled over seeds 1-8 with 2, 5, 10 and 15 mm: 19.4, 22.5, 21.9, 23.1 %.
-UNDER_PUSH_MM = 5.0
+#: (mm) under the target's tip unless ``planning.under_push_mm`` says otherwise: above the widest
+#: section of a berry hanging there (its centre is 5-23 mm under the tip in the generated scenes),
+#: below the target's own tip. `harvestbot`'s E first attempt pooled over seeds 1-8 with 2, 5, 10
+#: and 15 mm: 19.4, 22.5, 21.9, 23.1 %.
+UNDER_PUSH_MM: float = PlanningConfig.model_fields["under_push_mm"].default
 
 
 @dataclass(frozen=True, slots=True)
@@ -263,7 +264,7 @@ def plan_separation(
         # Something hangs directly under the target: push it aside at its own height. Its
         # visible face lies in the front bottom block, which counts as occupied even when the
         # obstacle is too small to fill it.
-        clearance = UNDER_PUSH_MM
+        clearance = planning.under_push_mm
         bottom = bottom | {BlockName.F}
     origin = Vec3(target.x, target.y, target.z - h / 2 - clearance)
     u, entrance = _paper_direction(bottom, origin, start, r)
@@ -271,7 +272,7 @@ def plan_separation(
         boxes = block_boxes(target, (w, d, h))
         u, entrance = _improved_direction(bottom, u, entrance, origin, start, r, boxes)
         if push_under:
-            entrance += f"; obstacle under the target: push {UNDER_PUSH_MM:g} mm under its tip"
+            entrance += f"; obstacle under the target: push {clearance:g} mm under its tip"
     if u is None:
         g_push, p_point = Vec3(0.0, 0.0, 0.0), None
     else:

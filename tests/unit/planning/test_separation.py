@@ -211,3 +211,13 @@ def test_paper_path_starts_inside_an_occupied_block_only_in_known_cases():
                 bad.append("".join(sorted(bottom)))
     assert bad, "expected eq (6) to aim into an occupied block for some occupancies"
     assert "FLRRR" in bad  # F, LR, RR: A points to the front, into F
+
+
+def test_the_push_depth_under_an_obstacle_is_the_planning_key():
+    blocks = blocks_from_names(set(), set())
+    under = ObstacleBlocks(blocks.top, blocks.bottom, 50, under=30)
+    s = Vec3(TARGET.x, TARGET.y - 120.0, TARGET.z - 100.0)
+    deeper = PC.model_copy(update={"under_push_mm": 12.0})
+    plan = plan_separation(under, TARGET, SIZE, s, deeper, rule="improved")
+    assert plan.origin.z == pytest.approx(TARGET.z - SIZE[2] / 2 - 12.0)
+    assert "push 12 mm under its tip" in plan.entrance
