@@ -143,7 +143,14 @@ def _success_plot(doc: dict[str, Any], key: str, title: str) -> str:
     series = [("paper (field)", PAPER_COLOR, [doc["paper"]["table2"][g][key] for g in groups])]
     for n, r in doc["results"].items():
         series.append((f"{n} (sim)", _c(n), [r["table2"][g][key] for g in groups]))
-    return grouped_bars(groups, series, title=title, y_label="success (%)", y_max=100.0)
+    return grouped_bars(
+        groups,
+        series,
+        title=title,
+        x_label="growth type",
+        y_label="targets picked (%)",
+        y_max=100.0,
+    )
 
 
 def _cycle_plot(doc: dict[str, Any]) -> str:

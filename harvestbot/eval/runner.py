@@ -50,6 +50,7 @@ class RunProgress:
     cached: int  # of ``done``, taken from the cache
     result: TrialResult
     elapsed_s: float
+    startup_s: float = 0.0  # of ``elapsed_s``, before the first trial could start
 
     @property
     def eta_s(self) -> float | None:
@@ -57,7 +58,7 @@ class RunProgress:
         ran = self.done - self.cached
         if ran <= 0:
             return None
-        return self.elapsed_s / ran * (self.total - self.done)
+        return max(0.0, self.elapsed_s - self.startup_s) / ran * (self.total - self.done)
 
 
 #: Called after every finished (or cached) trial.
@@ -119,6 +120,7 @@ def run_trials(
     hits = cache.get_many(keys) if cache is not None else {}
     cached = 0
     done = 0
+    t_ready = t0
 
     def finished(index: int, result: TrialResult, from_cache: bool) -> None:
         nonlocal done, cached
@@ -129,7 +131,8 @@ def run_trials(
             spec = specs[index]
             cache.put(keys[index], setups[spec.config].hash, version, result)
         if progress is not None:
-            progress(RunProgress(done, len(specs), cached, result, time.monotonic() - t0))
+            now = time.monotonic()
+            progress(RunProgress(done, len(specs), cached, result, now - t0, t_ready - t0))
 
     for i, key in enumerate(keys):
         hit = hits.get(key)

@@ -11,6 +11,8 @@ from html import escape
 LEFT, RIGHT, TOP, BOTTOM = 52, 12, 44, 44
 #: Legend entries are laid out in a row at this height (px) under the title.
 LEGEND_Y = 32
+#: A legend entry's width (px): the swatch and gap, plus this much per character (10 px font).
+LEGEND_ITEM_PX, LEGEND_CHAR_PX = 18.0, 5.6
 
 
 @dataclass
@@ -73,7 +75,7 @@ class Canvas:
         """Colour swatches with labels in rows under the title (above the plot area)."""
         x, y = float(LEFT), float(LEGEND_Y)
         for label, color in items:
-            w = 18 + 5.6 * len(label)
+            w = LEGEND_ITEM_PX + LEGEND_CHAR_PX * len(label)
             if x + w > self.width - RIGHT and x > LEFT:
                 x, y = float(LEFT), y + 12
             self.add(f'<rect x="{x:.1f}" y="{y - 8:.1f}" width="9" height="9" fill="{color}"/>')
@@ -89,19 +91,32 @@ class Canvas:
         )
 
 
+#: Height (px) of the 9 px value labels above the bars.
+VALUE_LABEL_PX = 10
+#: A value label goes above a bar only when the bar is at least this wide (px): narrower
+#: bars' labels would run into their neighbours'.
+MIN_LABELLED_BAR_PX = 16.0
+
+
 def grouped_bars(
     groups: Sequence[str],
     series: Sequence[tuple[str, str, Sequence[float]]],
     *,
     title: str,
+    x_label: str,
     y_label: str,
     y_max: float = 100.0,
+    intervals: Sequence[Sequence[tuple[float, float] | None]] | None = None,
     width: int = 560,
     height: int = 260,
 ) -> str:
-    """Bars per group, one per series ``(label, colour, values)``; values above the bars."""
-    c = Canvas(width, height, (0.0, float(len(groups))), (0.0, y_max), title)
-    c.axes("", y_label, [y_max * k / 5 for k in range(6)], "{:.0f}")
+    """Bars per group, one per series ``(label, colour, values)``; values above the bars when
+    they fit. ``intervals`` (per series, per group: (low, high) or None) adds whiskers."""
+    rows = _legend_rows([label for label, _, _ in series], width)
+    # Room between the legend and the frame for the value labels of the tallest bars.
+    top = TOP + 12 * rows + VALUE_LABEL_PX
+    c = Canvas(width, height, (0.0, float(len(groups))), (0.0, y_max), title, top=top)
+    c.axes(x_label, y_label, [y_max * k / 5 for k in range(6)], "{:.0f}")
     n = len(series)
     slot = 0.8 / max(1, n)
     for g, name in enumerate(groups):
@@ -114,9 +129,31 @@ def grouped_bars(
                 f'<rect x="{x0:.1f}" y="{y:.1f}" width="{x1 - x0 - 1:.1f}" '
                 f'height="{c.py(0) - y:.1f}" fill="{color}"/>'
             )
-            c.text((x0 + x1) / 2, y - 3, f"{v:.0f}", size=9)
+            label_y = y
+            band = intervals[s][g] if intervals is not None else None
+            if band is not None:
+                xm = (x0 + x1 - 1) / 2
+                lo, hi = (c.py(max(0.0, min(b, y_max))) for b in band)
+                c.add(
+                    f'<path d="M{xm:.1f},{lo:.1f}V{hi:.1f}M{xm - 3:.1f},{hi:.1f}H{xm + 3:.1f}'
+                    f'M{xm - 3:.1f},{lo:.1f}H{xm + 3:.1f}" stroke="#222" stroke-width="1"/>'
+                )
+                label_y = min(label_y, hi)
+            if x1 - x0 >= MIN_LABELLED_BAR_PX:
+                c.text((x0 + x1) / 2, label_y - 3, f"{v:.0f}", size=9)
     c.legend([(label, color) for label, color, _ in series])
     return c.svg()
+
+
+def _legend_rows(labels: Sequence[str], width: int) -> int:
+    """Legend rows beyond the first that ``Canvas.legend`` will need for these labels."""
+    x, rows = float(LEFT), 0
+    for label in labels:
+        w = LEGEND_ITEM_PX + LEGEND_CHAR_PX * len(label)
+        if x + w > width - RIGHT and x > LEFT:
+            x, rows = float(LEFT), rows + 1
+        x += w
+    return rows
 
 
 def histograms(
@@ -146,7 +183,9 @@ def histograms(
         shares.append([100.0 * k / max(1, len(vs)) for k in counts])
     top = max(max(s) for s in shares) * 1.15 or 1.0
     step = 10.0 if top > 40 else 5.0
-    c = Canvas(width, height, (lo, hi), (0.0, top), title)
+    labels = [f"{label} (n={len(vs)}, median dashed)" for label, _, vs in series]
+    rows = _legend_rows(labels, width)
+    c = Canvas(width, height, (lo, hi), (0.0, top), title, top=TOP + 12 * rows)
     c.axes(x_label, "share (%)", [step * k for k in range(int(top // step) + 1)], "{:.0f}")
     for b in range(0, bins + 1, max(1, bins // 10)):
         c.text(c.px(lo + b * bin_s), height - BOTTOM + 14, f"{lo + b * bin_s:g}", size=10)
@@ -166,7 +205,7 @@ def histograms(
                 f'<line x1="{c.px(med):.1f}" y1="{c.top}" x2="{c.px(med):.1f}" '
                 f'y2="{c.py(0):.1f}" stroke="{color}" stroke-dasharray="4 3"/>'
             )
-    c.legend([(f"{label} (n={len(vs)}, median dashed)", color) for label, color, vs in series])
+    c.legend([(label, color) for label, (_, color, _) in zip(labels, series, strict=True)])
     return c.svg()
 
 
@@ -183,7 +222,8 @@ def scatter(
     height: int = 320,
 ) -> str:
     """Points ``(x, y, colour, shape)``; shape ``o`` (circle) or ``x`` (cross)."""
-    c = Canvas(width, height, x_range, y_range, title, top=TOP + 12 * max(0, len(legend) - 3))
+    rows = _legend_rows([label for label, _ in legend], width)
+    c = Canvas(width, height, x_range, y_range, title, top=TOP + 12 * rows)
     lo, hi = y_range
     step = (hi - lo) / 5
     c.axes(x_label, y_label, [lo + step * k for k in range(6)], "{:.0f}")

@@ -110,6 +110,7 @@ def tables_for(name: str, results: Sequence[TrialResult]) -> ConfigTables:
             "first_rate": _rate(first, len(targets)),
             "two_rate": _rate(two, len(targets)),
             "first_ci95": list(wilson_interval(first, len(targets))),
+            "two_ci95": list(wilson_interval(two, len(targets))),
         }
         causes: Counter[str] = Counter()
         for x in targets:
