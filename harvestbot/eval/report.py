@@ -161,6 +161,7 @@ def _cycle_plot(doc: dict[str, Any]) -> str:
         series,
         title="Duration of successful attempts (growth-type trials, travel included)",
         x_label="attempt duration (s)",
+        y_label="share of the attempts (%)",
         bin_s=0.5,
     )
 
@@ -173,15 +174,15 @@ def _location_plot(name: str, locations: list[dict[str, Any]]) -> str:
         else:
             points.append((loc["dx_mm"], loc["dz_mm"], CAUSE_COLORS.get(loc["cause"], "#000"), "x"))
     causes = sorted({loc["cause"] for loc in locations if not loc["first_ok"] and loc["cause"]})
-    legend = [("picked on the first attempt", OK_COLOR)] + [
-        (CAUSE_LABELS.get(c, c).split(" ", 1)[1], CAUSE_COLORS.get(c, "#000")) for c in causes
+    legend = [("picked on the first attempt", OK_COLOR, "o")] + [
+        (CAUSE_LABELS.get(c, c).split(" ", 1)[1], CAUSE_COLORS.get(c, "#000"), "x") for c in causes
     ]
     xs = [p[0] for p in points] or [0.0]
     zs = [p[1] for p in points] or [0.0]
     half = max(60.0, max(abs(x) for x in xs) + 10)
     return scatter(
         points,
-        title=f"{name}: where first attempts fail on the plant (crosses: failures)",
+        title=f"{name}: where first attempts fail on the plant (crosses: failures, by cause)",
         x_label="along the row from the plant's crown (mm)",
         y_label="height from the gutter top (mm)",
         x_range=(-half, half),

@@ -71,16 +71,34 @@ class Canvas:
         if self.title:
             self.text(self.width / 2, 16, self.title, size=12)
 
-    def legend(self, items: Sequence[tuple[str, str]]) -> None:
-        """Colour swatches with labels in rows under the title (above the plot area)."""
+    def legend(self, items: Sequence[tuple[str, str]], shapes: Sequence[str] = ()) -> None:
+        """Swatches with labels in rows under the title (above the plot area); ``shapes`` gives
+        an item the plot's marker (``o``, ``x``) instead of a square."""
         x, y = float(LEFT), float(LEGEND_Y)
-        for label, color in items:
+        for k, (label, color) in enumerate(items):
             w = LEGEND_ITEM_PX + LEGEND_CHAR_PX * len(label)
             if x + w > self.width - RIGHT and x > LEFT:
                 x, y = float(LEFT), y + 12
-            self.add(f'<rect x="{x:.1f}" y="{y - 8:.1f}" width="9" height="9" fill="{color}"/>')
+            shape = shapes[k] if k < len(shapes) else ""
+            if shape:
+                self.marker(x + 4.5, y - 3.5, color, shape)
+            else:
+                self.add(f'<rect x="{x:.1f}" y="{y - 8:.1f}" width="9" height="9" fill="{color}"/>')
             self.text(x + 12, y, label, anchor="start", size=10)
             x += w
+
+    def marker(self, px: float, py: float, color: str, shape: str) -> None:
+        """A scatter marker at pixel coordinates: ``x`` a cross, otherwise a circle."""
+        if shape == "x":
+            self.add(
+                f'<path d="M{px - 4:.1f},{py - 4:.1f}L{px + 4:.1f},{py + 4:.1f}'
+                f'M{px - 4:.1f},{py + 4:.1f}L{px + 4:.1f},{py - 4:.1f}" stroke="{color}" '
+                'stroke-width="2"/>'
+            )
+        else:
+            self.add(
+                f'<circle cx="{px:.1f}" cy="{py:.1f}" r="3.5" fill="{color}" fill-opacity="0.6"/>'
+            )
 
     def svg(self) -> str:
         """The finished SVG element."""
@@ -161,6 +179,7 @@ def histograms(
     *,
     title: str,
     x_label: str,
+    y_label: str = "share of the series' values (%)",
     bin_s: float = 1.0,
     width: int = 560,
     height: int = 240,
@@ -169,7 +188,7 @@ def histograms(
     values = [v for _, _, vs in series for v in vs]
     if not values:
         c = Canvas(width, height, (0.0, 1.0), (0.0, 1.0), title)
-        c.axes(x_label, "share (%)", [0.0, 1.0])
+        c.axes(x_label, y_label, [0.0, 1.0])
         c.text(width / 2, height / 2, "no data")
         return c.svg()
     lo = math.floor(min(values) / bin_s) * bin_s
@@ -186,8 +205,8 @@ def histograms(
     labels = [f"{label} (n={len(vs)}, median dashed)" for label, _, vs in series]
     rows = _legend_rows(labels, width)
     c = Canvas(width, height, (lo, hi), (0.0, top), title, top=TOP + 12 * rows)
-    c.axes(x_label, "share (%)", [step * k for k in range(int(top // step) + 1)], "{:.0f}")
-    for b in range(0, bins + 1, max(1, bins // 10)):
+    c.axes(x_label, y_label, [step * k for k in range(int(top // step) + 1)], "{:.0f}")
+    for b in range(0, bins + 1, max(1, -(-bins // 10))):  # at most 11 labels
         c.text(c.px(lo + b * bin_s), height - BOTTOM + 14, f"{lo + b * bin_s:g}", size=10)
     for (_label, color, vs), share in zip(series, shares, strict=True):
         points = [f"{c.px(lo):.1f},{c.py(0):.1f}"]
@@ -217,30 +236,32 @@ def scatter(
     y_label: str,
     x_range: tuple[float, float],
     y_range: tuple[float, float],
-    legend: Sequence[tuple[str, str]] = (),
+    legend: Sequence[tuple[str, str, str]] = (),
     width: int = 420,
     height: int = 320,
 ) -> str:
-    """Points ``(x, y, colour, shape)``; shape ``o`` (circle) or ``x`` (cross)."""
-    rows = _legend_rows([label for label, _ in legend], width)
-    c = Canvas(width, height, x_range, y_range, title, top=TOP + 12 * rows)
-    lo, hi = y_range
-    step = (hi - lo) / 5
-    c.axes(x_label, y_label, [lo + step * k for k in range(6)], "{:.0f}")
-    for k in range(6):
-        x = x_range[0] + (x_range[1] - x_range[0]) * k / 5
-        c.text(c.px(x), height - BOTTOM + 14, f"{x:.0f}", size=10)
+    """Points ``(x, y, colour, shape)``; shape ``o`` (circle) or ``x`` (cross). The ranges are
+    widened to round tick values; ``legend`` items are (label, colour, shape)."""
+    rows = _legend_rows([label for label, _, _ in legend], width)
+    xs, ys = nice_ticks(*x_range), nice_ticks(*y_range)
+    c = Canvas(width, height, (xs[0], xs[-1]), (ys[0], ys[-1]), title, top=TOP + 12 * rows)
+    c.axes(x_label, y_label, ys, "{:g}")
+    for x in xs:
+        c.text(c.px(x), height - BOTTOM + 14, f"{x:g}", size=10)
     for x, y, color, shape in points:
-        px, py = c.px(x), c.py(y)
-        if shape == "x":
-            c.add(
-                f'<path d="M{px - 4:.1f},{py - 4:.1f}L{px + 4:.1f},{py + 4:.1f}'
-                f'M{px - 4:.1f},{py + 4:.1f}L{px + 4:.1f},{py - 4:.1f}" stroke="{color}" '
-                'stroke-width="2"/>'
-            )
-        else:
-            c.add(
-                f'<circle cx="{px:.1f}" cy="{py:.1f}" r="3.5" fill="{color}" fill-opacity="0.6"/>'
-            )
-    c.legend(legend)
+        c.marker(c.px(x), c.py(y), color, shape)
+    c.legend([(label, color) for label, color, _ in legend], [shape for _, _, shape in legend])
     return c.svg()
+
+
+def nice_ticks(lo: float, hi: float, count: int = 5) -> list[float]:
+    """Round tick values (steps of 1, 2 or 5 times a power of ten) covering [lo, hi] in about
+    ``count`` to ``count + 3`` intervals."""
+    if hi <= lo:
+        hi = lo + 1.0
+    raw = (hi - lo) / (count + 2)
+    power = 10 ** math.floor(math.log10(raw))
+    step = next(m * power for m in (1, 2, 5, 10) if m * power >= raw)
+    first = math.floor(lo / step) * step
+    last = math.ceil(hi / step) * step
+    return [round(first + k * step, 9) for k in range(round((last - first) / step) + 1)]

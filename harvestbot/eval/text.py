@@ -111,10 +111,12 @@ def run_text(doc: dict[str, Any]) -> str:
     timing = doc["timing"]
     cached = timing.get("cached_trials", 0)
     from_cache = f" ({cached} from the cache)" if cached else ""
+    overhead = timing.get("overhead_ms_per_trial")
+    extra = "" if overhead is None else f", {overhead:.0f} ms overhead per trial run"
     return (
         f"{doc['trials']} trials{from_cache} on {doc['workers']} worker(s) "
         f"({timing.get('where', 'local')}), {timing['wall_s']:.0f} s wall, "
-        f"{timing['trial_cpu_s']:.0f} s trial CPU, load {timing['load_avg_1min_at_end']} "
+        f"{timing['trial_cpu_s']:.0f} s trial CPU{extra}, load {timing['load_avg_1min_at_end']} "
         f"on {timing['cpus']} CPUs"
     )
 
