@@ -2,7 +2,10 @@
 
 Prints the three tables beside the paper's figures and the checks of issue 9; ``--json OUT``
 writes the same numbers, ``--report OUT.html`` a self-contained page with the plots. Progress goes
-to stderr. ``--world-baseline`` runs the calibration baseline instead
+to stderr. The trials run in this process, in ``--workers N`` local processes or on a Dask cluster
+(``--scheduler``), through the results cache (``--cache``, ``--no-cache``); ``add_run_options``
+and ``open_cache`` serve ``harvestbot sweep`` too. ``--world-baseline`` runs the calibration
+baseline instead
 (:mod:`harvestbot.eval.baseline`). docs/evaluation.md explains the protocol and the two
 configurations.
 """

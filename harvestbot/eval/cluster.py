@@ -26,6 +26,8 @@ if TYPE_CHECKING:
 #: How long to wait for a remote scheduler to answer and for its first worker (s).
 CONNECT_TIMEOUT_S = 20.0
 LOCAL_PREFIX = "local:"
+#: Where a LocalCluster's scheduler serves HTTP: this host only, any free port.
+LOCAL_HTTP_ADDRESS = "127.0.0.1:0"
 
 
 class WorkerMismatchError(ConfigurationError):
@@ -63,7 +65,9 @@ def connect(address: str) -> Iterator[Client]:
                 n_workers=target,
                 threads_per_worker=1,
                 processes=True,
-                dashboard_address=None,
+                # The scheduler always serves HTTP (health, metrics; the dashboard with bokeh):
+                # on a free local port, so that two runs or another cluster do not collide.
+                dashboard_address=LOCAL_HTTP_ADDRESS,
                 silence_logs=logging.ERROR,
             ) as cluster,
             Client(cluster) as client,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 import platform
 import time
@@ -16,6 +17,7 @@ from harvestbot.eval.protocol import paper_targets, type_trials
 from harvestbot.eval.runner import Progress, RunReport, run_trials
 from harvestbot.eval.tally import FORMAT, checks, paper_tables, tables_for
 from harvestbot.eval.testareas import cycle_trials
+from harvestbot.eval.trial import TrialResult
 
 
 @dataclass
@@ -110,15 +112,36 @@ def run_timing(run: RunReport, parent_cpu0: float) -> dict[str, object]:
         "cached_trials": run.cached,
         "trials_run": n,
         "trials_per_s": round(n / run.compute_s, 3) if n and run.compute_s > 0 else None,
-        # Per trial run, the workers' time beyond the trials' own (after the start-up):
-        # scheduling, transfer, the cache, starting local processes, idling at the end.
-        "overhead_ms_per_trial": (
+        # The workers' time beyond the trials' own after the start-up, per trial run: the gaps
+        # between, the idle ends, and the cache's time on the client.
+        "idle_ms_per_trial": (
             round(1000 * (run.compute_s * run.workers - busy) / n, 1) if n else None
         ),
+        "overhead_ms_per_trial": overhead_ms(ran, run.cache_s),
+        "cache_ms_per_trial": round(1000 * run.cache_s / n, 2) if n else None,
         "cpus": os.cpu_count(),
         "load_avg_1min_at_end": round(load[0], 2),
         "python": platform.python_version(),
     }
+
+
+def overhead_ms(ran: list[TrialResult], cache_s: float) -> float | None:
+    """Per trial, what running it cost beyond the trial itself: the gaps between one worker's
+    consecutive trials (scheduling, transfer of the spec and the result), plus the results
+    cache's time on the client. The gap before a worker's first trial (its start-up) and after
+    its last (the run's end) are not per-trial costs."""
+    gaps, count = 0.0, 0
+    by_worker: dict[str, list[TrialResult]] = {}
+    for r in ran:
+        by_worker.setdefault(r.worker, []).append(r)
+    for trials in by_worker.values():
+        trials.sort(key=lambda r: r.started_at)
+        for a, b in itertools.pairwise(trials):
+            gaps += max(0.0, b.started_at - (a.started_at + a.wall_s))
+            count += 1
+    if not ran:
+        return None
+    return round(1000 * (gaps / max(1, count) + cache_s / len(ran)), 1)
 
 
 def deterministic_part(document: dict[str, object]) -> dict[str, object]:

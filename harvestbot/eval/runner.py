@@ -76,6 +76,7 @@ class RunReport:
     compute_s: float  # from then to the last result
     workers: int  # processes that ran trials (Dask: the cluster's workers)
     where: str  # "local" or the scheduler's address
+    cache_s: float = 0.0  # time spent storing results in the cache
 
     @property
     def ran(self) -> list[TrialResult]:
@@ -120,16 +121,18 @@ def run_trials(
     hits = cache.get_many(keys) if cache is not None else {}
     cached = 0
     done = 0
+    cache_s = 0.0  # the client's time writing results to the cache
     t_ready = t0
 
     def finished(index: int, result: TrialResult, from_cache: bool) -> None:
-        nonlocal done, cached
+        nonlocal done, cached, cache_s
         results[index] = result
         done += 1
         cached += from_cache
         if cache is not None and not from_cache:
-            spec = specs[index]
-            cache.put(keys[index], setups[spec.config].hash, version, result)
+            c0 = time.perf_counter()
+            cache.put(keys[index], setups[specs[index].config].hash, version, result)
+            cache_s += time.perf_counter() - c0
         if progress is not None:
             now = time.monotonic()
             progress(RunProgress(done, len(specs), cached, result, now - t0, t_ready - t0))
@@ -162,6 +165,7 @@ def run_trials(
         t_end - t_ready,
         used,
         where,
+        cache_s,
     )
 
 

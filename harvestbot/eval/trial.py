@@ -21,6 +21,8 @@ import asyncio
 import contextlib
 import logging
 import math
+import os
+import socket
 import time
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field, replace
@@ -96,7 +98,11 @@ class TrialResult:
     attempts_made: int = 0
     sim_time_s: float = 0.0
     cpu_s: float = field(default=0.0, compare=False)
+    # Where and when it ran (for the run's timing: the gaps between a worker's trials are the
+    # scheduling and transfer overhead); never part of the result proper.
     wall_s: float = field(default=0.0, compare=False)  # real time the trial took where it ran
+    started_at: float = field(default=0.0, compare=False)  # time.time() at its start
+    worker: str = field(default="", compare=False)  # host:pid of the process that ran it
     from_cache: bool = field(default=False, compare=False)  # read from the results cache
 
     def marked_cached(self) -> TrialResult:
@@ -143,6 +149,8 @@ class TrialResult:
             d["sim_time_s"],
             d["cpu_s"],
             d.get("wall_s", 0.0),
+            d.get("started_at", 0.0),
+            d.get("worker", ""),
         )
 
 
@@ -164,10 +172,16 @@ def run_trial(spec: TrialSpec, robot: RobotConfig, config: EvalConfig | None = N
     ``config`` is the evaluation configuration (default: the one ``spec.config`` names). The
     result depends on nothing else: every random draw is seeded from ``spec.scene_seed`` and
     the clock is virtual."""
-    t0, w0 = time.process_time(), time.perf_counter()
+    t0, w0, started = time.process_time(), time.perf_counter(), time.time()
     with _quiet():
         result = asyncio.run(_run(spec, robot, CONFIGS[spec.config] if config is None else config))
-    return replace(result, cpu_s=time.process_time() - t0, wall_s=time.perf_counter() - w0)
+    return replace(
+        result,
+        cpu_s=time.process_time() - t0,
+        wall_s=time.perf_counter() - w0,
+        started_at=started,
+        worker=f"{socket.gethostname()}:{os.getpid()}",
+    )
 
 
 async def _run(spec: TrialSpec, robot: RobotConfig, config: EvalConfig) -> TrialResult:
