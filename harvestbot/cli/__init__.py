@@ -46,7 +46,7 @@ COMMANDS: tuple[LazyCommand, ...] = (
     _cmd("console", "console_cmd", "serve the operator console (viser) in the browser"),
     _cmd("eval", "eval_cmd", "the paper's field evaluation (Tables 2-4) in the simulator"),
     _cmd("train", "train_cmd", "fit learned components on annotated data"),
-    _cmd("sweep", "sweep_cmd", "a grid of [planning]/[vision] settings over seeds, paired tests"),
+    _cmd("sweep", "sweep_cmd", "[planning]/[vision] settings over seeds, with paired statistics"),
 )
 
 EXIT_OK = 0

@@ -29,7 +29,7 @@ def register(sub: Any) -> None:
     """Add the ``sweep`` command."""
     p = sub.add_parser(
         "sweep",
-        help="a grid of [planning]/[vision] settings over a seed range, with paired statistics",
+        help="[planning]/[vision] settings over seeds, with paired statistics",
         description=(
             "Run the evaluation protocol for every setting of a sweep file's grid on the same "
             "scenes of its seeds and compare each setting with the baseline target by target."
