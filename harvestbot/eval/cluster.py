@@ -55,9 +55,30 @@ def parse_scheduler(address: str) -> int | str:
 def connect(address: str) -> Iterator[Client]:
     """A ``distributed.Client`` on the cluster ``address`` names (a LocalCluster of single-
     threaded worker processes for ``local:N``), closed (and the LocalCluster stopped) on exit."""
+    target = parse_scheduler(address)
+    import distributed  # noqa: F401 (importing it sets its loggers' levels: before ours)
+
+    with _dask_logs_quiet():
+        yield from _connected(target)
+
+
+@contextlib.contextmanager
+def _dask_logs_quiet() -> Iterator[None]:
+    """Dask logs every connection at INFO; below DEBUG only its warnings reach the command's
+    stderr (the progress lines say how the run goes)."""
+    log = logging.getLogger("distributed")
+    saved = log.level
+    if logging.getLogger().getEffectiveLevel() > logging.DEBUG:
+        log.setLevel(logging.WARNING)
+    try:
+        yield
+    finally:
+        log.setLevel(saved)
+
+
+def _connected(target: int | str) -> Iterator[Client]:
     from distributed import Client, LocalCluster
 
-    target = parse_scheduler(address)
     if isinstance(target, int):
         # One thread per worker: a trial is CPU-bound Python, threads would only share the GIL.
         with (

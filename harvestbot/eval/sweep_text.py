@@ -63,10 +63,11 @@ def pooled_row(t2: dict[str, Any]) -> dict[str, Any]:
 
 
 def rows_of(doc: dict[str, Any], name: str) -> list[tuple[str, dict[str, Any]]]:
-    """(type, Table 2 row) of every type with targets, then ``all`` pooled."""
+    """(type, Table 2 row) of every type with targets, then ``all`` pooled (when there are
+    several types)."""
     t2 = doc["results"][name]["table2"]
     rows = [(t.value, t2[t.value]) for t in TYPES if t2[t.value]["targets"]]
-    return [*rows, (ALL_TYPES, pooled_row(t2))]
+    return rows if len(rows) == 1 else [*rows, (ALL_TYPES, pooled_row(t2))]
 
 
 def _rate(r: dict[str, Any], key: str) -> str:

@@ -33,11 +33,10 @@ def test_the_sweep_command_prints_and_writes_every_form(tmp_path, capsys):
     assert re.search(r"A\s+1\s+\d+\.\d \[", text) and "Table 4 per picked berry: 1 arm" in text
     assert "sweep: 4/4 trials" in captured.err and "s left" in captured.err
     rows = list(csv.DictReader(io.StringIO(table.read_text())))
+    # One growth type: no "all types" row repeating it.
     assert [(r["setting"], r["type"]) for r in rows] == [
         ("order=paper", "A"),
-        ("order=paper", "all"),
         ("order=optimal", "A"),
-        ("order=optimal", "all"),
     ]
     assert rows[0]["first_wins"] != "" and rows[2]["first_wins"] == ""  # the baseline has none
     html = page.read_text()
