@@ -150,8 +150,9 @@ def test_a_trial_does_not_depend_on_what_ran_before_it():
     first = run_trial(a, robot)
     run_trial(e, robot)  # fills every cache and module state a trial touches
     again = run_trial(a, robot)
-    assert again == first and again.as_dict() == {
-        **first.as_dict(),
-        "cpu_s": again.cpu_s,
-        "wall_s": again.wall_s,
+    assert again == first
+    # Everything but where, when and how long it ran.
+    machine = {"cpu_s", "wall_s", "started_at", "worker", "from_cache"}
+    assert {k: v for k, v in again.as_dict().items() if k not in machine} == {
+        k: v for k, v in first.as_dict().items() if k not in machine
     }

@@ -24,7 +24,7 @@ order = ["paper", "optimal"]
 def test_the_sweep_command_prints_and_writes_every_form(tmp_path, capsys):
     sweep = tmp_path / "tiny.toml"
     sweep.write_text(TINY)
-    page, table = tmp_path / "out" / "tiny.html", tmp_path / "tiny.csv"
+    page, table = tmp_path / "tiny.html", tmp_path / "tiny.csv"
     assert main(["sweep", str(sweep), "--report", str(page), "--csv", str(table)]) == 0
     captured = capsys.readouterr()
     text = captured.out
@@ -38,7 +38,7 @@ def test_the_sweep_command_prints_and_writes_every_form(tmp_path, capsys):
         ("order=paper", "A"),
         ("order=optimal", "A"),
     ]
-    assert rows[0]["first_wins"] != "" and rows[2]["first_wins"] == ""  # the baseline has none
+    assert rows[0]["first_wins"] != "" and rows[1]["first_wins"] == ""  # the baseline has none
     html = page.read_text()
     assert html.startswith("<!DOCTYPE html>") and html.count("<svg") == 3
     assert "McNemar" in html and not re.search(r"(src|href)=\"?https?:", html)
