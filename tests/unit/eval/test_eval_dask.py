@@ -25,17 +25,18 @@ from harvestbot.eval.sweep import deterministic_part, run_sweep
 from harvestbot.eval.sweepspec import load_sweep
 from harvestbot.eval.trial import run_trial
 
-#: Two settings, two seeds, one A and one E scene and one Table 4 area each: 12 short trials.
+#: Two settings, two seeds, one A and one E scene each: 8 short trials (Table 4 areas, longer,
+#: are in test_sweep_cmd.py).
 TINY = """
 [sweep]
 name = "tiny"
 seeds = "1-2"
 targets = { A = 1, E = 1 }
-cycle_tests = [[1, 2]]
+cycle_repeats = 0
 [grid.planning]
 under_push_mm = [5.0, 15.0]
 """
-TRIALS = 12
+TRIALS = 8
 
 
 @pytest.fixture(scope="module")
