@@ -9,7 +9,7 @@ from typing import Any
 
 from harvestbot.eval.protocol import CAUSE_LABELS, CAUSES, TYPES
 from harvestbot.eval.svg import grouped_bars, histograms, scatter
-from harvestbot.eval.text import or_dash, seeds_text
+from harvestbot.eval.text import or_dash, run_text, seeds_text
 
 #: Series colours: the paper's field figures, then one per configuration.
 PAPER_COLOR = "#555555"
@@ -143,7 +143,14 @@ def _success_plot(doc: dict[str, Any], key: str, title: str) -> str:
     series = [("paper (field)", PAPER_COLOR, [doc["paper"]["table2"][g][key] for g in groups])]
     for n, r in doc["results"].items():
         series.append((f"{n} (sim)", _c(n), [r["table2"][g][key] for g in groups]))
-    return grouped_bars(groups, series, title=title, y_label="success (%)", y_max=100.0)
+    return grouped_bars(
+        groups,
+        series,
+        title=title,
+        x_label="growth type",
+        y_label="targets picked (%)",
+        y_max=100.0,
+    )
 
 
 def _cycle_plot(doc: dict[str, Any]) -> str:
@@ -154,6 +161,7 @@ def _cycle_plot(doc: dict[str, Any]) -> str:
         series,
         title="Duration of successful attempts (growth-type trials, travel included)",
         x_label="attempt duration (s)",
+        y_label="share of the attempts (%)",
         bin_s=0.5,
     )
 
@@ -166,15 +174,15 @@ def _location_plot(name: str, locations: list[dict[str, Any]]) -> str:
         else:
             points.append((loc["dx_mm"], loc["dz_mm"], CAUSE_COLORS.get(loc["cause"], "#000"), "x"))
     causes = sorted({loc["cause"] for loc in locations if not loc["first_ok"] and loc["cause"]})
-    legend = [("picked on the first attempt", OK_COLOR)] + [
-        (CAUSE_LABELS.get(c, c).split(" ", 1)[1], CAUSE_COLORS.get(c, "#000")) for c in causes
+    legend = [("picked on the first attempt", OK_COLOR, "o")] + [
+        (CAUSE_LABELS.get(c, c).split(" ", 1)[1], CAUSE_COLORS.get(c, "#000"), "x") for c in causes
     ]
     xs = [p[0] for p in points] or [0.0]
     zs = [p[1] for p in points] or [0.0]
     half = max(60.0, max(abs(x) for x in xs) + 10)
     return scatter(
         points,
-        title=f"{name}: where first attempts fail on the plant (crosses: failures)",
+        title=f"{name}: where first attempts fail on the plant (crosses: failures, by cause)",
         x_label="along the row from the plant's crown (mm)",
         y_label="height from the gutter top (mm)",
         x_range=(-half, half),
@@ -238,7 +246,6 @@ def _not_better(doc: dict[str, Any]) -> str:
 
 def render_report(doc: dict[str, Any]) -> str:
     """The whole page as one HTML string (no external resources)."""
-    timing = doc["timing"]
     targets = ", ".join(f"{k} {v}" for k, v in doc["targets_per_type"].items())
     plots = [
         _success_plot(doc, "first_rate", "First-attempt success per growth type"),
@@ -252,9 +259,7 @@ def render_report(doc: dict[str, Any]) -> str:
         "<h1>The paper's field evaluation, in simulation</h1>"
         f"<p>Protocol of <b>{escape(seeds_text(doc))}</b>; targets per type: {escape(targets)}; "
         "Table 4 test list "
-        f"run {doc['cycle_repeats']} time(s); {doc['trials']} trials on {doc['workers']} "
-        f"worker(s) in {timing['wall_s']:.0f} s wall ({timing['trial_cpu_s']:.0f} s of trial "
-        f"CPU; {timing['cpus']} CPUs, load {timing['load_avg_1min_at_end']} at the end).</p>"
+        f"run {doc['cycle_repeats']} time(s); {escape(run_text(doc))} (load at the end).</p>"
         "<h2>Configurations</h2>"
         + _configs(doc)
         + "<h2>Checks</h2>"
