@@ -81,6 +81,14 @@ class Driver(Protocol):
         """The route from where the base is to ``goal``."""
         ...
 
+    def hold(self) -> None:
+        """Pause: halt the base; a leg in progress goes on after ``release``."""
+        ...
+
+    def release(self) -> None:
+        """Continue after ``hold``."""
+        ...
+
 
 @dataclass
 class HarvestDevices:
@@ -389,7 +397,9 @@ class Coordinator:
             return
         self._paused_from = state
         await self._all_arms(lambda a: a.pause())
-        if self.devices.platform is not None:
+        if self.driver is not None:
+            self.driver.hold()  # halts the base; a drive in progress goes on after continue
+        elif self.devices.platform is not None:
             await self.devices.platform.stop()
         self.tracker.set_state(RunState.PAUSED, f"paused by {source}")
 
@@ -398,6 +408,8 @@ class Coordinator:
             self.events.warning("commands", "continue: the run is not paused")
             return
         await self._all_arms(lambda a: a.resume())
+        if self.driver is not None:
+            self.driver.release()
         self.tracker.set_state(self._paused_from)
 
     def _manual(self, on: bool) -> None:

@@ -74,6 +74,9 @@ class Navigator:
         self.config = config
         self._listeners: list[Listener] = []
         self._busy = False
+        self._drive: asyncio.Task[None] | None = None
+        self._released = asyncio.Event()
+        self._released.set()
         start = node if node is not None else self._nearest_node()
         if start is not None and not tmap.has_node(start):
             raise PlanningError(f"map {tmap.name}: no node {start!r} to start from")
@@ -96,6 +99,17 @@ class Navigator:
         return lambda: self._listeners.remove(listener)
 
     # -- driving ---------------------------------------------------------------------------
+    def hold(self) -> None:
+        """Pause: halt the base now (cancelling its drive halts it); a leg in progress is
+        driven on after ``release``."""
+        self._released.clear()
+        if self._drive is not None and not self._drive.done():
+            self._drive.cancel()
+
+    def release(self) -> None:
+        """Continue after ``hold``."""
+        self._released.set()
+
     def plan(self, goal: str) -> Route:
         """The route from the last node reached to ``goal`` for the configured robot type."""
         if self.node is None:
@@ -161,10 +175,12 @@ class Navigator:
         driving_s = 0.0
         waited_s = 0.0
         while True:
+            await self._released.wait()  # held (the run is paused): drive on when released
             task = asyncio.create_task(
                 self.platform.drive_to(leg.goal, leg.action.value, speed),
                 name=f"navigator.drive.{leg.edge_id}",
             )
+            self._drive = task
             blocked = False
             try:
                 while not task.done():
@@ -184,6 +200,9 @@ class Navigator:
                 if not task.done():
                     task.cancel()  # cancelling drive_to halts the base
                 await asyncio.gather(task, return_exceptions=True)
+                self._drive = None
+            if not self._released.is_set():
+                continue  # held mid-leg: the base stands; the leg goes on after release
             if not blocked:
                 task.result()  # a drive error propagates
                 break

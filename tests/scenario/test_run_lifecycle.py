@@ -19,6 +19,7 @@ from scenario_kit import (
     wire_config,
 )
 
+from harvestbot.control.navigator import NavState
 from harvestbot.core.types import ArmId
 from harvestbot.records import HarvestStore, summarise
 from harvestbot.state import Command, CommandKind, RunState
@@ -340,3 +341,34 @@ async def test_a_shutdown_during_homing_halts_the_wire_drives(tmp_path):
         here = arm_positions(rig)
         await rig.clock.sleep(5.0)
         assert arm_positions(rig) == here, "an axis went on homing after the shutdown"
+
+
+async def test_a_pause_while_the_base_drives_holds_it_and_continue_drives_on(tmp_path):
+    config = sim_config()
+    farm = row_farm(config, ROW_MM, ROW_SEED)
+    db = tmp_path / "drive.sqlite"
+    async with (
+        rig_with_watch(config, farm, wire=False, db=db, autostart=False) as (rig, _watch),
+        running(rig) as session,
+    ):
+        coordinator = rig.coordinator
+        navigator = coordinator.driver
+        _send(rig, CommandKind.START)
+        deadline = rig.clock.now() + 3600.0
+        while not (coordinator.areas_done >= 1 and navigator.progress.state is NavState.DRIVING):
+            assert rig.clock.now() < deadline, "the base never drove on after the first area"
+            await rig.clock.sleep(0.05)
+        await rig.clock.sleep(0.5)  # well under way
+        _send(rig, CommandKind.PAUSE)
+        await _until(rig, RunState.PAUSED)
+        await rig.clock.sleep(2.0)  # the halt ramp
+        held = rig.platform.pose()
+        await rig.clock.sleep(20.0)
+        assert rig.platform.pose() == held, "the base moved while paused"
+        assert coordinator.tracker.run_state is RunState.PAUSED
+        _send(rig, CommandKind.CONTINUE)
+        await _until(rig, RunState.COMPLETED)
+        coordinator.request_shutdown("test over")
+        await asyncio.wait_for(session, RUN_TIMEOUT_S)
+    (row,) = db_rows(db, "SELECT status FROM runs")
+    assert row["status"] == "completed"
