@@ -5,6 +5,7 @@ agree at every step. Direct devices on a VirtualClock."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 
 import pytest
 from scenario_kit import (
@@ -51,6 +52,30 @@ def _summary(db, run_id):
         store.close()
 
 
+@contextlib.asynccontextmanager
+async def _session(db, *, wire: bool = False):
+    """The simulated robot on the usual row, its session running, waiting for commands: the
+    rig, its watch and the session's task."""
+    config = wire_config() if wire else sim_config()
+    farm = row_farm(config, ROW_MM, ROW_SEED)
+    async with (
+        rig_with_watch(config, farm, wire=wire, db=db, autostart=False) as (rig, watch),
+        running(rig) as session,
+    ):
+        yield rig, watch, session
+
+
+async def _homed(rig) -> None:
+    """Home every axis (and let the homing finish)."""
+    _send(rig, CommandKind.HOME)
+    await rig.clock.sleep(30.0)
+
+
+async def _shut_down(rig, session) -> None:
+    rig.coordinator.request_shutdown("test over")
+    await asyncio.wait_for(session, RUN_TIMEOUT_S)
+
+
 def _still(rig) -> bool:
     return all(arm.status().speed_mm_s == 0.0 for arm in rig.coordinator.devices.arms.values())
 
@@ -65,13 +90,8 @@ async def _until_moving(rig, limit_s: float = 2.0) -> None:
 
 @pytest.mark.parametrize("resume", [True, False])
 async def test_start_after_an_emergency_stop_and_reset_begins_a_new_records_run(tmp_path, resume):
-    config = sim_config()
-    farm = row_farm(config, ROW_MM, ROW_SEED)
     db = tmp_path / "life.sqlite"
-    async with (
-        rig_with_watch(config, farm, wire=False, db=db, autostart=False) as (rig, watch),
-        running(rig) as session,
-    ):
+    async with _session(db) as (rig, watch, session):
         coordinator = rig.coordinator
         assert coordinator.tracker.run_state is RunState.IDLE
         _send(rig, CommandKind.START)
@@ -96,8 +116,7 @@ async def test_start_after_an_emergency_stop_and_reset_begins_a_new_records_run(
         await _until(rig, RunState.COMPLETED)
         second = coordinator.run_id
         counters = coordinator.tracker.counters()
-        coordinator.request_shutdown("test over")
-        await asyncio.wait_for(session, RUN_TIMEOUT_S)
+        await _shut_down(rig, session)
     assert first is not None and second is not None and second != first
     runs = {r["run_id"]: r for r in db_rows(db, "SELECT * FROM runs")}
     assert runs[first]["status"] == "stopped"
@@ -130,13 +149,8 @@ async def test_start_after_an_emergency_stop_and_reset_begins_a_new_records_run(
 
 
 async def test_a_stop_mid_pick_records_the_attempt_as_interrupted_and_the_run_stopped(tmp_path):
-    config = sim_config()
-    farm = row_farm(config, ROW_MM, ROW_SEED)
     db = tmp_path / "stop.sqlite"
-    async with (
-        rig_with_watch(config, farm, wire=False, db=db, autostart=False) as (rig, _watch),
-        running(rig) as session,
-    ):
+    async with _session(db) as (rig, _watch, session):
         coordinator = rig.coordinator
         _send(rig, CommandKind.START)
 
@@ -149,8 +163,7 @@ async def test_a_stop_mid_pick_records_the_attempt_as_interrupted_and_the_run_st
         run_id = coordinator.run_id
         counters = coordinator.tracker.counters()
         assert coordinator.resumable() is not None
-        coordinator.request_shutdown("test over")
-        await asyncio.wait_for(session, RUN_TIMEOUT_S)
+        await _shut_down(rig, session)
     (row,) = db_rows(db, "SELECT status, stop_reason FROM runs")
     assert (row["status"], row["stop_reason"]) == ("stopped", "stopped by console:test")
     rows = db_rows(db, "SELECT outcome FROM pick_attempts WHERE run_id = ?", (run_id,))
@@ -163,15 +176,7 @@ async def test_a_stop_mid_pick_records_the_attempt_as_interrupted_and_the_run_st
 
 @pytest.mark.parametrize("command", [CommandKind.HOME, CommandKind.RESET])
 async def test_the_emergency_stop_overtakes_home_and_reset(tmp_path, command):
-    config = sim_config()
-    farm = row_farm(config, ROW_MM, ROW_SEED)
-    async with (
-        rig_with_watch(config, farm, wire=False, db=tmp_path / "h.sqlite", autostart=False) as (
-            rig,
-            _watch,
-        ),
-        running(rig) as session,
-    ):
+    async with _session(tmp_path / "h.sqlite") as (rig, _watch, session):
         coordinator = rig.coordinator
         _send(rig, CommandKind.MANUAL, on=True)  # a jog first, so homing has a way to go
         await rig.clock.sleep(0.2)
@@ -192,23 +197,13 @@ async def test_the_emergency_stop_overtakes_home_and_reset(tmp_path, command):
         before = {a: arm.status().position for a, arm in coordinator.devices.arms.items()}
         await rig.clock.sleep(30.0)  # the cancelled homing does not carry on
         assert before == {a: arm.status().position for a, arm in coordinator.devices.arms.items()}
-        coordinator.request_shutdown("test over")
-        await asyncio.wait_for(session, RUN_TIMEOUT_S)
+        await _shut_down(rig, session)
 
 
 async def test_the_emergency_stop_halts_a_jog(tmp_path):
-    config = sim_config()
-    farm = row_farm(config, ROW_MM, ROW_SEED)
-    async with (
-        rig_with_watch(config, farm, wire=False, db=tmp_path / "j.sqlite", autostart=False) as (
-            rig,
-            _watch,
-        ),
-        running(rig) as session,
-    ):
+    async with _session(tmp_path / "j.sqlite") as (rig, _watch, session):
         coordinator = rig.coordinator
-        _send(rig, CommandKind.HOME)
-        await rig.clock.sleep(30.0)
+        await _homed(rig)
         _send(rig, CommandKind.MANUAL, on=True)
         await rig.clock.sleep(0.1)
         assert coordinator.tracker.run_state is RunState.MANUAL
@@ -223,23 +218,12 @@ async def test_the_emergency_stop_halts_a_jog(tmp_path):
         assert 0.0 < y < 45.0  # stopped part of the way
         await rig.clock.sleep(0.5)
         assert coordinator.tracker.run_state is RunState.ESTOPPED
-        coordinator.request_shutdown("test over")
-        await asyncio.wait_for(session, RUN_TIMEOUT_S)
+        await _shut_down(rig, session)
 
 
 async def test_jogs_outside_manual_mode_or_the_limits_are_refused(tmp_path):
-    config = sim_config()
-    farm = row_farm(config, ROW_MM, ROW_SEED)
-    async with (
-        rig_with_watch(config, farm, wire=False, db=tmp_path / "j.sqlite", autostart=False) as (
-            rig,
-            _watch,
-        ),
-        running(rig) as session,
-    ):
-        coordinator = rig.coordinator
-        _send(rig, CommandKind.HOME)
-        await rig.clock.sleep(30.0)
+    async with _session(tmp_path / "j.sqlite") as (rig, _watch, session):
+        await _homed(rig)
         _send(rig, CommandKind.JOG, arm=ArmId.ARM1, delta_mm=(1.0, 0.0, 0.0))
         await rig.clock.sleep(0.1)
         assert any("enter manual mode first" in e.message for e in rig.events.recent(20))
@@ -254,18 +238,12 @@ async def test_jogs_outside_manual_mode_or_the_limits_are_refused(tmp_path):
             await rig.clock.sleep(0.1)
             assert any(words in e.message for e in rig.events.recent(5)), words
         assert _still(rig)
-        coordinator.request_shutdown("test over")
-        await asyncio.wait_for(session, RUN_TIMEOUT_S)
+        await _shut_down(rig, session)
 
 
 async def test_a_bug_in_the_harvest_ends_the_run_faulted_with_the_reason(tmp_path):
-    config = sim_config()
-    farm = row_farm(config, ROW_MM, ROW_SEED)
     db = tmp_path / "bug.sqlite"
-    async with (
-        rig_with_watch(config, farm, wire=False, db=db, autostart=False) as (rig, _watch),
-        running(rig) as session,
-    ):
+    async with _session(db) as (rig, _watch, session):
         coordinator = rig.coordinator
 
         async def broken(*_args, **_kwargs):
@@ -278,8 +256,7 @@ async def test_a_bug_in_the_harvest_ends_the_run_faulted_with_the_reason(tmp_pat
         # The command loop lives on: a later command is still carried out.
         _send(rig, CommandKind.RESET)
         await _until(rig, RunState.IDLE)
-        coordinator.request_shutdown("test over")
-        await asyncio.wait_for(session, RUN_TIMEOUT_S)
+        await _shut_down(rig, session)
     assert message == "internal error: ZeroDivisionError: division by zero in a test"
     (row,) = db_rows(db, "SELECT status, stop_reason FROM runs")
     assert (row["status"], row["stop_reason"]) == ("faulted", message)
@@ -287,18 +264,9 @@ async def test_a_bug_in_the_harvest_ends_the_run_faulted_with_the_reason(tmp_pat
 
 async def test_a_shutdown_during_home_cancels_it_and_halts_every_axis(tmp_path):
     """Ctrl-C (SIGINT) while homing: the homing stops at once, not when it is done."""
-    config = sim_config()
-    farm = row_farm(config, ROW_MM, ROW_SEED)
-    async with (
-        rig_with_watch(config, farm, wire=False, db=tmp_path / "h.sqlite", autostart=False) as (
-            rig,
-            _watch,
-        ),
-        running(rig) as session,
-    ):
+    async with _session(tmp_path / "h.sqlite") as (rig, _watch, session):
         coordinator = rig.coordinator
-        _send(rig, CommandKind.HOME)
-        await rig.clock.sleep(30.0)
+        await _homed(rig)
         _send(rig, CommandKind.MANUAL, on=True)
         await rig.clock.sleep(0.1)
         _send(rig, CommandKind.JOG, arm=ArmId.ARM1, delta_mm=(0.0, 35.0, 35.0))
@@ -322,15 +290,7 @@ async def test_a_shutdown_during_home_cancels_it_and_halts_every_axis(tmp_path):
 async def test_a_shutdown_during_homing_halts_the_wire_drives(tmp_path):
     """On the wire path the drive homes by itself once told to: cancelling the driver's
     coroutine alone would leave it moving. The shutdown halts it."""
-    config = wire_config()
-    farm = row_farm(config, ROW_MM, ROW_SEED)
-    async with (
-        rig_with_watch(config, farm, wire=True, db=tmp_path / "w.sqlite", autostart=False) as (
-            rig,
-            _watch,
-        ),
-        running(rig) as session,
-    ):
+    async with _session(tmp_path / "w.sqlite", wire=True) as (rig, _watch, session):
         coordinator = rig.coordinator
         _send(rig, CommandKind.HOME)
         await _until_moving(rig, limit_s=10.0)
@@ -344,13 +304,8 @@ async def test_a_shutdown_during_homing_halts_the_wire_drives(tmp_path):
 
 
 async def test_a_pause_while_the_base_drives_holds_it_and_continue_drives_on(tmp_path):
-    config = sim_config()
-    farm = row_farm(config, ROW_MM, ROW_SEED)
     db = tmp_path / "drive.sqlite"
-    async with (
-        rig_with_watch(config, farm, wire=False, db=db, autostart=False) as (rig, _watch),
-        running(rig) as session,
-    ):
+    async with _session(db) as (rig, _watch, session):
         coordinator = rig.coordinator
         navigator = coordinator.driver
         _send(rig, CommandKind.START)
@@ -368,7 +323,6 @@ async def test_a_pause_while_the_base_drives_holds_it_and_continue_drives_on(tmp
         assert coordinator.tracker.run_state is RunState.PAUSED
         _send(rig, CommandKind.CONTINUE)
         await _until(rig, RunState.COMPLETED)
-        coordinator.request_shutdown("test over")
-        await asyncio.wait_for(session, RUN_TIMEOUT_S)
+        await _shut_down(rig, session)
     (row,) = db_rows(db, "SELECT status FROM runs")
     assert row["status"] == "completed"
