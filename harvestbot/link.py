@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import replace
@@ -15,7 +16,7 @@ import cv2
 import numpy as np
 
 from harvestbot.control.coordinator import Coordinator
-from harvestbot.core.clock import Clock
+from harvestbot.core.clock import Clock, achieved_speed
 from harvestbot.navigation.model import TopoMap
 from harvestbot.state import (
     BerryView,
@@ -113,7 +114,9 @@ class ControllerLink:
         self._loop = asyncio.get_running_loop()
         next_scene = 0.0
         while True:
-            self._snapshot = self.coordinator.snapshot()
+            self._snapshot = dataclasses.replace(
+                self.coordinator.snapshot(), speed=achieved_speed(self.clock, recent=True)
+            )
             now = time.monotonic()
             if now >= next_scene:
                 self._refresh_scene()

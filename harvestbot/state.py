@@ -275,6 +275,9 @@ class Snapshot:
     wall_time_s: float | None = None
     event_wall_s: tuple[float | None, ...] = ()
     run_started_s: float | None = None  # controller clock at the run's Start
+    # Controller-clock seconds per real second over the last few seconds: the speed a
+    # simulation actually reaches (1.0 on the real robot; None before it is known).
+    speed: float | None = None
 
 
 @dataclass(frozen=True, slots=True)

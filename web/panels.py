@@ -239,8 +239,16 @@ def progress_html(s: Snapshot) -> str:
         + _bar(berries, "#dc6b1e")
         + f"<div><b>Punnets</b> filled: {p.punnets}</div>"
         f'<div><b>Run time</b> <span id="hb-elapsed">{clock(p.elapsed_s)}</span> · '
-        f'<b>left</b> {left} <span style="color:#666">(robot\'s clock)</span></div></div>'
+        f'<b>left</b> {left} <span style="color:#666">(robot\'s clock{_speed(s.speed)})</span>'
+        "</div></div>"
     )
+
+
+def _speed(speed: float | None) -> str:
+    """The clock's speed reached, when it is not real time (a simulation)."""
+    if speed is None or abs(speed - 1.0) < 0.05:
+        return ""
+    return f', running at <span id="hb-speed">{speed:.1f}x</span> real time'
 
 
 _TARGET_KEY = re.compile(r"^a(\d+)(?:-(arm)(\d+))?(-again)?(?:-\d+)?-t(\d+)$")

@@ -125,6 +125,7 @@ def test_start_estop_reset_resume_pause_stop_and_a_new_run(
     click("Start")
     expect_state("running")
     expect(page.locator("#hb-picked")).not_to_have_text("0", timeout=STATE_TIMEOUT_MS)
+    expect(page.locator("#hb-speed")).to_contain_text("x")  # the speed the simulation reaches
     click("EMERGENCY STOP")
     expect_state("estopped")
     artifact(page, "estopped")

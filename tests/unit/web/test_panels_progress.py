@@ -87,3 +87,10 @@ def test_farm_map_fits_the_panel_and_draws_base_ahead_and_done():
     for _, x, y, _ in m.nodes:
         px, py = fit(x, y)
         assert 0 <= px < img.shape[1] and 0 <= py < img.shape[0] - farm_map.LEGEND_PX
+
+
+def test_progress_shows_the_speed_a_simulation_reaches_and_not_real_time():
+    fast = panels.progress_html(_snapshot(progress=PROGRESS, speed=9.84))
+    assert '<span id="hb-speed">9.8x</span> real time' in fast
+    assert "hb-speed" not in panels.progress_html(_snapshot(progress=PROGRESS, speed=1.0))
+    assert "hb-speed" not in panels.progress_html(_snapshot(progress=PROGRESS, speed=None))
