@@ -116,10 +116,6 @@ RUN_TRANSITIONS: dict[RunState, frozenset[RunState]] = {
     RunState.ESTOPPED: frozenset({RunState.IDLE}),
     RunState.MANUAL: frozenset({RunState.IDLE}),
 }
-#: States a run is over in: Start may begin (or resume) a run from those that need no reset.
-FINISHED_STATES = frozenset(
-    {RunState.STOPPED, RunState.COMPLETED, RunState.FAULTED, RunState.ESTOPPED}
-)
 #: States with a run in progress.
 ACTIVE_STATES = frozenset(
     {RunState.STARTING, RunState.RUNNING, RunState.PAUSED, RunState.WAITING, RunState.STOPPING}

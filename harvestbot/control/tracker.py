@@ -7,6 +7,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Any
 
 from harvestbot.control.area import AttemptReport
 from harvestbot.control.events import EventLog
@@ -64,6 +65,7 @@ class Tracker:
     # This run's attempts as the records hold them: the counters are their ``tally``.
     _rows: list[dict[str, object]] = field(default_factory=list)
     _area: int | None = None
+    _tallied: tuple[int, dict[str, Any]] | None = None  # (rows counted, their tally)
     _cycles: deque[tuple[float, int, float]] = field(
         default_factory=lambda: deque(maxlen=CYCLE_HISTORY)
     )
@@ -88,6 +90,7 @@ class Tracker:
     def new_run(self) -> None:
         """A run begins: its counters start from zero."""
         self._rows.clear()
+        self._tallied = None
         self._cycles.clear()
         self._targets = {}
         self.image_areas = 0
@@ -141,7 +144,11 @@ class Tracker:
     def counters(self) -> Counters:
         """The counters as the console shows them: the same ``tally`` of the same attempts as
         the run's summary and ``records summary``."""
-        t = tally(self._rows)
+        if self._tallied is None or self._tallied[0] != len(self._rows):
+            # Rows are only appended (or cleared for a new run): the count says when to recount,
+            # so a snapshot at the status rate does not tally the whole run again.
+            self._tallied = (len(self._rows), tally(self._rows))
+        t = self._tallied[1]
         return Counters(
             picked=t["picked"],
             targets=t["targets"],
