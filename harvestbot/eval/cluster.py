@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 from harvestbot.core.errors import ConfigurationError
 from harvestbot.eval.fingerprint import code_version, differences, environment
 from harvestbot.eval.protocol import TrialSpec
-from harvestbot.eval.runner import Setups, TrialSetup, weight
+from harvestbot.eval.runner import Setups, TrialSetup, one_thread_per_worker, weight
 from harvestbot.eval.trial import TrialResult, run_trial
 
 if TYPE_CHECKING:
@@ -151,6 +151,7 @@ def _trial_task(spec: TrialSpec, setup: TrialSetup, expected_code: str) -> Trial
         raise WorkerMismatchError(
             f"this worker runs harvestbot {here}, the client {expected_code}", key="--scheduler"
         )
+    one_thread_per_worker()
     return run_trial(spec, setup.robot, setup.config)
 
 

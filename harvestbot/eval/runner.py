@@ -189,7 +189,17 @@ _SETUPS: Setups = {}
 
 
 def _init(setups: Setups) -> None:
+    one_thread_per_worker()
     _SETUPS.update(setups)
+
+
+def one_thread_per_worker() -> None:
+    """Keep a worker process's trial on one core. OpenCV's own thread pool would spread a
+    trial over every core, so N workers on N cores would fight for them (and one worker would
+    seem faster than it is)."""
+    import cv2
+
+    cv2.setNumThreads(1)
 
 
 def _work(item: tuple[int, TrialSpec]) -> tuple[int, TrialResult]:
