@@ -265,6 +265,8 @@ class Snapshot:
     run_id: int | None = None  # the records' run id of the current (or last) run
     # What Start would resume ("run 3: 12 of 40 image areas done"), None when Start begins anew.
     resumable: str | None = None
+    # A device fault ended the run and the config waits for reset: Reset itself resumes it.
+    resumes_on_reset: bool = False
     progress: Progress | None = None
     # time.time() when the snapshot was taken and, per event in ``events``, when it was logged:
     # the console shows wall-clock times beside run times (``time_s`` may run faster in simulation).

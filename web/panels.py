@@ -71,7 +71,9 @@ def _run_line(s: Snapshot) -> str:
     parts = []
     if s.run_id is not None:
         parts.append(f"run {s.run_id}")
-    if s.resumable is not None:
+    if s.resumable is not None and s.resumes_on_reset:
+        parts.append(f"Reset resumes {_html(s.resumable)}")
+    elif s.resumable is not None:
         parts.append(f"Start resumes {_html(s.resumable)}; \u201cStart a new run\u201d begins anew")
     if not parts:
         return ""

@@ -409,6 +409,17 @@ class ConsoleConfig(Section):
     estop_on_link_loss: bool = False
 
 
+class FaultsConfig(Section):
+    """What the controller does after a device fault (a drive, the station, a gripper, the
+    camera, the base) has ended a run with an operator at the console."""
+
+    #: "stop": the run ends faulted; Reset, then Start (which resumes it) or Start a new run.
+    #: "wait_for_reset": the same, but the operator's Reset itself resumes the run at the
+    #: interrupted image area. Never after an emergency stop, the rail check or a bug; a headless
+    #: run has no operator and always ends.
+    after_device_fault: Literal["stop", "wait_for_reset"] = "stop"
+
+
 class RecordsConfig(Section):
     """Where harvest records go."""
 
@@ -431,6 +442,7 @@ class RobotConfig(Section):
     platform: PlatformConfig = PlatformConfig()
     navigation: NavigationConfig = NavigationConfig()
     console: ConsoleConfig = ConsoleConfig()
+    faults: FaultsConfig = FaultsConfig()
     records: RecordsConfig = RecordsConfig()
 
     @model_validator(mode="after")

@@ -199,6 +199,9 @@ class Coordinator:
         self._paused_from = RunState.RUNNING  # the state Continue returns to
         self._before_wait = RunState.RUNNING  # the state a restock returns to
         self._resume_from: int | None = None
+        # The device whose fault ended the run, when the operator's Reset is to resume it
+        # (``faults.after_device_fault = "wait_for_reset"``).
+        self._resume_on_reset: str | None = None
         self._closed_abandoned = False
         self._closing = False
         # The run Start would resume: (its records id, the tour positions done); set whenever a
@@ -241,6 +244,7 @@ class Coordinator:
             resumable=self.resumable(),
             done_seqs=frozenset(self.done_seqs),
             run_areas_done=self.areas_done,
+            resumes_on_reset=self._resume_on_reset is not None,
         )
 
     def resumable(self) -> str | None:
@@ -517,8 +521,15 @@ class Coordinator:
         for arm_id, arm in self.devices.arms.items():
             self.guard.place(arm_id, arm.status().position.x)
         if self.tracker.run_state in (RunState.ESTOPPED, RunState.FAULTED):
-            self._estop_reason = None
+            faulted = self._resume_on_reset
+            if faulted is not None and device is not None and not faulted.startswith(device):
+                self.events.warning("commands", f"reset {device}: the run waits for {faulted}")
+                return
+            self._estop_reason = self._resume_on_reset = None
             self.tracker.set_state(RunState.IDLE, "reset: ready to start")
+            if faulted is not None and self._resumable is not None:
+                self.events.info("coordinator", f"reset after the {faulted} fault: resuming")
+                self._start(resume=True)
 
     async def _home(self) -> None:
         await asyncio.gather(
@@ -639,7 +650,19 @@ class Coordinator:
             reason = f"internal error: {type(leaf).__name__}: {leaf}"
         self.tracker.set_state(RunState.FAULTED, reason)
         self.events.error("coordinator", f"run stopped: {reason}")
+        if self._waits_for_reset(err):
+            self._resume_on_reset = err.device  # type: ignore[union-attr]
+            self.events.warning("coordinator", "waiting for reset: Reset resumes the run")
         return "faulted", reason
+
+    def _waits_for_reset(self, err: HarvestbotError | None) -> bool:
+        """Whether the operator's Reset is to resume the run this fault ended: only a device's
+        fault, with an operator to press it, when the config asks for it."""
+        return (
+            isinstance(err, DeviceError)
+            and self.config.faults.after_device_fault == "wait_for_reset"
+            and not self.options.autostart
+        )
 
     def _active_arms(self) -> list[ArmId]:
         return sorted(self.devices.arms)[: self.settings.arms]

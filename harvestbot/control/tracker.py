@@ -175,9 +175,11 @@ class Tracker:
         resumable: str | None = None,
         done_seqs: frozenset[int] = frozenset(),
         run_areas_done: int = 0,
+        resumes_on_reset: bool = False,
     ) -> Snapshot:
         """Freeze the current state for observers. ``done_seqs`` are the tour positions of the
-        image areas done (with those of a resumed run), ``run_areas_done`` counts this run's."""
+        image areas done (with those of a resumed run), ``run_areas_done`` counts this run's;
+        ``resumes_on_reset``: the operator's Reset, not Start, resumes the faulted run."""
         views = []
         for arm_id, arm in sorted(arms.items()):
             s = arm.status()
@@ -219,6 +221,7 @@ class Tracker:
             sampled_at_s=time.monotonic(),
             run_id=run_id,
             resumable=resumable,
+            resumes_on_reset=resumes_on_reset,
             progress=self.progress(counters, done_seqs, run_areas_done),
             wall_time_s=time.time(),
             event_wall_s=tuple(self._event_wall.get(id(e)) for e in events),

@@ -53,10 +53,11 @@ def _summary(db, run_id):
 
 
 @contextlib.asynccontextmanager
-async def _session(db, *, wire: bool = False):
+async def _session(db, *, wire: bool = False, config=None):
     """The simulated robot on the usual row, its session running, waiting for commands: the
     rig, its watch and the session's task."""
-    config = wire_config() if wire else sim_config()
+    if config is None:
+        config = wire_config() if wire else sim_config()
     farm = row_farm(config, ROW_MM, ROW_SEED)
     async with (
         rig_with_watch(config, farm, wire=wire, db=db, autostart=False) as (rig, watch),
@@ -86,6 +87,50 @@ async def _until_moving(rig, limit_s: float = 2.0) -> None:
     while _still(rig):
         assert rig.clock.now() < deadline, "nothing moved"
         await rig.clock.sleep(0.005)
+
+
+@pytest.mark.parametrize("after", ["stop", "wait_for_reset"])
+async def test_after_a_device_fault_reset_resumes_the_run_only_when_the_config_says_so(
+    tmp_path, after
+):
+    base = sim_config()
+    config = base.model_copy(
+        update={"faults": base.faults.model_copy(update={"after_device_fault": after})}
+    )
+    db = tmp_path / "fault.sqlite"
+    async with _session(db, config=config) as (rig, _watch, session):
+        coordinator = rig.coordinator
+        _send(rig, CommandKind.START)
+
+        async def trip(arm_id: ArmId) -> None:
+            coordinator.devices.arms[arm_id].trip("y", "motor blocked (injected)")
+
+        await mid_pick(rig, trip)
+        await _until(rig, RunState.FAULTED)
+        first = coordinator.run_id
+        waiting = any("Reset resumes the run" in e.message for e in rig.events.recent(50))
+        assert coordinator.snapshot().resumes_on_reset == waiting
+        _send(rig, CommandKind.START)  # refused either way: a reset is due
+        await rig.clock.sleep(1.0)
+        assert coordinator.tracker.run_state is RunState.FAULTED
+        _send(rig, CommandKind.RESET)
+        if after == "stop":
+            await _until(rig, RunState.IDLE)
+            await rig.clock.sleep(5.0)  # nothing starts by itself
+            assert coordinator.tracker.run_state is RunState.IDLE
+            assert coordinator.run_id == first
+        else:
+            await _until(rig, RunState.COMPLETED)
+        second = coordinator.run_id
+        await _shut_down(rig, session)
+    assert waiting == (after == "wait_for_reset")
+    runs = {r["run_id"]: r for r in db_rows(db, "SELECT * FROM runs")}
+    assert runs[first]["status"] == "faulted"
+    assert "motor blocked (injected)" in runs[first]["stop_reason"]
+    if after == "wait_for_reset":
+        assert second != first
+        assert runs[second]["status"] == "completed"
+        assert runs[second]["resumed_from"] == first
 
 
 @pytest.mark.parametrize("resume", [True, False])

@@ -94,3 +94,11 @@ def test_progress_shows_the_speed_a_simulation_reaches_and_not_real_time():
     assert '<span id="hb-speed">9.8x</span> real time' in fast
     assert "hb-speed" not in panels.progress_html(_snapshot(progress=PROGRESS, speed=1.0))
     assert "hb-speed" not in panels.progress_html(_snapshot(progress=PROGRESS, speed=None))
+
+
+def test_the_run_line_says_whether_start_or_reset_resumes_the_run():
+    faulted = _snapshot(run_state=RunState.FAULTED, run_id=4, resumable="run 4: 3 of 40 done")
+    assert "Start resumes run 4: 3 of 40 done" in panels.state_html(faulted)
+    waiting = dataclasses.replace(faulted, resumes_on_reset=True)
+    html = panels.state_html(waiting)
+    assert "Reset resumes run 4: 3 of 40 done" in html and "Start resumes" not in html
