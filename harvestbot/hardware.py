@@ -7,15 +7,18 @@ import argparse
 import asyncio
 import contextlib
 import signal
+from collections.abc import Callable
+from contextlib import AbstractAsyncContextManager
 
 from harvestbot.config.models import CameraDriver, RobotConfig
 from harvestbot.control.area import HarvestSettings, ObservedJudge
 from harvestbot.control.coordinator import Coordinator, HarvestDevices, RunOptions
 from harvestbot.control.events import EventLog
 from harvestbot.control.navigator import Navigator
-from harvestbot.core.clock import SystemClock
+from harvestbot.core.clock import Clock, SystemClock
 from harvestbot.core.errors import ConfigurationError
 from harvestbot.navigation.mapfile import load_map
+from harvestbot.navigation.model import TopoMap
 from harvestbot.navigation.tour import harvest_tour
 from harvestbot.records import AsyncHarvestStore, HarvestStore, format_summary, summarise
 from harvestbot.vision.pipeline import Perception
@@ -46,8 +49,17 @@ async def _camera(config: RobotConfig, stack: contextlib.AsyncExitStack, clock: 
     )
 
 
-async def run_real(config: RobotConfig, args: argparse.Namespace) -> int:
-    """Run the harvest on the real hardware named by the config (headless)."""
+#: Serves the operator console on a controller: (coordinator, clock, map, scene source) to an
+#: async context; None for a headless run.
+ConsoleServer = Callable[[Coordinator, Clock, TopoMap, None], AbstractAsyncContextManager[None]]
+
+
+async def run_real(
+    config: RobotConfig, args: argparse.Namespace, serve: ConsoleServer | None = None
+) -> int:
+    """Run the harvest on the real hardware named by the config: headless (the run starts at
+    once and the process ends with it) or, with ``serve``, under the operator console (the
+    operator starts, stops, resets; the process ends on Ctrl-C or SIGTERM)."""
     from harvestbot.drivers.can.robot import CanRobot
     from harvestbot.drivers.gripper.driver import SerialGripper
     from harvestbot.drivers.platform.rosbridge import RosbridgePlatform
@@ -93,7 +105,7 @@ async def run_real(config: RobotConfig, args: argparse.Namespace) -> int:
             ObservedJudge(),
             RunOptions(
                 source=tmap.name,
-                autostart=True,
+                autostart=serve is None,
                 resume=resume,
                 robot=config.name,
                 max_areas=args.max_areas,
@@ -105,7 +117,9 @@ async def run_real(config: RobotConfig, args: argparse.Namespace) -> int:
         events.add_listener(lambda e: print(f"[{e.time_s:8.1f}] {e.source}: {e.message}"))
         if tap is not None:
             tap.observe(events, dict(robot.arms), platform)
-        await coordinator.run()
+        serving = serve(coordinator, clock, tmap, None) if serve is not None else None
+        async with serving or contextlib.nullcontext():
+            await coordinator.run()
         run_id = coordinator.run_id
     store2 = HarvestStore(db)
     try:

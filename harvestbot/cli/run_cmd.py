@@ -13,6 +13,7 @@ import contextlib
 import signal
 import sys
 import time
+from collections.abc import AsyncIterator
 from typing import Any
 
 from harvestbot.cli._common import add_config_option, add_json_option, config_from_args, print_json
@@ -85,14 +86,16 @@ def _speed(text: str) -> float | None:
 
 def _run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
+    # The operator token is read (and checked) before any device moves or any world is built.
+    serve = None if args.headless else _console_server(config, args)
     if args.sim is None:
         from harvestbot.hardware import run_real
 
-        return asyncio.run(run_real(config, args))
-    return asyncio.run(_run_sim(config, args))
+        return asyncio.run(run_real(config, args, serve))
+    return asyncio.run(_run_sim(config, args, serve))
 
 
-async def _run_sim(config: RobotConfig, args: argparse.Namespace) -> int:
+async def _run_sim(config: RobotConfig, args: argparse.Namespace, serve: Any) -> int:
     from harvestbot.app import SimOptions, simulated_robot
     from harvestbot.sim.farm import load_farm, paper_farm
 
@@ -137,25 +140,18 @@ async def _run_sim(config: RobotConfig, args: argparse.Namespace) -> int:
                 )
             )
         ticker = asyncio.create_task(_progress_lines(coordinator), name="progress-line")
-        console = None
-        link_ctx: Any = contextlib.nullcontext()
-        if not args.headless:
-            console, link_ctx = _console(config, args, rig)
-        async with link_ctx:
-            if console is not None:
-                console.start()
-                say(
-                    f"console: http://{_host(config, args)}:{console.port} "
-                    "(press start; Ctrl-C stops)"
-                )
+        serving: Any = contextlib.nullcontext()
+        if serve is not None:
+            from harvestbot.sim.scene_view import world_view
+
+            serving = serve(coordinator, rig.clock, rig.farm.map, lambda: world_view(rig.world))
+        async with serving:
             try:
                 await coordinator.run()
             finally:
                 ticker.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
                     await ticker
-                if console is not None:
-                    console.stop()
                 if plan is not None:
                     await plan.cancel()
         sim_s = rig.clock.now()
@@ -209,23 +205,37 @@ def _fault_plan(args: argparse.Namespace) -> Any:
     return plan
 
 
-def _host(config: RobotConfig, args: argparse.Namespace) -> str:
-    return args.host or config.console.host
-
-
-def _console(config: RobotConfig, args: argparse.Namespace, rig: Any) -> tuple[Any, Any]:
-    from harvestbot.link import ControllerLink, running
-    from harvestbot.sim.scene_view import world_view
+def _console_server(config: RobotConfig, args: argparse.Namespace) -> Any:
+    """The operator console for ``run`` without ``--headless``, real robot or simulated: a
+    function of (coordinator, clock, map, scene source or None) giving an async context in which
+    the console serves it. The token is loaded now, so a missing or weak one stops the command
+    before anything starts."""
     from web.auth import load_token
-    from web.console import Console
 
     console_cfg = config.console.model_copy(
         update={k: v for k, v in (("host", args.host), ("port", args.port)) if v is not None}
     )
     token = load_token(console_cfg, token_file=args.token_file)
-    link = ControllerLink(rig.coordinator, rig.clock, rig.farm.map, lambda: world_view(rig.world))
-    console = Console(link, console_cfg, token=token)
-    return console, running(link)
+    say = _printer(args.json)
+
+    @contextlib.asynccontextmanager
+    async def serve(
+        coordinator: Any, clock: Any, tmap: Any, scene_source: Any = None
+    ) -> AsyncIterator[None]:
+        from harvestbot.link import ControllerLink, running
+        from web.console import Console
+
+        link = ControllerLink(coordinator, clock, tmap, scene_source)
+        console = Console(link, console_cfg, token=token)
+        async with running(link):
+            console.start()
+            say(f"console: http://{console_cfg.host}:{console.port} (press start; Ctrl-C stops)")
+            try:
+                yield
+            finally:
+                console.stop()
+
+    return serve
 
 
 def _stop_on_signals(coordinator: Any) -> None:
