@@ -18,7 +18,7 @@ from harvestbot.control.events import EventLog
 from harvestbot.control.rail_guard import RailGuard
 from harvestbot.control.scanning import scan, search_lift
 from harvestbot.core.clock import Clock
-from harvestbot.core.errors import DeviceError, PlanningError
+from harvestbot.core.errors import DeviceError, PlanningError, ResetNotRestored
 from harvestbot.core.geometry import Vec3
 from harvestbot.core.types import ArmId, FailureCause, PickOutcome, Target, WaypointKind
 from harvestbot.devices import Arm, Gripper
@@ -111,6 +111,9 @@ class ArmWorker:
         self.activity = "idle"
         self.current_target: str | None = None
         self.picked = 0
+        # The last attempt failed because a reset gripper could not be restored: a second such
+        # attempt in a row means the gripper is not coming back, and ends the run.
+        self._unrestored = False
         self.last_plan: PickPlan | None = None
 
     @property
@@ -177,24 +180,65 @@ class ArmWorker:
             )
         self.last_plan = plan
         try:
-            return await self._execute(target, attempt, plan, t0, phases)
+            result = await self._execute(target, attempt, plan, t0, phases)
+            self._unrestored = False
+            return result
+        except ResetNotRestored as e:
+            if self._unrestored:
+                self._attach_fault(e, target, attempt, t0, phases)
+                raise
+            self._unrestored = True
+            return await self._reset_not_restored(e, target, attempt, start, t0, phases)
         except DeviceError as e:
-            e.pick_result = PickResult(  # type: ignore[attr-defined]
-                self.arm_id,
-                target.target_id,
-                attempt,
-                PickOutcome.FAILED,
-                FailureCause.DEVICE_FAULT,
-                t0,
-                self.clock.now(),
-                self.arm.status().position,
-                phases_s=phases,
-                reason=str(e),
-            )
+            self._attach_fault(e, target, attempt, t0, phases)
             raise
         finally:
             self.current_target = None
             self.activity = "idle"
+
+    def _attach_fault(
+        self, e: DeviceError, target: Target, attempt: int, t0: float, phases: dict[str, float]
+    ) -> None:
+        """Give the caller's records the attempt a device fault ended (``e.pick_result``)."""
+        e.pick_result = PickResult(  # type: ignore[attr-defined]
+            self.arm_id,
+            target.target_id,
+            attempt,
+            PickOutcome.FAILED,
+            FailureCause.DEVICE_FAULT,
+            t0,
+            self.clock.now(),
+            self.arm.status().position,
+            phases_s=phases,
+            reason=str(e),
+        )
+
+    async def _reset_not_restored(
+        self,
+        e: ResetNotRestored,
+        target: Target,
+        attempt: int,
+        start: Vec3,
+        t0: float,
+        phases: dict[str, float],
+    ) -> PickResult:
+        """The attempt fails, not the run: the gripper's request was not sent, so nothing was
+        cut loose. Back out of the plant as a failed attempt does; the next request restores
+        the gripper again."""
+        self.events.error(self.label, f"{target.target_id}: attempt failed: {e}")
+        end = await self._leave(start)
+        return PickResult(
+            self.arm_id,
+            target.target_id,
+            attempt,
+            PickOutcome.FAILED,
+            FailureCause.DEVICE_FAULT,
+            t0,
+            self.clock.now(),
+            end,
+            phases_s=phases,
+            reason=str(e),
+        )
 
     async def _execute(
         self, target: Target, attempt: int, plan: PickPlan, t0: float, phases: dict[str, float]

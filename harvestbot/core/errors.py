@@ -48,6 +48,12 @@ class DeviceTimeout(DeviceError, TimeoutError):
     """A device did not answer or finish within its named timeout."""
 
 
+class ResetNotRestored(DeviceError):
+    """After a firmware reset the gripper could not be put back in the state the running action
+    needs (or its sensors disagree): the request was not sent. The attempt it interrupts fails;
+    the next request tries the restore again."""
+
+
 class SafetyError(HarvestbotError):
     """A safety rule was (or would be) violated: workspace limit, rail distance, e-stop."""
 

@@ -39,7 +39,12 @@ import serial_asyncio_fast
 
 from harvestbot.config import GripperConfig, MotionConfig
 from harvestbot.core.clock import Clock, SystemClock, Wire, wait_for
-from harvestbot.core.errors import ConfigurationError, DeviceError, DeviceTimeout
+from harvestbot.core.errors import (
+    ConfigurationError,
+    DeviceError,
+    DeviceTimeout,
+    ResetNotRestored,
+)
 from harvestbot.core.ir_section import MouthGeometry, estimate_section, fill_fraction
 from harvestbot.core.types import IrReading, PunnetReading
 from harvestbot.drivers.gripper import messages as m
@@ -73,11 +78,6 @@ RTT_HISTORY = 2000
 
 class _ResetMidRequest(Exception):
     """The board reset while a request waited for its reply: restore before resending."""
-
-
-class ResetNotRestored(DeviceError):
-    """After a firmware reset the gripper could not be put back in the state the running action
-    needs (or the sensors disagree): the request is not sent."""
 
 
 class LinkState(StrEnum):
