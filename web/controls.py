@@ -87,6 +87,10 @@ class ClientControls:
 
     # ------------------------------------------------------------------ viewer
     def _show_login(self) -> None:
+        with self.client.atomic():  # see _show_controls
+            self._build_login()
+
+    def _build_login(self) -> None:
         gui = self.client.gui
         folder = gui.add_folder("Operator login", order=ORDER_LOGIN)
         with folder:
@@ -130,6 +134,13 @@ class ClientControls:
 
     # ------------------------------------------------------------------ operator
     def _show_controls(self) -> None:
+        # One batch to the browser: it shows no button before the guard knows the button is
+        # this client's and its callback is attached (a click in between used to be dropped:
+        # "ignored a widget update for a widget it was not given").
+        with self.client.atomic():
+            self._build_controls()
+
+    def _build_controls(self) -> None:
         gui = self.client.gui
         added: list[Any] = []
         folder = gui.add_folder("Controls", order=ORDER_CONTROLS)

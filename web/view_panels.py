@@ -118,6 +118,10 @@ class ClientView:
         self._scene3d = scene3d
         self._lock = threading.Lock()
         self._large: tuple[Any, Any] | None = None  # (panel, image)
+        with client.atomic():  # the buttons reach the browser already given and wired
+            self._add_buttons(client, guard)
+
+    def _add_buttons(self, client: viser.ClientHandle, guard: ClientGuard) -> None:
         gui = client.gui
         with gui.add_folder("3D view", order=ORDER_VIEW):
             follow = gui.add_button(
@@ -162,17 +166,22 @@ class ClientView:
         with self._lock:
             if self._large is not None:
                 return
-            gui = self._client.gui
-            panel = gui.add_panel()
-            with panel.add_tab("Camera (large)", viser.Icon.CAMERA):
-                image = gui.add_image(np.zeros((24, 32, 3), np.uint8), format="jpeg")
-                close = gui.add_button("Close", icon=viser.Icon.X, color="gray")
-            w, h = LARGE_CAMERA_PX
-            panel.float(x=-20, y=20, width=w, height=h)
-            close.on_click(lambda _e: self.close_camera())
-            self._large = (panel, image)
-            self._close = [close]
-            self._guard.give(self._client.client_id, close)
+            with self._client.atomic():
+                self._open_large()
+
+    def _open_large(self) -> None:
+        """The large camera window (under ``open_camera``'s lock, in one batch)."""
+        gui = self._client.gui
+        panel = gui.add_panel()
+        with panel.add_tab("Camera (large)", viser.Icon.CAMERA):
+            image = gui.add_image(np.zeros((24, 32, 3), np.uint8), format="jpeg")
+            close = gui.add_button("Close", icon=viser.Icon.X, color="gray")
+        w, h = LARGE_CAMERA_PX
+        panel.float(x=-20, y=20, width=w, height=h)
+        close.on_click(lambda _e: self.close_camera())
+        self._large = (panel, image)
+        self._close = [close]
+        self._guard.give(self._client.client_id, close)
 
     def close_camera(self) -> None:
         """Close the large camera window."""

@@ -10,9 +10,8 @@ import sqlite3
 from collections.abc import Iterator
 
 import pytest
-from browser_helpers import LOAD_TIMEOUT_MS, unlock
 from playwright.sync_api import expect
-from sim_console import STATE_TIMEOUT_MS, SimulatedConsole
+from sim_console import SimulatedConsole, operator_page
 
 from harvestbot.config import load_config
 from harvestbot.core.types import ArmId
@@ -46,15 +45,8 @@ def test_a_drive_fault_shows_in_the_console_and_reset_resumes_the_run(
     sim_console, browser_context, artifact, caplog
 ):
     caplog.set_level(logging.ERROR)
-    page = browser_context.new_page()
-    page.goto(sim_console.url, timeout=LOAD_TIMEOUT_MS)
-    page.locator("#hb-run-state").wait_for(timeout=LOAD_TIMEOUT_MS)
-    unlock(page)
-    state = page.locator("#hb-run-state")
-
-    def expect_state(value: str) -> None:
-        expect(state).to_have_attribute("data-state", value, timeout=STATE_TIMEOUT_MS)
-
+    page, expect_state = operator_page(browser_context, sim_console.url)
+    expect_state("idle")
     page.get_by_role("button", name="Start", exact=True).click()
     expect_state("running")
     sim_console.call(lambda rig: rig.coordinator.devices.arms[ArmId.ARM2].trip("y", REASON))

@@ -10,9 +10,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from browser_helpers import LOAD_TIMEOUT_MS, unlock
 from playwright.sync_api import expect
-from sim_console import STATE_TIMEOUT_MS, SimulatedConsole
+from sim_console import STATE_TIMEOUT_MS, SimulatedConsole, operator_page
 
 from harvestbot.records import HarvestStore, summarise
 
@@ -39,17 +38,10 @@ def test_start_estop_reset_resume_pause_stop_and_a_new_run(
     sim_console, browser_context, artifact, caplog
 ):
     caplog.set_level(logging.ERROR)
-    page = browser_context.new_page()
-    page.goto(sim_console.url, timeout=LOAD_TIMEOUT_MS)
-    page.locator("#hb-run-state").wait_for(timeout=LOAD_TIMEOUT_MS)
-    unlock(page)
-    state = page.locator("#hb-run-state")
+    page, expect_state = operator_page(browser_context, sim_console.url)
 
     def click(name: str) -> None:
         page.get_by_role("button", name=name, exact=True).click()
-
-    def expect_state(value: str) -> None:
-        expect(state).to_have_attribute("data-state", value, timeout=STATE_TIMEOUT_MS)
 
     expect_state("idle")
     click("Start")
