@@ -20,11 +20,12 @@ import os
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from harvestbot.config import load_config
-from harvestbot.config.models import ConsoleConfig
+from harvestbot.config.models import ConsoleConfig, RobotConfig
 from harvestbot.state import Command, CommandKind, RunState
 
 HELP = "console 3D view: bytes/s the browser receives and its frame rate, idle and in a run"
@@ -37,9 +38,9 @@ CHROMIUM_ARGS = [
     "--disable-component-update", "--disable-sync", "--disable-quic",
 ]  # fmt: skip
 VIEWPORT = {"width": 1280, "height": 800}
-#: The row the harness simulates (mm) and its image areas.
+#: The row the harness simulates (mm: five image areas) and its scene seed.
 ROW_LENGTH_MM = 4800.0
-ROW_AREAS = 5
+ROW_SEED = 5
 #: Real seconds the simulated robot and the page may take to come up.
 START_TIMEOUT_S = 60.0
 _COUNT_FRAMES_JS = """(ms) => new Promise((done) => {
@@ -54,8 +55,19 @@ class SimConsole:
     """The simulated robot (direct devices) with its console, on an asyncio loop of its own in a
     thread. ``console``, ``rig`` and ``url`` are set once ``__enter__`` returns."""
 
-    def __init__(self, db: Path, *, speed: float = 20.0, render_hz: float = 8.0) -> None:
+    def __init__(
+        self,
+        db: Path,
+        *,
+        speed: float = 20.0,
+        render_hz: float = 8.0,
+        config: RobotConfig | None = None,
+        token: str | None = None,
+        row_mm: float = ROW_LENGTH_MM,
+    ) -> None:
         self.db, self.speed, self.render_hz = db, speed, render_hz
+        self.config = config or load_config(None)
+        self.token, self.row_mm = token, row_mm
         self.url = ""
         self.console: Any = None
         self.rig: Any = None
@@ -73,14 +85,18 @@ class SimConsole:
         return self
 
     def __exit__(self, *_exc: object) -> None:
-        assert self._loop is not None
-        self._loop.call_soon_threadsafe(self.rig.coordinator.request_shutdown, "over")
+        self.call(lambda rig: rig.coordinator.request_shutdown("over"))
         self._thread.join(60)
 
     def send(self, command: Command) -> None:
         """A command to the controller (thread-safe)."""
+        self.call(lambda rig: rig.coordinator.submit(command))
+
+    def call(self, action: Callable[[Any], object]) -> None:
+        """Run ``action(rig)`` on the robot's loop (thread-safe)."""
         assert self._loop is not None
-        self._loop.call_soon_threadsafe(self.rig.coordinator.submit, command)
+        rig = self.rig
+        self._loop.call_soon_threadsafe(action, rig)
 
     def state(self) -> RunState:
         """The run state now."""
@@ -95,8 +111,8 @@ class SimConsole:
         from harvestbot.sim.scenegen import generate_row
         from web.console import Console
 
-        config = load_config(None)
-        farm = scene_farm(generate_row(ROW_LENGTH_MM, ROW_AREAS), config)
+        config = self.config
+        farm = scene_farm(generate_row(self.row_mm, ROW_SEED), config)
         options = SimOptions(
             seed=1, speed=self.speed, wire=False, db_path=str(self.db), autostart=False,
             settings=HarvestSettings(arms=2),
@@ -110,7 +126,7 @@ class SimConsole:
                 rig.coordinator, rig.clock, farm.map, lambda: world_view(rig.world)
             )
             self.console = Console(
-                link, ConsoleConfig(host="127.0.0.1", port=0), token=None,
+                link, ConsoleConfig(host="127.0.0.1", port=0), token=self.token,
                 render_hz=self.render_hz,
             )  # fmt: skip
             async with running(link):

@@ -200,17 +200,38 @@ class ArmWorker:
         self, e: DeviceError, target: Target, attempt: int, t0: float, phases: dict[str, float]
     ) -> None:
         """Give the caller's records the attempt a device fault ended (``e.pick_result``)."""
-        e.pick_result = PickResult(  # type: ignore[attr-defined]
+        e.pick_result = self._failed(  # type: ignore[attr-defined]
+            target,
+            attempt,
+            FailureCause.DEVICE_FAULT,
+            t0,
+            self.arm.status().position,
+            phases,
+            str(e),
+        )
+
+    def _failed(
+        self,
+        target: Target,
+        attempt: int,
+        cause: FailureCause,
+        t0: float,
+        end: Vec3,
+        phases: dict[str, float],
+        reason: str,
+    ) -> PickResult:
+        """A failed attempt, ending now at ``end``."""
+        return PickResult(
             self.arm_id,
             target.target_id,
             attempt,
             PickOutcome.FAILED,
-            FailureCause.DEVICE_FAULT,
+            cause,
             t0,
             self.clock.now(),
-            self.arm.status().position,
+            end,
             phases_s=phases,
-            reason=str(e),
+            reason=reason,
         )
 
     async def _reset_not_restored(
@@ -227,18 +248,7 @@ class ArmWorker:
         the gripper again."""
         self.events.error(self.label, f"{target.target_id}: attempt failed: {e}")
         end = await self._leave(start)
-        return PickResult(
-            self.arm_id,
-            target.target_id,
-            attempt,
-            PickOutcome.FAILED,
-            FailureCause.DEVICE_FAULT,
-            t0,
-            self.clock.now(),
-            end,
-            phases_s=phases,
-            reason=str(e),
-        )
+        return self._failed(target, attempt, FailureCause.DEVICE_FAULT, t0, end, phases, str(e))
 
     async def _execute(
         self, target: Target, attempt: int, plan: PickPlan, t0: float, phases: dict[str, float]
@@ -277,17 +287,14 @@ class ArmWorker:
         if found.detected_at is None:
             self.events.warning(self.label, f"{target.target_id}: the gripper did not sense it")
             end = await self._leave(lift_start)
-            return PickResult(
-                self.arm_id,
-                target.target_id,
+            return self._failed(
+                target,
                 attempt,
-                PickOutcome.FAILED,
                 FailureCause.LOCALISATION,
                 t0,
-                self.clock.now(),
                 end,
-                phases_s=phases,
-                reason="not sensed by the gripper's IR sensors",
+                phases,
+                "not sensed by the gripper's IR sensors",
             )
 
         mark = self.clock.now()
