@@ -38,12 +38,14 @@ from harvestbot.navigation import (
     save_map,
     validate_map,
 )
-from harvestbot.navigation.draw import draw_map
+from harvestbot.navigation.draw import draw_map, fit_scale
 from harvestbot.navigation.restrictions import normalise_robot_type
-from harvestbot.navigation.tmap2 import ImportReport, load_tmap2
-from harvestbot.navigation.validate import round_trip_nodes
+from harvestbot.navigation.tmap2 import NO_ROWS, NO_STATION, ImportReport, load_tmap2
+from harvestbot.navigation.validate import harvest_problems, round_trip_nodes
 
 ROOT = Path(__file__).resolve().parents[2]
+#: ``map check``'s status for a map that cannot support a harvest tour (as for an invalid one).
+EXIT_NOT_HARVESTABLE = 2
 
 
 def register(sub: Any) -> None:
@@ -82,7 +84,12 @@ def register(sub: Any) -> None:
     t.set_defaults(handler=_tour)
     d = common("draw", "draw the map with edge directions and actions")
     d.add_argument("--png", required=True, metavar="OUT")
-    d.add_argument("--scale", type=float, default=40.0, help="pixels per metre (default 40)")
+    d.add_argument(
+        "--scale",
+        type=float,
+        default=None,
+        help="pixels per metre (default: 40, less for a farm that would not fit 2400 px)",
+    )
     d.set_defaults(handler=_draw)
     i = common("import", "convert an LCAS tmap2 file to our format", file_required=True)
     i.add_argument("--out", required=True, metavar="MAP.yaml")
@@ -117,12 +124,23 @@ def _robot_type(args: argparse.Namespace, config: RobotConfig) -> str:
 
 def _load(args: argparse.Namespace) -> tuple[TopoMap, RobotConfig, str]:
     """The map named by FILE, validated (reachability is not checked here: see ``_check``)."""
+    tmap, config, robot, _ = _load_with_notes(args)
+    return tmap, config, robot
+
+
+def _load_with_notes(args: argparse.Namespace) -> tuple[TopoMap, RobotConfig, str, list[str]]:
+    """``_load`` and, for a .tmap2 FILE, what its import noted. A farm's tmap2 map may lack a
+    station or rows (``map check`` says so); every command that can work without them does."""
     config = config_from_args(args)
     path = _map_path(args, config)
     robot = _robot_type(args, config)
+    notes: list[str] = []
     if path.suffix == ".tmap2":
-        report = load_tmap2(path, station=args.station, spacing_m=image_spacing_m(config))
-        tmap = validate_map(report.tmap)
+        report = load_tmap2(
+            path, station=args.station, spacing_m=image_spacing_m(config), station_optional=True
+        )
+        tmap = validate_map(report.tmap, require_station=False)
+        notes = report.notes
     else:
         if args.station is not None:
             raise ConfigurationError(
@@ -130,7 +148,7 @@ def _load(args: argparse.Namespace) -> tuple[TopoMap, RobotConfig, str]:
                 source=str(path),
             )
         tmap = load_map(path)
-    return tmap, config, robot
+    return tmap, config, robot, notes
 
 
 def _robot_types(args: argparse.Namespace, tmap: TopoMap, robot: str) -> list[str]:
@@ -138,6 +156,10 @@ def _robot_types(args: argparse.Namespace, tmap: TopoMap, robot: str) -> list[st
     if args.robot_type:
         return [robot]
     return sorted({*robot_types_named(tmap), normalise_robot_type(robot)})
+
+
+def _reach_warnings(tmap: TopoMap, types: list[str]) -> list[str]:
+    return [f"{tmap.source}: {w}" for t in types for w in reachability_warnings(tmap, t)]
 
 
 def _warn(lines: list[str]) -> None:
@@ -159,33 +181,51 @@ def summary(tmap: TopoMap, robot_type: str) -> dict[str, Any]:
         "kinds": {k.value: c for k, c in Counter(n.kind for n in tmap.nodes()).items()},
         "actions": {a.value: c for a, c in Counter(e.action for e in edges).items()},
         "restricted_edges": sum(1 for e in edges if not e.restriction.unrestricted),
+        "station": next((n.name for n in tmap.nodes() if n.kind is NodeKind.STATION), None),
         "robot_type": robot_type,
         "usable_nodes": usable.number_of_nodes(),
         "usable_edges": usable.number_of_edges(),
     }
 
 
-def _check(args: argparse.Namespace) -> None:
-    tmap, config, robot = _load(args)
-    validate_map(tmap, max_image_spacing_m=image_spacing_m(config))
+def _check(args: argparse.Namespace) -> int:
+    tmap, config, robot, notes = _load_with_notes(args)
+    validate_map(tmap, max_image_spacing_m=image_spacing_m(config), require_station=False)
     s = summary(tmap, robot)
+    unready = harvest_problems(tmap)
     types = _robot_types(args, tmap, robot)
-    warnings = [f"{tmap.source}: {w}" for t in types for w in reachability_warnings(tmap, t)]
+    warnings = [] if unready else _reach_warnings(tmap, types)
     if args.json:
         print_json(
-            {"file": tmap.source, "valid": True, **s, "robot_types": types, "warnings": warnings}
+            {
+                "file": tmap.source,
+                "valid": not unready,
+                **s,
+                "robot_types": types,
+                "warnings": warnings,
+                "notes": notes,
+                "problems": unready,
+            }
         )
-        return
+        return EXIT_NOT_HARVESTABLE if unready else 0
     print(
-        f"{tmap.source}: valid map {s['name']}: {s['nodes']} nodes, {s['edges']} edges, "
-        f"{s['rows']} rows, {s['image_areas']} image areas"
+        f"{tmap.source}: {'valid map' if not unready else 'map'} {s['name']}: {s['nodes']} nodes, "
+        f"{s['edges']} edges, {s['rows']} rows, {s['image_areas']} image areas"
+        + (f", station {s['station']}" if s["station"] else "")
     )
-    for t in types:
-        print(
-            f"  robot type {t}: {len(round_trip_nodes(tmap, t))} of {s['nodes']} nodes within "
-            f"reach of {tmap.station.name} and back"
-        )
+    if not unready:
+        for t in types:
+            print(
+                f"  robot type {t}: {len(round_trip_nodes(tmap, t))} of {s['nodes']} nodes "
+                f"within reach of {tmap.station.name} and back"
+            )
+    for note in notes:
+        if note not in (NO_STATION, NO_ROWS):  # said below as what stops a harvest
+            print(f"note: {note}", file=sys.stderr)
     _warn(warnings)
+    for problem in unready:
+        print(f"harvestbot: error: {tmap.source}: cannot harvest: {problem}", file=sys.stderr)
+    return EXIT_NOT_HARVESTABLE if unready else 0
 
 
 def _info(args: argparse.Namespace) -> None:
@@ -201,6 +241,7 @@ def _info(args: argparse.Namespace) -> None:
     )
     print("  actions: " + ", ".join(f"{k} {v}" for k, v in s["actions"].items()))
     print(f"  rows {s['rows']}, image areas {s['image_areas']}")
+    print(f"  station {s['station'] or 'none (name one with --station NODE)'}")
     print(f"  usable by {robot}: {s['usable_nodes']} nodes, {s['usable_edges']} edges")
 
 
@@ -260,12 +301,13 @@ def _tour(args: argparse.Namespace) -> None:
 
 
 def _draw(args: argparse.Namespace) -> None:
-    if not 1 <= args.scale <= 500:
+    if args.scale is not None and not 1 <= args.scale <= 500:
         raise ConfigurationError("must be between 1 and 500 pixels per metre", key="--scale")
     out = png_path(args.png, "map drawing")
     tmap, _, _ = _load(args)
+    scale = args.scale if args.scale is not None else fit_scale(tmap)
     try:
-        img = draw_map(tmap, args.scale)
+        img = draw_map(tmap, scale)
     except ValueError as e:
         raise ConfigurationError(str(e), key="--scale") from None
     write_png(out, img, "map drawing")

@@ -5,6 +5,8 @@ Returns a BGR ``numpy`` array; writing it to a file is the caller's business.
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 from numpy.typing import NDArray
@@ -30,6 +32,21 @@ KIND_COLOURS: dict[NodeKind, tuple[int, int, int]] = {
 #: Margins around the plot: left (y ticks), top (title), bottom (x ticks and label), and the
 #: legend's column on the right.
 LEFT_PX, TOP_PX, BOTTOM_PX, RIGHT_PX = 70, 70, 55, 30
+
+
+ARROW_TIP_PX = 9.0
+#: ``fit_scale``'s default and the largest drawing side it aims for.
+DEFAULT_PX_PER_M = 40.0
+FIT_SIDE_PX = 2400
+
+
+def fit_scale(tmap: TopoMap) -> float:
+    """The default scale: 40 px per m, less for a farm whose larger side would not fit in
+    ``FIT_SIDE_PX`` (never under 1)."""
+    xs = [n.x_m for n in tmap.nodes()] or [0.0]
+    ys = [n.y_m for n in tmap.nodes()] or [0.0]
+    extent = max(max(xs) - min(xs), max(ys) - min(ys)) + 2.0
+    return max(1.0, min(DEFAULT_PX_PER_M, math.floor(FIT_SIDE_PX / extent)))
 
 
 def draw_map(tmap: TopoMap, px_per_m: float = 40.0, labels: bool = True) -> NDArray[np.uint8]:
@@ -60,15 +77,19 @@ def draw_map(tmap: TopoMap, px_per_m: float = 40.0, labels: bool = True) -> NDAr
         a, b = tmap.node(e.source), tmap.node(e.target)
         pa, pb = np.array(px(a.x_m, a.y_m), float), np.array(px(b.x_m, b.y_m), float)
         colour = ACTION_COLOURS[e.action]
+        # Arrow heads of at most ARROW_TIP_PX, so long headland edges do not grow huge ones.
+        length_px = float(np.linalg.norm(pb - pa)) or 1.0
         if tmap.is_one_way(e):
-            cv2.arrowedLine(img, _pt(pa), _pt(pb), colour, 2, cv2.LINE_AA, tipLength=0.25)
+            tip = min(0.25, ARROW_TIP_PX / length_px)
+            cv2.arrowedLine(img, _pt(pa), _pt(pb), colour, 2, cv2.LINE_AA, tipLength=tip)
         else:
             # Two-way: each direction drawn as a half arrow from its source to the midpoint.
             normal = np.array([pb[1] - pa[1], pa[0] - pb[0]])
             norm = float(np.linalg.norm(normal)) or 1.0
             shift = normal / norm * 3.0
             mid = (pa + pb) / 2 + shift
-            cv2.arrowedLine(img, _pt(pa + shift), _pt(mid), colour, 1, cv2.LINE_AA, tipLength=0.3)
+            tip = min(0.3, 2 * ARROW_TIP_PX / length_px)
+            cv2.arrowedLine(img, _pt(pa + shift), _pt(mid), colour, 1, cv2.LINE_AA, tipLength=tip)
             cv2.line(img, _pt(mid), _pt(pb + shift), colour, 1, cv2.LINE_AA)
     placer = figure.LabelPlacer(img)
     legend_at = (LEFT_PX + plot_w + RIGHT_PX, TOP_PX)

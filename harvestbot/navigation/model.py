@@ -184,6 +184,10 @@ class TopoMap:
         """The edge with id ``edge_id``; KeyError if there is none."""
         return self._edges_by_id[edge_id]
 
+    def has_edge_id(self, edge_id: str) -> bool:
+        """True if an edge has the id ``edge_id``."""
+        return edge_id in self._edges_by_id
+
     def nodes(self) -> Iterator[Node]:
         """Every node, in insertion order."""
         for _, data in self.graph.nodes(data=True):

@@ -123,7 +123,19 @@ def harvest_tour(
     map used in part); it still fails when it cannot start or get back to the station.
     """
     graph = admissible_graph(tmap, robot_type)
-    station = tmap.station.name
+    try:
+        station = tmap.station.name
+    except KeyError:
+        raise PlanningError(
+            f"map {tmap.name} has no charging station, where a tour starts and ends (name one "
+            "with --station NODE; docs/maps.md)"
+        ) from None
+    if not any(n.kind is NodeKind.IMAGE_AREA and n.row is not None for n in tmap.nodes()):
+        raise PlanningError(
+            f"map {tmap.name} has no rows with image areas: nothing to harvest ("
+            f"{len(tmap.rows)} rows; `harvestbot map check` says why, docs/maps.md how to tag "
+            "them)"
+        )
     here = start or station
     if not tmap.has_node(here):
         raise PlanningError(f"map {tmap.name}: start: {tmap.unknown_node(here)}")

@@ -36,13 +36,14 @@ def _err(tmap: TopoMap, key: str, message: str) -> ConfigurationError:
 
 
 def map_problems(
-    tmap: TopoMap, *, max_image_spacing_m: float | None = None
+    tmap: TopoMap, *, max_image_spacing_m: float | None = None, require_station: bool = True
 ) -> list[ConfigurationError]:
     """Every problem found, in a stable order (station, rows, spacing); what a robot type can
-    reach is not a problem of the map (``reachability_warnings``)."""
+    reach is not a problem of the map (``reachability_warnings``). ``require_station=False``
+    accepts a map without a station (an imported farm map before one is named)."""
     problems: list[ConfigurationError] = []
     stations = [n.name for n in tmap.nodes() if n.kind is NodeKind.STATION]
-    if not stations:
+    if not stations and require_station:
         problems.append(_err(tmap, "nodes", "no node of kind station (the charging station)"))
         return problems
     if len(stations) > 1:
@@ -52,6 +53,28 @@ def map_problems(
     problems += _row_problems(tmap)
     if max_image_spacing_m is not None:
         problems += _spacing_problems(tmap, max_image_spacing_m)
+    return problems
+
+
+def harvest_problems(tmap: TopoMap) -> list[str]:
+    """Why a valid map cannot support a harvest tour at all (no station, no rows, no image
+    areas), each with what to do; empty when it can. Robot types are not considered."""
+    problems: list[str] = []
+    if not any(n.kind is NodeKind.STATION for n in tmap.nodes()):
+        problems.append(
+            "it has no charging station: tag one charging_station in the map, or name it with "
+            '--station NODE (docs/maps.md, "Preparing a farm\'s map")'
+        )
+    if not tmap.rows:
+        problems.append(
+            "no rows found (no row:<ID> tags, no row_traversal chains, no <row>-c<k> node names): "
+            "tag the rows' nodes (docs/maps.md, \"Preparing a farm's map\")"
+        )
+    elif not any(n.kind is NodeKind.IMAGE_AREA for n in tmap.nodes()):
+        problems.append(
+            f"its {len(tmap.rows)} row(s) have no image areas (only their two ends): give the "
+            "rows nodes along the table, or import with the camera's image spacing"
+        )
     return problems
 
 
@@ -240,9 +263,13 @@ def _spacing_problems(tmap: TopoMap, max_spacing_m: float) -> list[Configuration
     return problems
 
 
-def validate_map(tmap: TopoMap, *, max_image_spacing_m: float | None = None) -> TopoMap:
+def validate_map(
+    tmap: TopoMap, *, max_image_spacing_m: float | None = None, require_station: bool = True
+) -> TopoMap:
     """Raise the first problem of ``map_problems`` as a ConfigurationError; returns the map."""
-    problems = map_problems(tmap, max_image_spacing_m=max_image_spacing_m)
+    problems = map_problems(
+        tmap, max_image_spacing_m=max_image_spacing_m, require_station=require_station
+    )
     if problems:
         first = problems[0]
         if len(problems) > 1:
