@@ -128,10 +128,14 @@ def _load(args: argparse.Namespace) -> tuple[TopoMap, RobotConfig, str]:
     return tmap, config, robot
 
 
-def _load_with_notes(args: argparse.Namespace) -> tuple[TopoMap, RobotConfig, str, list[str]]:
+def _load_with_notes(
+    args: argparse.Namespace, *, check_spacing: bool = False
+) -> tuple[TopoMap, RobotConfig, str, list[str]]:
     """``_load`` and, for a .tmap2 FILE, what its import noted. A farm's tmap2 map may lack a
-    station or rows (``map check`` says so); every command that can work without them does."""
+    station or rows (``map check`` says so); every command that can work without them does.
+    ``check_spacing`` also checks the image areas' spacing against the camera's view."""
     config = config_from_args(args)
+    spacing = image_spacing_m(config) if check_spacing else None
     path = _map_path(args, config)
     robot = _robot_type(args, config)
     notes: list[str] = []
@@ -139,7 +143,7 @@ def _load_with_notes(args: argparse.Namespace) -> tuple[TopoMap, RobotConfig, st
         report = load_tmap2(
             path, station=args.station, spacing_m=image_spacing_m(config), station_optional=True
         )
-        tmap = validate_map(report.tmap, require_station=False)
+        tmap = validate_map(report.tmap, max_image_spacing_m=spacing, require_station=False)
         notes = report.notes
     else:
         if args.station is not None:
@@ -147,7 +151,7 @@ def _load_with_notes(args: argparse.Namespace) -> tuple[TopoMap, RobotConfig, st
                 "--station is for .tmap2 files; a harvestbot map names its station itself",
                 source=str(path),
             )
-        tmap = load_map(path)
+        tmap = validate_map(load_map(path, validate=False), max_image_spacing_m=spacing)
     return tmap, config, robot, notes
 
 
@@ -189,8 +193,7 @@ def summary(tmap: TopoMap, robot_type: str) -> dict[str, Any]:
 
 
 def _check(args: argparse.Namespace) -> int:
-    tmap, config, robot, notes = _load_with_notes(args)
-    validate_map(tmap, max_image_spacing_m=image_spacing_m(config), require_station=False)
+    tmap, _, robot, notes = _load_with_notes(args, check_spacing=True)
     s = summary(tmap, robot)
     unready = harvest_problems(tmap)
     types = _robot_types(args, tmap, robot)

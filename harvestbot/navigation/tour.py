@@ -10,6 +10,7 @@ edges and the planning restrictions of the robot type.
 
 from __future__ import annotations
 
+import heapq
 import math
 from dataclasses import dataclass
 
@@ -88,17 +89,28 @@ class _Traversal:
         return self.path[-1]
 
 
-def _traversals(tmap: TopoMap, graph: nx.DiGraph, row_id: str) -> list[_Traversal]:
+def _row_parts(
+    tmap: TopoMap, graph: nx.DiGraph
+) -> tuple[dict[str, nx.DiGraph], dict[str, set[str]]]:
+    """For every row, its usable in-row edges and its usable image areas (one pass each over the
+    map: a farm has hundreds of rows)."""
+    inside: dict[str, nx.DiGraph] = {row_id: nx.DiGraph() for row_id in tmap.rows}
+    for a, b, d in graph.edges(data=True):
+        row = d["edge"].row
+        if row in inside:
+            inside[row].add_edge(a, b, length=d["length"])
+    stops: dict[str, set[str]] = {row_id: set() for row_id in tmap.rows}
+    for name, d in graph.nodes(data=True):
+        node = d["node"]
+        if node.kind is NodeKind.IMAGE_AREA and node.row in stops:
+            stops[node.row].add(name)
+    return inside, stops
+
+
+def _traversals(
+    tmap: TopoMap, inside: nx.DiGraph, wanted: set[str], row_id: str
+) -> list[_Traversal]:
     row = tmap.rows[row_id]
-    inside = nx.DiGraph()
-    inside.add_edges_from(
-        (a, b, {"length": d["length"]})
-        for a, b, d in graph.edges(data=True)
-        if d["edge"].row == row_id
-    )
-    wanted = {
-        n.name for n in tmap.row_nodes(row_id) if n.kind is NodeKind.IMAGE_AREA and n.name in graph
-    }
     found: list[_Traversal] = []
     for a, b, direction in ((row.start, row.end, 1), (row.end, row.start, -1)):
         if a not in inside or b not in inside:
@@ -110,6 +122,33 @@ def _traversals(tmap: TopoMap, graph: nx.DiGraph, row_id: str) -> list[_Traversa
         if wanted <= set(path):
             found.append(_Traversal(row_id, tuple(path), direction))
     return found
+
+
+def _nearest(graph: nx.DiGraph, source: str, targets: set[str]) -> tuple[float, list[str]] | None:
+    """Dijkstra from ``source`` stopping at the first of ``targets`` settled: its distance and
+    path (None when none is reachable). The greedy tour asks this once per row, so stopping
+    early keeps a large farm's tour fast."""
+    dist = {source: 0.0}
+    prev: dict[str, str] = {}
+    heap = [(0.0, source)]
+    done: set[str] = set()
+    while heap:
+        d, u = heapq.heappop(heap)
+        if u in done:
+            continue
+        if u in targets:
+            path = [u]
+            while path[-1] != source:
+                path.append(prev[path[-1]])
+            return d, path[::-1]
+        done.add(u)
+        for v, data in graph.adj[u].items():
+            nd = d + data["length"]
+            if nd < dist.get(v, math.inf):
+                dist[v] = nd
+                prev[v] = u
+                heapq.heappush(heap, (nd, v))
+    return None
 
 
 def harvest_tour(
@@ -144,22 +183,20 @@ def harvest_tour(
             f"map {tmap.name}: start node {here} is restricted for robot type {robot_type}"
         )
     reachable = nx.descendants(graph, here) | {here}
+    inside, row_stops = _row_parts(tmap, graph)
     options: dict[str, list[_Traversal]] = {}
     skipped: list[tuple[str, str]] = []
     for row_id in tmap.rows:
-        has_stops = any(
-            n.kind is NodeKind.IMAGE_AREA and n.name in graph for n in tmap.row_nodes(row_id)
-        )
-        if not has_stops:
+        if not row_stops[row_id]:
             continue
-        found = _traversals(tmap, graph, row_id)
+        found = _traversals(tmap, inside[row_id], row_stops[row_id], row_id)
         if not found:
             reason = (
                 f"cannot be driven end to end past all its image areas by robot type {robot_type}"
             )
             if not partial:
                 raise PlanningError(f"map {tmap.name}: row {row_id} {reason}")
-            if not any(d["edge"].row == row_id for _, _, d in graph.edges(data=True)):
+            if inside[row_id].number_of_edges() == 0:
                 reason = f"no in-row edge is open to robot type {robot_type}"
             skipped.append((row_id, reason))
             continue
@@ -173,17 +210,18 @@ def harvest_tour(
     stops: list[ImageStop] = []
     order: list[str] = []
     while options:
-        dist, paths = nx.single_source_dijkstra(graph, here, weight="length")
-        best: tuple[float, _Traversal] | None = None
+        by_entry: dict[str, list[_Traversal]] = {}
         for found in options.values():
             for t in found:
-                if t.entry in dist and (best is None or dist[t.entry] < best[0]):
-                    best = (dist[t.entry], t)
-        if best is None:
+                by_entry.setdefault(t.entry, []).append(t)
+        nearest = _nearest(graph, here, set(by_entry))
+        if nearest is None:
             left = ", ".join(sorted(options))
             raise PlanningError(f"map {tmap.name}: cannot reach row(s) {left} from {here}")
-        t = best[1]
-        path += paths[t.entry][1:]
+        leg = nearest[1]
+        # Of rows entered at the same node, the first in map order (as before: a stable tour).
+        t = min(by_entry[leg[-1]], key=lambda x: list(tmap.rows).index(x.row))
+        path += leg[1:]
         row = tmap.rows[t.row]
         for name in t.path[1:]:
             path.append(name)

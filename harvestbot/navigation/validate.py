@@ -246,17 +246,20 @@ def _dead_end_problems(
 
 def _spacing_problems(tmap: TopoMap, max_spacing_m: float) -> list[ConfigurationError]:
     problems: list[ConfigurationError] = []
-    for row_id in tmap.rows:
-        stops = [n for n in tmap.row_nodes(row_id) if n.kind is NodeKind.IMAGE_AREA]
-        row = tmap.rows[row_id]
-        for a, b in itertools.pairwise(stops):
-            gap_m = (tmap.row_offset_mm(row, b) - tmap.row_offset_mm(row, a)) / 1000.0
+    by_row: dict[str, list[tuple[float, str]]] = {row_id: [] for row_id in tmap.rows}
+    for n in tmap.nodes():  # one pass: a farm has hundreds of rows
+        if n.kind is NodeKind.IMAGE_AREA and n.row in by_row:
+            by_row[n.row].append((tmap.row_offset_mm(tmap.rows[n.row], n), n.name))
+    for row_id, stops in by_row.items():
+        stops.sort()
+        for (a_mm, a), (b_mm, b) in itertools.pairwise(stops):
+            gap_m = (b_mm - a_mm) / 1000.0
             if gap_m > max_spacing_m + SPACING_TOLERANCE_M:
                 problems.append(
                     _err(
                         tmap,
                         f"row {row_id}",
-                        f"image areas {a.name} and {b.name} are {gap_m:.2f} m apart, more than "
+                        f"image areas {a} and {b} are {gap_m:.2f} m apart, more than "
                         f"the camera's view width {max_spacing_m:.2f} m (plants between unseen)",
                     )
                 )
