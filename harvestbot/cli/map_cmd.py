@@ -259,7 +259,7 @@ def _route(args: argparse.Namespace) -> None:
         print(f"length {r.length_m:.2f} m, {len(r.legs)} edges")
 
 
-def _tour(args: argparse.Namespace) -> None:
+def _tour(args: argparse.Namespace) -> int | None:
     tmap, _, robot = _load(args)
     tour = harvest_tour(tmap, robot, start=args.start, partial=True)
     left_out: dict[str, list[str]] = {}
@@ -293,14 +293,23 @@ def _tour(args: argparse.Namespace) -> None:
             }
         )
         return
+    who = f"robot type {normalise_robot_type(robot)}"
+    if not tour.stops:
+        _warn(skipped)
+        print(
+            f"harvestbot: error: {tmap.source}: no row can be harvested by {who} from "
+            f"{tour.start}: every row was left out (above)",
+            file=sys.stderr,
+        )
+        return EXIT_NOT_HARVESTABLE
     for i, s in enumerate(tour.stops, start=1):
         print(f"{i:4d}  {s.node:<24} row {s.row:<10} offset {s.offset_mm:9.1f} mm")
     print(
         f"{len(tour.stops)} image areas in rows {', '.join(tour.rows)}; "
-        f"{len(tour.legs)} edges, {tour.length_m:.1f} m, back to {tour.finish} "
-        f"(robot type {normalise_robot_type(robot)})"
+        f"{len(tour.legs)} edges, {tour.length_m:.1f} m, back to {tour.finish} ({who})"
     )
     _warn(skipped)
+    return None
 
 
 def _draw(args: argparse.Namespace) -> None:

@@ -383,8 +383,8 @@ def _find_rows(
                 for e in parsed
                 if e.source in group and e.target in group and e.source != e.target
             )
-            what = f"edges between the {prefix}-c<k> nodes"
-            chains += [("name", c) for c in straight_chains(named, pos, notes, what)]
+            what = f"edges between the nodes of row {prefix} (by their names)"
+            chains += [(f"name:{prefix}", c) for c in straight_chains(named, pos, notes, what)]
     # Rows start at the station's side; without a station, at the side of the other nodes (the
     # headland and tracks the rows are entered from).
     in_rows = {n for _, c in chains for n in c}

@@ -32,6 +32,8 @@ BEND_DEG = 30.0
 ROW_TAG = re.compile(r"^row:(?P<id>\S+)$")
 #: LCAS node names inside a row: ``<row>-c<k>``; ``ca`` and ``cz`` are the ends.
 ROW_NODE_NAME = re.compile(r"^(?P<row>.+)[-_]c(?:\d+|a|z)$")
+#: A link passing this close (m) to another node of its row, between its ends, skips that node.
+SKIP_OFFSET_M = 0.3
 
 Point = tuple[float, float]
 
@@ -41,7 +43,7 @@ class FoundRow:
     """A row: its id, where it came from, and its nodes in order from start to end."""
 
     row_id: str
-    source: str  # "tag", "row_traversal" or "name"
+    source: str  # "tag", "row_traversal" or "name" (given as "tag:<ID>" / "name:<ID>")
     nodes: tuple[str, ...]
 
     @property
@@ -74,6 +76,25 @@ def _deviation_deg(a: Point, b: Point, axis: tuple[float, float]) -> float:
     return math.degrees(math.acos(min(1.0, cos)))
 
 
+def _skips_a_node(pos: Mapping[str, Point], a: str, b: str, members: list[str]) -> bool:
+    """True when another of ``members`` lies on the segment a-b, strictly between its ends."""
+    (ax, ay), (bx, by) = pos[a], pos[b]
+    dx, dy = bx - ax, by - ay
+    length2 = dx * dx + dy * dy
+    if length2 == 0:
+        return False
+    for c in members:
+        if c in (a, b):
+            continue
+        cx, cy = pos[c]
+        t = ((cx - ax) * dx + (cy - ay) * dy) / length2
+        if 0.05 < t < 0.95 and abs((cx - ax) * dy - (cy - ay) * dx) / math.sqrt(length2) < (
+            SKIP_OFFSET_M
+        ):
+            return True
+    return False
+
+
 def _chain_order(graph: nx.Graph) -> list[str] | None:
     """The nodes of a simple chain in order, None for anything else."""
     ends = sorted(n for n in graph if graph.degree(n) <= 1)
@@ -91,7 +112,10 @@ def straight_chains(
     """The straight simple chains of ``links`` (one per row), cutting bends and branches."""
     chains: list[list[str]] = []
     for members in sorted((sorted(c) for c in nx.connected_components(links)), key=lambda c: c[0]):
-        sub = links.subgraph(members)
+        sub = nx.Graph(links.subgraph(members))
+        # Maps that link each node to every later one along a corridor (CERTH's): keep the links
+        # between neighbours.
+        sub.remove_edges_from([(a, b) for a, b in sub.edges if _skips_a_node(pos, a, b, members)])
         segments = [(pos[a], pos[b]) for a, b in sub.edges]
         axis = _axis(segments)
         straight = nx.Graph()
@@ -143,13 +167,43 @@ def tagged_rows(
     return rows
 
 
+_LAST_INDEX = re.compile(r"\d+(?!.*\d)")
+_SEPARATORS = re.compile(r"[-_.]")
+
+
+def row_of_name(name: str) -> str | None:
+    """The row a node's name places it in: ``r1.5`` for LCAS's ``r1.5-c0`` (``r1.5-ca``, ``-cz``),
+    else the name without its last index where another index is left to tell rows apart
+    (``c0_a`` for ``c0_p3_a``, ``t0-r0`` for ``t0-r0-c7``); None for ``WayPoint12``."""
+    m = ROW_NODE_NAME.match(name)
+    if m:
+        return m.group("row")
+    last = _LAST_INDEX.search(name)
+    if last is None:
+        return None
+    key = name[: last.start()] + "#" + name[last.end() :]
+    if not any(c.isdigit() for c in key):
+        return None
+    kept = re.split(r"([-_.])", key)
+    # Drop the indexed token and one separator beside it: c0_p#_a -> c0_a.
+    i = next(k for k, t in enumerate(kept) if "#" in t)
+    if i + 1 < len(kept) and _SEPARATORS.fullmatch(kept[i + 1]):
+        del kept[i : i + 2]
+    elif i > 0 and _SEPARATORS.fullmatch(kept[i - 1]):
+        del kept[i - 1 : i + 1]
+    else:
+        del kept[i]
+    row = "".join(kept)
+    return row or None
+
+
 def name_groups(names: Iterable[str]) -> dict[str, list[str]]:
-    """Nodes grouped by the row part of LCAS's ``<row>-c<k>`` names (groups of three or more)."""
+    """Nodes grouped by ``row_of_name`` (groups of three or more)."""
     groups: dict[str, list[str]] = {}
     for name in names:
-        m = ROW_NODE_NAME.match(name)
-        if m:
-            groups.setdefault(m.group("row"), []).append(name)
+        row = row_of_name(name)
+        if row is not None:
+            groups.setdefault(row, []).append(name)
     return {row: sorted(ns) for row, ns in groups.items() if len(ns) >= 3}
 
 
@@ -200,11 +254,10 @@ def orient_and_name(
     used = set(taken)
     k = 0
     for source, chain in oriented:
-        if source.startswith("tag:"):
-            row_id = source[len("tag:") :]
-            source = "tag"
-        else:
-            row_id = common_row_id(chain, tags, used) or ""
+        kind, _, given = source.partition(":")
+        # A tag's or a name's row id, unless a row of it was already named (a chain cut in two).
+        row_id = given if given and given not in used else common_row_id(chain, tags, used) or ""
+        source = kind
         while not row_id or row_id in used:
             k += 1
             row_id = f"row{k}"

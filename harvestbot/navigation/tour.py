@@ -202,8 +202,11 @@ def harvest_tour(
             continue
         if partial and not any(t.entry in reachable for t in found):
             entries = sorted({t.entry for t in found})
-            what = "its end" if len(entries) == 1 else "neither of its ends"
-            skipped.append((row_id, f"{what} {' nor '.join(entries)} can be reached from {here}"))
+            if len(entries) == 1:
+                why = f"its end {entries[0]} cannot be reached from {here}"
+            else:
+                why = f"neither of its ends {' nor '.join(entries)} can be reached from {here}"
+            skipped.append((row_id, why))
             continue
         options[row_id] = found
     path: list[str] = [here]

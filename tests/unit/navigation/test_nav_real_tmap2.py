@@ -489,3 +489,69 @@ def test_a_farm_too_large_for_the_default_scale_is_drawn_smaller(tmp_path, capsy
     wrote = capsys.readouterr().err  # "wrote the map drawing (WxH px) to ..."
     width = int(wrote.split("(")[1].split("x")[0])
     assert 1000 < width < 2400 + 400  # the plot fits 2400 px; axes and legend beside it
+
+
+def corridors() -> dict:
+    """Two corridors in the shape of CERTH's tmap_certh_vogui_2sides.tmap2: nodes c<k>_p<i>_a and
+    c<k>_p<i>_b at the same places, side a linked one way from each node to every later one,
+    side b back the same way; ends c<k>_sa / c<k>_sb joined by ``row_change/move_base`` edges;
+    side a restricted ``allowedside_a``, side b ``~allowedside_a``."""
+    nodes = []
+
+    def add(name, x, y, restriction, targets, action="move_base"):
+        nodes.append(
+            {
+                "meta": {"map": "certh", "node": name, "pointset": "certh"},
+                "node": {
+                    "name": name,
+                    "parent_frame": "map",
+                    "pose": {"position": {"x": x, "y": y, "z": 0.0}},
+                    "restrictions_planning": restriction,
+                    "edges": [
+                        {
+                            "action": action
+                            if t.endswith(("_sa", "_sb")) and "_s" in name
+                            else "move_base",
+                            "action_type": "move_base_msgs/MoveBaseGoal",
+                            "config": [],
+                            "edge_id": f"{name}_{t}",
+                            "node": t,
+                            "restrictions_planning": "True",
+                        }
+                        for t in targets
+                    ],
+                },
+            }
+        )
+
+    for k, other in ((0, 1), (1, 0)):
+        x = 1.5 * k
+        for i in range(5):
+            later = [f"c{k}_p{j}_a" for j in range(i + 1, 5)] or [f"c{k}_sb"]
+            earlier = [f"c{k}_p{j}_b" for j in range(i - 1, -1, -1)] or [f"c{k}_sa"]
+            add(f"c{k}_p{i}_a", x, -1.0 - i, "allowedside_a", later)
+            add(f"c{k}_p{i}_b", x, -1.0 - i, "~allowedside_a", earlier)
+        add(f"c{k}_sa", x, 0.0, "True", [f"c{k}_p0_a", f"c{other}_sa"], "row_change/move_base")
+        add(f"c{k}_sb", x, -6.0, "True", [f"c{k}_p4_b", f"c{other}_sb"], "row_change/move_base")
+    return {"name": "certh", "nodes": nodes}
+
+
+def test_corridors_linking_each_node_to_every_later_one_give_rows_by_name():
+    report = import_tmap2(corridors(), "certh.tmap2", station="c0_sa")
+    m = report.tmap
+    assert {r: (m.rows[r].start, m.rows[r].end) for r in m.rows} == {
+        "c0_a": ("c0_p0_a", "c0_p4_a"),
+        "c0_b": ("c0_p0_b", "c0_p4_b"),
+        "c1_a": ("c1_p0_a", "c1_p4_a"),
+        "c1_b": ("c1_p0_b", "c1_p4_b"),
+    }
+    # Only the links between neighbours are in the row; the rest skip nodes and are not.
+    assert m.edge("c0_p1_a", "c0_p2_a").row == "c0_a" and m.edge("c0_p1_a", "c0_p3_a").row is None
+    assert m.edge("c0_sa", "c1_sa").action is EdgeAction.FREE  # row_change/move_base
+    assert any("'row_change/move_base' (4 edges) is driven as free" in n for n in report.notes)
+    # allowedside_a is a condition no robot meets (LCAS sets unimplemented ones False): side a
+    # is closed, and side b is entered only from the far end.
+    tour = harvest_tour(m, "short", partial=True)
+    assert tour.stops == () and dict(tour.skipped)["c0_b"] == (
+        "its end c0_p4_b cannot be reached from c0_sa"
+    )
