@@ -498,6 +498,9 @@ def corridors() -> dict:
     side a restricted ``allowedside_a``, side b ``~allowedside_a``."""
     nodes = []
 
+    def ends(name):  # the corridor ends c<k>_sa, c<k>_sb
+        return name.endswith(("_sa", "_sb"))
+
     def add(name, x, y, restriction, targets, action="move_base"):
         nodes.append(
             {
@@ -509,9 +512,7 @@ def corridors() -> dict:
                     "restrictions_planning": restriction,
                     "edges": [
                         {
-                            "action": action
-                            if t.endswith(("_sa", "_sb")) and "_s" in name
-                            else "move_base",
+                            "action": action if ends(name) and ends(t) else "move_base",
                             "action_type": "move_base_msgs/MoveBaseGoal",
                             "config": [],
                             "edge_id": f"{name}_{t}",
