@@ -24,6 +24,7 @@ from harvestbot.cli._common import (
 )
 from harvestbot.config import RobotConfig
 from harvestbot.core.errors import ConfigurationError
+from harvestbot.core.filekind import file_kind
 from harvestbot.navigation import (
     EdgeAction,
     NodeKind,
@@ -139,7 +140,7 @@ def _load_with_notes(
     path = _map_path(args, config)
     robot = _robot_type(args, config)
     notes: list[str] = []
-    if path.suffix == ".tmap2":
+    if path.suffix == ".tmap2" or file_kind(path) == "an LCAS tmap2 map":
         report = load_tmap2(
             path, station=args.station, spacing_m=image_spacing_m(config), station_optional=True
         )

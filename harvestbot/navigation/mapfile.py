@@ -189,26 +189,49 @@ def read_yaml(path: str | Path, what: str) -> Any:
     return data
 
 
-def load_map(path: str | Path, *, validate: bool = True, robot_type: str | None = None) -> TopoMap:
-    """Load a map file of our format and (by default) validate it.
+def load_map(
+    path: str | Path,
+    *,
+    validate: bool = True,
+    robot_type: str | None = None,
+    spacing_m: float | None = None,
+) -> TopoMap:
+    """Load a map file of our format, or a farm's LCAS tmap2 map, and (by default) validate it.
 
-    With ``robot_type``, the parts of the map that robot may use but cannot reach from the station
-    are logged as warnings (``harvestbot.navigation``); they are not errors.
+    A tmap2 map is imported as ``harvestbot map import`` would (docs/maps.md): its station is
+    the tagged one or the first dock, and in-row links longer than ``spacing_m`` (default: the
+    default camera's view width, ``image_spacing_m``) get image areas; what the import decided is
+    logged at info level. With ``robot_type``, the parts of the map that robot may use but cannot
+    reach from the station are logged as warnings (``harvestbot.navigation``); they are not
+    errors.
     """
     from harvestbot.navigation.validate import reachability_warnings, validate_map
 
-    problem = wrong_kind(path, "a map file (YAML, format: harvestbot-map/1)", ("a map file",))
-    if problem is not None:
-        if file_kind(path) == "an LCAS tmap2 map":
-            problem += ": give it a .tmap2 name or convert it with `harvestbot map import`"
-        raise ConfigurationError(problem, source=str(path))
-    tmap = parse_map(read_yaml(path, "map"), str(path))
+    if file_kind(path) == "an LCAS tmap2 map":
+        tmap = _import_tmap2(path, spacing_m)
+    else:
+        problem = wrong_kind(path, "a map file (YAML, format: harvestbot-map/1)", ("a map file",))
+        if problem is not None:
+            raise ConfigurationError(problem, source=str(path))
+        tmap = parse_map(read_yaml(path, "map"), str(path))
     if validate:
         validate_map(tmap)
     if robot_type is not None:
         for line in reachability_warnings(tmap, robot_type):
             _LOG.warning("%s: %s", tmap.source, line)
     return tmap
+
+
+def _import_tmap2(path: str | Path, spacing_m: float | None) -> TopoMap:
+    from harvestbot.config.models import RobotConfig
+    from harvestbot.navigation.layouts import image_spacing_m
+    from harvestbot.navigation.tmap2 import load_tmap2
+
+    spacing = image_spacing_m(RobotConfig()) if spacing_m is None else spacing_m
+    report = load_tmap2(path, spacing_m=spacing)
+    for note in report.notes:
+        _LOG.info("%s: %s", report.tmap.source, note)
+    return report.tmap
 
 
 def map_to_data(tmap: TopoMap) -> dict[str, Any]:

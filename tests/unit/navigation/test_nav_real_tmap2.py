@@ -18,7 +18,14 @@ import yaml
 
 from harvestbot.cli import main
 from harvestbot.core.errors import ConfigurationError, PlanningError
-from harvestbot.navigation import EdgeAction, NodeKind, harvest_tour, route, validate_map
+from harvestbot.navigation import (
+    EdgeAction,
+    NodeKind,
+    harvest_tour,
+    load_map,
+    route,
+    validate_map,
+)
 from harvestbot.navigation.tmap2 import NO_ROWS, import_tmap2
 
 # A ROS 1 farm excerpt in riseholme.tmap2's shape: three docks, a headland, and two rows of three
@@ -556,3 +563,14 @@ def test_corridors_linking_each_node_to_every_later_one_give_rows_by_name():
     assert tour.stops == () and dict(tour.skipped)["c0_b"] == (
         "its end c0_p4_b cannot be reached from c0_sa"
     )
+
+
+def test_load_map_reads_a_farms_tmap2_as_the_robot_and_farm_files_name_it(tmp_path):
+    # navigation.map_file (the real robot) and a farm file's map: may name the farm's own file.
+    path = _write(tmp_path, ros1_farm(), "farm.yaml")  # a tmap2 by its content, whatever its name
+    m = load_map(path)
+    assert m.station.name == "dock_0" and sorted(m.rows) == ["row1", "row2"]
+    # In-row links get image areas at the default camera's view width (1.2 m): two in each 3 m
+    # link, three in row2's 4 m link from the headland; plus the four plant nodes.
+    assert len(harvest_tour(m, "short").stops) == 4 + 5 * 2 + 3
+    assert len(harvest_tour(load_map(path, spacing_m=0), "short").stops) == 4
