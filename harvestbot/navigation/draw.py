@@ -73,7 +73,8 @@ def draw_map(tmap: TopoMap, px_per_m: float = 40.0, labels: bool = True) -> NDAr
     def px(x_m: float, y_m: float) -> tuple[int, int]:
         return ax.px(x_m, y_m)
 
-    for e in tmap.edges():
+    # In-row edges last, so that edges passing along a row (skipping nodes) do not hide it.
+    for e in sorted(tmap.edges(), key=lambda e: e.row is not None):
         a, b = tmap.node(e.source), tmap.node(e.target)
         pa, pb = np.array(px(a.x_m, a.y_m), float), np.array(px(b.x_m, b.y_m), float)
         colour = ACTION_COLOURS[e.action]
