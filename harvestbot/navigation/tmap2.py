@@ -22,6 +22,7 @@ so that consecutive images leave no gap. Fields with no meaning for our base (``
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import itertools
 import math
@@ -451,8 +452,28 @@ def import_tmap2(
     for row in rows:
         tmap.add_row(Row(row.row_id, row.nodes[0], row.nodes[-1]))
     in_row = {link: row.row_id for row in rows for link in row.links}
-    _add_edges(tmap, report, parsed, in_row, spacing_m)
+    _add_edges(tmap, report, _inherit_row_speeds(parsed, rows), in_row, spacing_m)
     return report
+
+
+def _inherit_row_speeds(parsed: list[_RawEdge], rows: list[FoundRow]) -> list[_RawEdge]:
+    """Along a row, an edge without a speed takes the one before it in the driving direction:
+    ROS 2 topological_navigation merges consecutive edges of one action into one goal, so a
+    ``max_speed`` on an aisle's first edge holds for the whole aisle."""
+    by_pair = {(e.source, e.target): i for i, e in enumerate(parsed)}
+    out = list(parsed)
+    for row in rows:
+        for order in (row.nodes, row.nodes[::-1]):
+            speed: float | None = None
+            for a, b in itertools.pairwise(order):
+                i = by_pair.get((a, b))
+                if i is None:
+                    speed = None
+                elif out[i].speed is not None:
+                    speed = out[i].speed
+                elif speed is not None:
+                    out[i] = dataclasses.replace(out[i], speed=speed)
+    return out
 
 
 def _add_edges(

@@ -574,3 +574,25 @@ def test_load_map_reads_a_farms_tmap2_as_the_robot_and_farm_files_name_it(tmp_pa
     # link, three in row2's 4 m link from the headland; plus the four plant nodes.
     assert len(harvest_tour(m, "short").stops) == 4 + 5 * 2 + 3
     assert len(harvest_tour(load_map(path, spacing_m=0), "short").stops) == 4
+
+
+def test_a_speed_on_an_aisles_first_edge_holds_along_the_aisle():
+    # ROS 2 topological_navigation merges consecutive row_traversal edges into one goal, so a
+    # properties.max_speed on the entry edge applies to the whole aisle.
+    d = ros1_farm()
+    for entry in d["nodes"]:
+        for e in entry["node"]["edges"]:
+            e.pop("config", None)
+            if e["edge_id"] == "WayPoint8_WayPoint7":
+                e["properties"] = {"max_speed": 0.3}
+    m = _isolated(d).tmap
+    assert [
+        m.edge(a, b).speed_m_s
+        for a, b in [
+            ("WayPoint8", "WayPoint7"),
+            ("WayPoint7", "WayPoint6"),
+            ("WayPoint6", "WayPoint5"),
+        ]
+    ] == [0.3, 0.3, 0.3]
+    assert m.edge("WayPoint5", "WayPoint6").speed_m_s is None  # the other way has none
+    assert m.edge("WayPoint10", "WayPoint4").speed_m_s is None  # another row
