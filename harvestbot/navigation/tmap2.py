@@ -62,6 +62,9 @@ DEFAULT_ACTIONS: dict[str, EdgeAction] = {
     "row_traversal": EdgeAction.FORWARD,
     "row_change": EdgeAction.SIDEWAYS,
     "goal_align": EdgeAction.FORWARD,
+    # ROS 2 topological_navigation's Nav2 behaviour: drive straight on the current heading.
+    "DriveOnHeading": EdgeAction.FORWARD,
+    "drive_on_heading": EdgeAction.FORWARD,
     "dock": EdgeAction.DOCK,
     "docking": EdgeAction.DOCK,
     # Backing out of the charging station (riseholme.tmap2: dock_0 -> WayPoint72).

@@ -30,8 +30,9 @@ import networkx as nx
 BEND_DEG = 30.0
 #: The grower's row tag: ``row:<ID>`` in a node's ``meta.tag`` list.
 ROW_TAG = re.compile(r"^row:(?P<id>\S+)$")
-#: LCAS node names inside a row: ``<row>-c<k>``; ``ca`` and ``cz`` are the ends.
-ROW_NODE_NAME = re.compile(r"^(?P<row>.+)[-_]c(?:\d+|a|z)$")
+#: LCAS node names inside a row: ``<row>-c<k>``; lettered ones (``ca``, ``cb``, ``cz``) are the
+#: ends and the goal-align points (ROS 2 topological_navigation aligns from ``ca`` to ``cb``).
+ROW_NODE_NAME = re.compile(r"^(?P<row>.+)[-_]c(?:\d+|[a-z])$")
 #: A link passing this close (m) to another node of its row, between its ends, skips that node.
 SKIP_OFFSET_M = 0.3
 
@@ -172,7 +173,7 @@ _SEPARATORS = re.compile(r"[-_.]")
 
 
 def row_of_name(name: str) -> str | None:
-    """The row a node's name places it in: ``r1.5`` for LCAS's ``r1.5-c0`` (``r1.5-ca``, ``-cz``),
+    """The row a node's name places it in: ``r1.5`` for LCAS's ``r1.5-c0`` (``r1.5-ca``, ``-cb``),
     else the name without its last index where another index is left to tell rows apart
     (``c0_a`` for ``c0_p3_a``, ``t0-r0`` for ``t0-r0-c7``); None for ``WayPoint12``."""
     m = ROW_NODE_NAME.match(name)

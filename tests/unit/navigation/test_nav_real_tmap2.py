@@ -596,3 +596,23 @@ def test_a_speed_on_an_aisles_first_edge_holds_along_the_aisle():
     ] == [0.3, 0.3, 0.3]
     assert m.edge("WayPoint5", "WayPoint6").speed_m_s is None  # the other way has none
     assert m.edge("WayPoint10", "WayPoint4").speed_m_s is None  # another row
+
+
+def test_ros2_row_names_and_actions():
+    # ROS 2 topological_navigation: goal_align from <row>-ca to <row>-cb, DriveOnHeading edges.
+    d = _named_rows_farm("DriveOnHeading")
+    for entry in d["nodes"]:
+        name = entry["node"]["name"]
+        new = name.replace("-c0", "-ca").replace("-c1", "-cb")
+        entry["node"]["name"] = entry["meta"]["node"] = new
+        for e in entry["node"]["edges"]:
+            e["node"] = e["node"].replace("-c0", "-ca").replace("-c1", "-cb")
+            if e["node"].endswith("-cb") and new.endswith("-ca"):
+                e["action"] = "goal_align"
+    m = import_tmap2(d, "f.tmap2").tmap
+    assert {r: (m.rows[r].start, m.rows[r].end) for r in m.rows} == {
+        "r1": ("r1-ca", "r1-c3"),
+        "r2": ("r2-ca", "r2-c3"),
+    }
+    assert m.edge("r1-ca", "r1-cb").action is EdgeAction.FORWARD  # goal_align
+    assert m.edge("r1-cb", "r1-c2").action is EdgeAction.FORWARD  # DriveOnHeading
