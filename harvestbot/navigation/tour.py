@@ -183,6 +183,7 @@ def harvest_tour(
             f"map {tmap.name}: start node {here} is restricted for robot type {robot_type}"
         )
     reachable = nx.descendants(graph, here) | {here}
+    home = nx.ancestors(graph, station) | {station}
     inside, row_stops = _row_parts(tmap, graph)
     options: dict[str, list[_Traversal]] = {}
     skipped: list[tuple[str, str]] = []
@@ -208,6 +209,16 @@ def harvest_tour(
                 why = f"neither of its ends {' nor '.join(entries)} can be reached from {here}"
             skipped.append((row_id, why))
             continue
+        if partial and not any(t.exit in home for t in found):
+            exits = sorted({t.exit for t in found})
+            skipped.append(
+                (
+                    row_id,
+                    f"from its far end{'s' if len(exits) > 1 else ''} {' and '.join(exits)} "
+                    f"there is no way back to {station}",
+                )
+            )
+            continue
         options[row_id] = found
     path: list[str] = [here]
     stops: list[ImageStop] = []
@@ -220,7 +231,11 @@ def harvest_tour(
         nearest = _nearest(graph, here, set(by_entry))
         if nearest is None:
             left = ", ".join(sorted(options))
-            raise PlanningError(f"map {tmap.name}: cannot reach row(s) {left} from {here}")
+            if not partial:
+                raise PlanningError(f"map {tmap.name}: cannot reach row(s) {left} from {here}")
+            where = f", where row {order[-1]} ends" if order else ""
+            skipped += [(r, f"cannot be reached from {here}{where}") for r in options]
+            break
         leg = nearest[1]
         # Of rows entered at the same node, the first in map order (as before: a stable tour).
         t = min(by_entry[leg[-1]], key=lambda x: list(tmap.rows).index(x.row))

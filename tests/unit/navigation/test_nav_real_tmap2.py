@@ -563,6 +563,14 @@ def test_corridors_linking_each_node_to_every_later_one_give_rows_by_name():
     assert tour.stops == () and dict(tour.skipped)["c0_b"] == (
         "its end c0_p4_b cannot be reached from c0_sa"
     )
+    # From the far end instead, side b can be driven, but its end leads nowhere back.
+    m = import_tmap2(corridors(), "certh.tmap2", station="c0_sb").tmap
+    tour = harvest_tour(m, "short", partial=True)
+    assert tour.stops == () and dict(tour.skipped)["c1_b"] == (
+        "from its far end c1_p0_b there is no way back to c0_sb"
+    )
+    with pytest.raises(PlanningError, match=r"cannot reach row\(s\) c1_b from c0_p0_b"):
+        harvest_tour(m, "short")  # the controller's tour refuses it
 
 
 def test_load_map_reads_a_farms_tmap2_as_the_robot_and_farm_files_name_it(tmp_path):
