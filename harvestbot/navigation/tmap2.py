@@ -91,9 +91,9 @@ NO_STATION = (
     "no charging station found (no node tagged charging_station, none named like a station or dock)"
 )
 NO_ROWS = (
-    "no rows found: no node tagged row:<ID>, no chain of row_traversal edges, no nodes named "
-    "<row>-c<k>; the map cannot support a harvest tour until its rows are tagged (docs/maps.md, "
-    '"Preparing a farm\'s map")'
+    "no rows found: no node tagged row:<ID>, no chain of row_traversal edges, no node names "
+    "indexed along rows (<row>-c<k>); the map cannot support a harvest tour until its rows are "
+    'tagged (docs/maps.md, "Preparing a farm\'s map")'
 )
 
 

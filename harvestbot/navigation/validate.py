@@ -67,7 +67,8 @@ def harvest_problems(tmap: TopoMap) -> list[str]:
         )
     if not tmap.rows:
         problems.append(
-            "no rows found (no row:<ID> tags, no row_traversal chains, no <row>-c<k> node names): "
+            "no rows found (no row:<ID> tags, no row_traversal chains, no node names indexed "
+            "along rows like <row>-c<k>): "
             "tag the rows' nodes (docs/maps.md, \"Preparing a farm's map\")"
         )
     elif not any(n.kind is NodeKind.IMAGE_AREA for n in tmap.nodes()):
