@@ -84,7 +84,9 @@ ACTION_TYPES: tuple[tuple[re.Pattern[str], EdgeAction], ...] = (
 #: LCAS actions that drive along a row (their chains are the rows).
 ROW_ACTIONS = frozenset({"row_traversal"})
 #: What marks a charging station in LCAS files (``meta.tag`` or ``properties.semantics``).
-STATION_TAGS = frozenset({"charging_station", "charging", "station", "dock"})
+STATION_TAGS = frozenset({"charging_station", "charging", "station", "dock", "base_station"})
+#: A tag's number (``base_station_0`` in LCAS's generated farm maps) does not change what it is.
+_NUMBERED = re.compile(r"_\d+$")
 _STATION_NAME = re.compile(r"charg|station|dock", re.IGNORECASE)
 #: Notes of a map that cannot support a harvest tour as imported (``map check`` shows them).
 NO_STATION = (
@@ -197,7 +199,8 @@ def _tags_of(meta: dict[str, Any]) -> list[str]:
 def _station_evidence(name: str, tags: list[str], props: dict[str, Any]) -> int:
     """2 for a node tagged a station, 1 for one named like a station or dock, 0 otherwise."""
     semantics = str(props.get("semantics", "")).lower()
-    if STATION_TAGS & {t.lower() for t in tags} or semantics in STATION_TAGS:
+    tagged = {_NUMBERED.sub("", t.lower()) for t in tags}
+    if STATION_TAGS & tagged or semantics in STATION_TAGS:
         return 2
     return 1 if _STATION_NAME.search(name) else 0
 

@@ -3,8 +3,9 @@
 A row is an ordered chain of nodes along a table: its two ends become row ends, its inner nodes
 image areas. Three sources are tried, the first that applies to a node wins:
 
-1. a grower's tag: nodes whose ``meta.tag`` holds ``row:<ID>`` form row ``<ID>``, ordered along
-   the row's line (docs/maps.md, "Preparing a farm's map");
+1. a tag: nodes whose ``meta.tag`` holds ``row:<ID>`` (a grower's, docs/maps.md "Preparing a
+   farm's map") form row ``<ID>``, those tagged ``row_<k>`` (LCAS's generated maps) row
+   ``row_<k>``, ordered along the row's line;
 2. LCAS's in-row action: the chains of ``row_traversal`` edges;
 3. only when neither found any row, node names in the LCAS convention ``<row>-c<k>``
    (``r1.5-c0``, ``t0-r0-c12``, ``r2-ca`` ... ``r2-cz``) joined by edges of any action.
@@ -28,8 +29,9 @@ import networkx as nx
 
 #: Links turning more than this from a chain's main direction are not part of a row.
 BEND_DEG = 30.0
-#: The grower's row tag: ``row:<ID>`` in a node's ``meta.tag`` list.
-ROW_TAG = re.compile(r"^row:(?P<id>\S+)$")
+#: Row tags in a node's ``meta.tag`` list: the grower's ``row:<ID>`` (row ``<ID>``), or the
+#: ``row_<k>`` that LCAS's generated farm maps carry (chf_south_small.tmap2: row ``row_0007``).
+ROW_TAG = re.compile(r"^(?:row:(?P<id>\S+)|(?P<whole>row_\S+))$")
 #: LCAS node names inside a row: ``<row>-c<k>``; lettered ones (``ca``, ``cb``, ``cz``) are the
 #: ends and the goal-align points (ROS 2 topological_navigation aligns from ``ca`` to ``cb``).
 ROW_NODE_NAME = re.compile(r"^(?P<row>.+)[-_]c(?:\d+|[a-z])$")
@@ -150,7 +152,7 @@ def tagged_rows(
     """Rows named by the grower's ``row:<ID>`` tags, each ordered along its line."""
     members: dict[str, list[str]] = {}
     for name, node_tags in tags.items():
-        ids = {m.group("id") for t in node_tags if (m := ROW_TAG.match(t))}
+        ids = {m.group("id") or m.group("whole") for t in node_tags if (m := ROW_TAG.match(t))}
         if len(ids) > 1:
             notes.append(
                 f"node {name}: tagged for several rows ({', '.join(sorted(ids))}); ignored"
@@ -161,7 +163,7 @@ def tagged_rows(
     rows: dict[str, list[str]] = {}
     for row_id, names in sorted(members.items()):
         if len(names) < 2:
-            notes.append(f"row {row_id}: only one node ({names[0]}) is tagged row:{row_id}")
+            notes.append(f"row {row_id}: only one node ({names[0]}) is tagged for it")
             continue
         ax, ay = _axis((pos[a], pos[b]) for a in names for b in names if a < b)
         rows[row_id] = sorted(names, key=lambda n: pos[n][0] * ax + pos[n][1] * ay)

@@ -624,3 +624,64 @@ def test_ros2_row_names_and_actions():
     }
     assert m.edge("r1-ca", "r1-cb").action is EdgeAction.FORWARD  # goal_align
     assert m.edge("r1-cb", "r1-c2").action is EdgeAction.FORWARD  # DriveOnHeading
+
+
+def generated_farm() -> dict:
+    """In the shape of LCAS's generated farm maps (chf_south_small.tmap2): move_base edges only,
+    WayPoint<k> tracks with tags cold_storage and base_station_0, headland nodes pri_hn-<k>
+    tagged pri_head_row_<k>, rows rn-<row>-<k> 6 m apart tagged row_<row>."""
+    nodes: dict[str, dict] = {}
+
+    def add(name, x, y, tags):
+        nodes[name] = {
+            "meta": {"map": "", "node": name, "pointset": "gen", "tag": tags},
+            "node": {
+                "name": name,
+                "parent_frame": "map",
+                "pose": {"position": {"x": x, "y": y, "z": 0.0}},
+                "restrictions_planning": "True",
+                "edges": [],
+            },
+        }
+
+    def link(a, b, eid):
+        for s, t in ((a, b), (b, a)):
+            nodes[s]["node"]["edges"].append(
+                {
+                    "action": "move_base",
+                    "action_type": "move_base_msgs/MoveBaseGoal",
+                    "config": [],
+                    "edge_id": f"{eid}_{s}",
+                    "fail_policy": "fail",
+                    "node": t,
+                    "restrictions_planning": "True",
+                }
+            )
+
+    add("WayPoint0", -10.0, -20.0, ["cold_storage"])
+    add("WayPoint4", -5.0, 0.6, ["local_storage_0", "base_station_0"])
+    link("WayPoint0", "WayPoint4", "edge_WayPoint0_WayPoint4")
+    for r in range(3):
+        head = f"pri_hn-{r:04d}"
+        add(head, -3.0, 0.6 + 1.2 * r, [f"pri_head_row_{r:04d}"])
+        link(head, "WayPoint4" if r == 0 else f"pri_hn-{r - 1:04d}", f"edge_pri_heads_{r:04d}")
+        previous = head
+        for k in range(4):
+            name = f"rn-{r:04d}-{k:04d}"
+            add(name, 6.0 * k, 0.6 + 1.2 * r, [f"row_{r:04d}"])
+            link(previous, name, f"edge_{r:04d}_{k:04d}")
+            previous = name
+    return {"name": "gen", "metric_map": "", "nodes": list(nodes.values())}
+
+
+def test_a_generated_farm_map_gives_its_tagged_station_and_rows():
+    report = import_tmap2(generated_farm(), "gen.tmap2")
+    m = report.tmap
+    assert m.station.name == "WayPoint4"  # tagged base_station_0
+    assert {r: (m.rows[r].start, m.rows[r].end) for r in m.rows} == {
+        f"row_{r:04d}": (f"rn-{r:04d}-0000", f"rn-{r:04d}-0003") for r in range(3)
+    }
+    assert m.node("pri_hn-0001").kind is NodeKind.WAYPOINT  # pri_head_row_ is not a row tag
+    assert m.edge("rn-0001-0001", "rn-0001-0002").action is EdgeAction.FORWARD
+    tour = harvest_tour(m, "short")
+    assert tour.rows == ("row_0000", "row_0001", "row_0002") and len(tour.stops) == 6
