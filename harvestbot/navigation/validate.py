@@ -36,13 +36,14 @@ def _err(tmap: TopoMap, key: str, message: str) -> ConfigurationError:
 
 
 def map_problems(
-    tmap: TopoMap, *, max_image_spacing_m: float | None = None
+    tmap: TopoMap, *, max_image_spacing_m: float | None = None, require_station: bool = True
 ) -> list[ConfigurationError]:
     """Every problem found, in a stable order (station, rows, spacing); what a robot type can
-    reach is not a problem of the map (``reachability_warnings``)."""
+    reach is not a problem of the map (``reachability_warnings``). ``require_station=False``
+    accepts a map without a station (an imported farm map before one is named)."""
     problems: list[ConfigurationError] = []
     stations = [n.name for n in tmap.nodes() if n.kind is NodeKind.STATION]
-    if not stations:
+    if not stations and require_station:
         problems.append(_err(tmap, "nodes", "no node of kind station (the charging station)"))
         return problems
     if len(stations) > 1:
@@ -52,6 +53,29 @@ def map_problems(
     problems += _row_problems(tmap)
     if max_image_spacing_m is not None:
         problems += _spacing_problems(tmap, max_image_spacing_m)
+    return problems
+
+
+def harvest_problems(tmap: TopoMap) -> list[str]:
+    """Why a valid map cannot support a harvest tour at all (no station, no rows, no image
+    areas), each with what to do; empty when it can. Robot types are not considered."""
+    problems: list[str] = []
+    if not any(n.kind is NodeKind.STATION for n in tmap.nodes()):
+        problems.append(
+            "it has no charging station: tag one charging_station in the map, or name it with "
+            '--station NODE (docs/maps.md, "Preparing a farm\'s map")'
+        )
+    if not tmap.rows:
+        problems.append(
+            "no rows found (no row:<ID> tags, no row_traversal chains, no node names indexed "
+            "along rows like <row>-c<k>): "
+            "tag the rows' nodes (docs/maps.md, \"Preparing a farm's map\")"
+        )
+    elif not any(n.kind is NodeKind.IMAGE_AREA for n in tmap.nodes()):
+        problems.append(
+            f"its {len(tmap.rows)} row(s) have no image areas (only their two ends): give the "
+            "rows nodes along the table, or import with the camera's image spacing"
+        )
     return problems
 
 
@@ -223,26 +247,33 @@ def _dead_end_problems(
 
 def _spacing_problems(tmap: TopoMap, max_spacing_m: float) -> list[ConfigurationError]:
     problems: list[ConfigurationError] = []
-    for row_id in tmap.rows:
-        stops = [n for n in tmap.row_nodes(row_id) if n.kind is NodeKind.IMAGE_AREA]
-        row = tmap.rows[row_id]
-        for a, b in itertools.pairwise(stops):
-            gap_m = (tmap.row_offset_mm(row, b) - tmap.row_offset_mm(row, a)) / 1000.0
+    by_row: dict[str, list[tuple[float, str]]] = {row_id: [] for row_id in tmap.rows}
+    for n in tmap.nodes():  # one pass: a farm has hundreds of rows
+        if n.kind is NodeKind.IMAGE_AREA and n.row in by_row:
+            by_row[n.row].append((tmap.row_offset_mm(tmap.rows[n.row], n), n.name))
+    for row_id, stops in by_row.items():
+        stops.sort()
+        for (a_mm, a), (b_mm, b) in itertools.pairwise(stops):
+            gap_m = (b_mm - a_mm) / 1000.0
             if gap_m > max_spacing_m + SPACING_TOLERANCE_M:
                 problems.append(
                     _err(
                         tmap,
                         f"row {row_id}",
-                        f"image areas {a.name} and {b.name} are {gap_m:.2f} m apart, more than "
+                        f"image areas {a} and {b} are {gap_m:.2f} m apart, more than "
                         f"the camera's view width {max_spacing_m:.2f} m (plants between unseen)",
                     )
                 )
     return problems
 
 
-def validate_map(tmap: TopoMap, *, max_image_spacing_m: float | None = None) -> TopoMap:
+def validate_map(
+    tmap: TopoMap, *, max_image_spacing_m: float | None = None, require_station: bool = True
+) -> TopoMap:
     """Raise the first problem of ``map_problems`` as a ConfigurationError; returns the map."""
-    problems = map_problems(tmap, max_image_spacing_m=max_image_spacing_m)
+    problems = map_problems(
+        tmap, max_image_spacing_m=max_image_spacing_m, require_station=require_station
+    )
     if problems:
         first = problems[0]
         if len(problems) > 1:
