@@ -7,6 +7,8 @@ reads the link's newest Snapshot at a bounded rate and updates the scene and pan
 ``server.atomic()``; the point cloud and camera image are throttled to a few Hz. Controls only
 ever call ``link.send(Command(...))``. The edge (``web.wire``) checks every handshake and every
 client message before viser sees it; commands and refusals are audited on ``harvestbot.audit``.
+With ``records_db`` the console also shows the yield strip of the current run
+(``web.yield_panel``), read from that records database.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass
+from pathlib import Path
 
 import viser
 
@@ -32,6 +35,7 @@ from web.guard import ClientGuard
 from web.scene3d import FOLLOW_CAMERA, Scene3D
 from web.view_panels import ClientView, SharedPanels
 from web.wire import Edge, EdgeCounts, EdgeHooks, serving
+from web.yield_panel import YieldPanel
 
 log = logging.getLogger("web.console")
 
@@ -42,6 +46,8 @@ PANEL_HZ = 4.0
 CLOUD_HZ = 3.0
 IMAGE_HZ = 3.0
 PLOT_HZ = 1.0
+#: How often the yield strip looks at the records (it is rebuilt only when they changed).
+YIELD_HZ = 1.0
 #: Status latencies kept for the benchmark (s).
 LATENCY_SAMPLES = 4000
 #: How long ``stop`` waits for the render thread to finish a frame (s).
@@ -84,6 +90,7 @@ class Console:
         token: str | None,
         render_hz: float = RENDER_HZ,
         label: str = "harvestbot",
+        records_db: str | Path | None = None,
     ) -> None:
         check_bind(config.host, token)
         require_token(config, token)
@@ -92,6 +99,8 @@ class Console:
         self._token = token
         self._render_period_s = 1.0 / render_hz
         self._label = label
+        self._records_db = records_db  # the yield strip's database (none: no yield panel)
+        self._yield: YieldPanel | None = None
         self.gate = OperatorGate(token)
         self.edge = Edge(
             config,
@@ -144,6 +153,8 @@ class Console:
         server.initial_camera.position, server.initial_camera.look_at = FOLLOW_CAMERA
         self._panels = SharedPanels(server)
         self._scene3d = Scene3D(server)
+        if self._records_db is not None:
+            self._yield = YieldPanel(server, self._records_db)
         server.on_client_connect(self._on_connect)
         server.on_client_disconnect(self._on_disconnect)
         self.render_once()
@@ -161,6 +172,10 @@ class Console:
         if self._server is not None:
             self._server.stop()
             self._server = None
+        with self._render_lock:
+            if self._yield is not None:
+                self._yield.close()
+                self._yield = None
 
     def __enter__(self) -> Console:
         self.start()
@@ -348,6 +363,9 @@ class Console:
                     self._draw_camera(self._link.frame())
                 if self._due("plot", now, PLOT_HZ):
                     self._panels.draw_plot(snap)
+            # Outside the atomic block: a records read must not hold back the scene's messages.
+            if self._yield is not None and self._due("yield", now, YIELD_HZ):
+                self._yield.draw(snap, view.map)
             if new_status:
                 self._last_snapshot_time = snap.time_s
                 sampled = snap.time_s if snap.sampled_at_s is None else snap.sampled_at_s

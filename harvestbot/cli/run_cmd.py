@@ -217,6 +217,7 @@ def _console_server(config: RobotConfig, args: argparse.Namespace) -> Any:
     )
     token = load_token(console_cfg, token_file=args.token_file)
     say = _printer(args.json)
+    db = args.db or config.records.db_path  # the yield strip reads the run's records
 
     @contextlib.asynccontextmanager
     async def serve(
@@ -226,7 +227,7 @@ def _console_server(config: RobotConfig, args: argparse.Namespace) -> Any:
         from web.console import Console
 
         link = ControllerLink(coordinator, clock, tmap, scene_source)
-        console = Console(link, console_cfg, token=token)
+        console = Console(link, console_cfg, token=token, records_db=db)
         async with running(link):
             console.start()
             say(f"console: http://{console_cfg.host}:{console.port} (press start; Ctrl-C stops)")

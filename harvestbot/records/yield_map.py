@@ -16,9 +16,14 @@ import math
 from collections import Counter, defaultdict
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
-from harvestbot.records.store import HarvestStore
+
+class Rows(Protocol):
+    """What the yield reads records through: ``HarvestStore`` or a read-only connection."""
+
+    def query(self, sql: str, params: tuple[Any, ...] = ()) -> list[Any]: ...
+
 
 PICKED = "picked"
 LEFT = "left"
@@ -127,7 +132,7 @@ def _metre(x_m: float) -> int:
     return max(0, math.floor(x_m))
 
 
-def select_runs(store: HarvestStore, which: str) -> list[int]:
+def select_runs(store: Rows, which: str) -> list[int]:
     """Run ids for ``--run N|last|all`` (``all``: every run, oldest first)."""
     ids = [int(r["run_id"]) for r in store.query("SELECT run_id FROM runs ORDER BY run_id")]
     if not ids:
@@ -150,9 +155,7 @@ def _ranges(ids: list[int]) -> str:
     return ", ".join(str(i) for i in ids) if len(ids) <= 12 else f"{ids[0]}-{ids[-1]}"
 
 
-def build_yield(
-    store: HarvestStore, runs: list[int], truth: Iterable[RipeBerry] | None = None
-) -> YieldMap:
+def build_yield(store: Rows, runs: list[int], truth: Iterable[RipeBerry] | None = None) -> YieldMap:
     """The yield map of ``runs`` (see the module docstring)."""
     marks = ",".join("?" * len(runs))
     areas = {
@@ -276,7 +279,7 @@ def _from_truth(
         ymap.row_lengths_m[b.row] = max(ymap.row_lengths_m.get(b.row, 0.0), b.x_m)
 
 
-def _punnets(store: HarvestStore, runs: list[int], areas: list[Any]) -> list[tuple[str, float]]:
+def _punnets(store: Rows, runs: list[int], areas: list[Any]) -> list[tuple[str, float]]:
     """Each filled punnet (released, or full), placed where the base stood when it was filled:
     the image area being harvested then (or the last one before)."""
     marks = ",".join("?" * len(runs))

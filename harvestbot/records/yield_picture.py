@@ -5,6 +5,7 @@ a legend for each colour ramp and the totals."""
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import cv2
@@ -42,49 +43,101 @@ def _text(
     cv2.putText(img, s, xy, FONT, scale, color, thick, cv2.LINE_AA)
 
 
-def draw(ymap: YieldMap, title: str) -> npt.NDArray[np.uint8]:
-    """The picture (BGR)."""
+@dataclass(frozen=True, slots=True)
+class Layout:
+    """Sizes of the strips (px, OpenCV font scales): the report's, or the console panel's."""
+
+    cell_w: int = CELL_W
+    lane_h: int = LANE_H
+    row_gap: int = ROW_GAP
+    left: int = LEFT_MARGIN  # the row names (and lane names) are written left of the strips
+    right: int = RIGHT_MARGIN
+    row_font: float = 0.55
+    cell_font: float = 0.45
+    lane_names: bool = True  # "picked" / "left" before each lane
+    min_number_w: int = 18  # cells narrower than this are coloured without their count
+
+
+REPORT = Layout()
+
+
+def fitted(metres: int, width_px: int) -> Layout:
+    """The compact layout (the console's panel): cells as wide as ``width_px`` allows."""
+    left, right = 50, 10
+    cell = max(2, (width_px - left - right) // max(1, metres))
+    return Layout(
+        cell_w=cell, lane_h=18, row_gap=14, left=left, right=right, row_font=0.42,
+        cell_font=0.36, lane_names=False,
+    )  # fmt: skip
+
+
+def strips_height(rows: int, layout: Layout) -> int:
+    """Height of ``rows`` strips and the metre axis under them (px)."""
+    return rows * (2 * layout.lane_h + layout.row_gap) - layout.row_gap + 28
+
+
+def draw_strips(
+    img: npt.NDArray[np.uint8], ymap: YieldMap, top_y: int, layout: Layout = REPORT
+) -> int:
+    """The strips of every row of ``ymap`` and the metre axis from ``top_y`` down, into ``img``
+    (BGR, wide enough); returns the y of the axis."""
     bins = ymap.bins()
     rows = sorted({b["row"] for b in bins})
     metres = max((b["metre"] for b in bins), default=0) + 1
-    top = {k: max((b[k] for b in bins), default=0) for k in RAMPS}
+    top = peak_counts(ymap)
+    cw, lh = layout.cell_w, layout.lane_h
+    strip_h = 2 * lh + layout.row_gap
+    by_cell = {(b["row"], b["metre"]): b for b in bins}
+    for r, row in enumerate(rows):
+        y0 = top_y + r * strip_h
+        _text(
+            img, row, (6 if not layout.lane_names else 16, y0 + lh + 6), layout.row_font, BLACK, 2
+        )
+        for lane, kind in enumerate(("picked", "left")):
+            y = y0 + lane * lh
+            if layout.lane_names:
+                _text(img, kind, (100, y + 20), 0.42, GREY)
+            for m in range(metres):
+                cell = by_cell.get((row, m))
+                x = layout.left + m * cw
+                if cell is None:
+                    cv2.rectangle(img, (x, y), (x + cw, y + lh), (250, 250, 250), -1)
+                    continue
+                v = int(cell[kind])
+                cv2.rectangle(img, (x, y), (x + cw, y + lh), _ramp(kind, v, top[kind]), -1)
+                if v and cw >= layout.min_number_w:
+                    dark = top[kind] and v / top[kind] > 0.55
+                    at = (x + cw // 2 - 6, y + lh // 2 + 5)
+                    _text(img, str(v), at, layout.cell_font, WHITE if dark else BLACK)
+            cv2.rectangle(img, (layout.left, y), (layout.left + metres * cw, y + lh), GREY, 1)
+    # The metre axis under the last row.
+    ya = top_y + len(rows) * strip_h - layout.row_gap + 4
+    step = max(1, math.ceil(metres / (16 if layout.lane_names else 6)))
+    for m in range(0, metres + 1, step):
+        x = layout.left + m * cw
+        cv2.line(img, (x, ya), (x, ya + 6), BLACK, 1)
+        _text(img, f"{m} m", (x - 10, ya + 20), 0.4)
+    return ya
+
+
+def peak_counts(ymap: YieldMap) -> dict[str, int]:
+    """The largest count of a metre, picked and left (the top of each colour ramp)."""
+    bins = ymap.bins()
+    return {k: max((b[k] for b in bins), default=0) for k in RAMPS}
+
+
+def draw(ymap: YieldMap, title: str) -> npt.NDArray[np.uint8]:
+    """The picture (BGR)."""
+    bins = ymap.bins()
+    rows = len({b["row"] for b in bins})
+    metres = max((b["metre"] for b in bins), default=0) + 1
     width = LEFT_MARGIN + metres * CELL_W + RIGHT_MARGIN
-    strip_h = 2 * LANE_H + ROW_GAP
-    height = TOP + len(rows) * strip_h + 150
+    height = TOP + rows * (2 * LANE_H + ROW_GAP) + 150
     img = np.full((height, max(width, 900), 3), 255, np.uint8)
     _text(img, title, (16, 28), 0.65, BLACK, 2)
     _text(img, "metres along the row (m); cell = berries in that metre", (16, 50), 0.45, GREY)
-    by_cell = {(b["row"], b["metre"]): b for b in bins}
-    for r, row in enumerate(rows):
-        y0 = TOP + r * strip_h
-        _text(img, row, (16, y0 + LANE_H + 6), 0.55, BLACK, 2)
-        for lane, kind in enumerate(("picked", "left")):
-            y = y0 + lane * LANE_H
-            _text(img, kind, (100, y + 20), 0.42, GREY)
-            for m in range(metres):
-                cell = by_cell.get((row, m))
-                x = LEFT_MARGIN + m * CELL_W
-                if cell is None:
-                    cv2.rectangle(img, (x, y), (x + CELL_W, y + LANE_H), (250, 250, 250), -1)
-                    continue
-                v = int(cell[kind])
-                cv2.rectangle(img, (x, y), (x + CELL_W, y + LANE_H), _ramp(kind, v, top[kind]), -1)
-                if v:
-                    dark = top[kind] and v / top[kind] > 0.55
-                    _text(
-                        img, str(v), (x + CELL_W // 2 - 6, y + 20), 0.45, WHITE if dark else BLACK
-                    )
-            cv2.rectangle(
-                img, (LEFT_MARGIN, y), (LEFT_MARGIN + metres * CELL_W, y + LANE_H), GREY, 1
-            )
-    # The metre axis under the last row.
-    ya = TOP + len(rows) * strip_h - ROW_GAP + 4
-    step = max(1, math.ceil(metres / 16))
-    for m in range(0, metres + 1, step):
-        x = LEFT_MARGIN + m * CELL_W
-        cv2.line(img, (x, ya), (x, ya + 6), BLACK, 1)
-        _text(img, f"{m} m", (x - 10, ya + 20), 0.4)
-    _legend(img, ya + 40, top)
+    ya = draw_strips(img, ymap, TOP)
+    _legend(img, ya + 40, peak_counts(ymap))
     _totals(img, ya + 100, ymap.totals())
     return img
 
