@@ -7,8 +7,8 @@ reads the link's newest Snapshot at a bounded rate and updates the scene and pan
 ``server.atomic()``; the point cloud and camera image are throttled to a few Hz. Controls only
 ever call ``link.send(Command(...))``. The edge (``web.wire``) checks every handshake and every
 client message before viser sees it; commands and refusals are audited on ``harvestbot.audit``.
-With ``records_db`` the console also shows the yield strip of the current run
-(``web.yield_panel``), read from that records database.
+Other modules add panels (``panels``: the yield strip of the current run, the replay player;
+``web.console_panel``); ``commands=False`` gives no browser any control (a replay).
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ import socket
 import threading
 import time
 from collections import deque
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import viser
 
@@ -30,12 +30,12 @@ from web import panels
 from web.audit import log as audit
 from web.audit import who
 from web.auth import OperatorGate, check_bind, require_token
+from web.console_panel import ConsolePanel
 from web.controls import ClientControls
 from web.guard import ClientGuard
 from web.scene3d import FOLLOW_CAMERA, Scene3D
 from web.view_panels import ClientView, SharedPanels
 from web.wire import Edge, EdgeCounts, EdgeHooks, serving
-from web.yield_panel import YieldPanel
 
 log = logging.getLogger("web.console")
 
@@ -46,8 +46,6 @@ PANEL_HZ = 4.0
 CLOUD_HZ = 3.0
 IMAGE_HZ = 3.0
 PLOT_HZ = 1.0
-#: How often the yield strip looks at the records (it is rebuilt only when they changed).
-YIELD_HZ = 1.0
 #: Status latencies kept for the benchmark (s).
 LATENCY_SAMPLES = 4000
 #: How long ``stop`` waits for the render thread to finish a frame (s).
@@ -90,7 +88,8 @@ class Console:
         token: str | None,
         render_hz: float = RENDER_HZ,
         label: str = "harvestbot",
-        records_db: str | Path | None = None,
+        panels: Sequence[Callable[[viser.ViserServer], ConsolePanel]] = (),
+        commands: bool = True,
     ) -> None:
         check_bind(config.host, token)
         require_token(config, token)
@@ -99,8 +98,9 @@ class Console:
         self._token = token
         self._render_period_s = 1.0 / render_hz
         self._label = label
-        self._records_db = records_db  # the yield strip's database (none: no yield panel)
-        self._yield: YieldPanel | None = None
+        self._panel_factories = tuple(panels)
+        self._extra: list[ConsolePanel] = []  # built on start
+        self._commands = commands  # False: no browser gets the controls or the token entry
         self.gate = OperatorGate(token)
         self.edge = Edge(
             config,
@@ -153,8 +153,7 @@ class Console:
         server.initial_camera.position, server.initial_camera.look_at = FOLLOW_CAMERA
         self._panels = SharedPanels(server)
         self._scene3d = Scene3D(server)
-        if self._records_db is not None:
-            self._yield = YieldPanel(server, self._records_db)
+        self._extra = [make(server) for make in self._panel_factories]
         server.on_client_connect(self._on_connect)
         server.on_client_disconnect(self._on_disconnect)
         self.render_once()
@@ -173,9 +172,9 @@ class Console:
             self._server.stop()
             self._server = None
         with self._render_lock:
-            if self._yield is not None:
-                self._yield.close()
-                self._yield = None
+            for panel in self._extra:
+                panel.close()
+            self._extra = []
 
     def __enter__(self) -> Console:
         self.start()
@@ -239,20 +238,25 @@ class Console:
             return
         remote = self.edge.remote_of(cid)
         snap = self._link.snapshot()
-        controls = ClientControls(
-            client, self._link, self.gate, self.guard,
-            devices=lambda: sorted(self._link.snapshot().devices),
-            nodes=lambda: _neighbours(self._link, self._link.snapshot().base_node),
-            on_sent=self._count_sent, remote=remote,
-        )  # fmt: skip
+        controls = None
+        if self._commands:
+            controls = ClientControls(
+                client, self._link, self.gate, self.guard,
+                devices=lambda: sorted(self._link.snapshot().devices),
+                nodes=lambda: _neighbours(self._link, self._link.snapshot().base_node),
+                on_sent=self._count_sent, remote=remote,
+            )  # fmt: skip
         with self._clients_lock:
             # viser drops a client from get_clients() before it runs the disconnect callbacks,
             # so a client missing here has gone (or is going) and must leave nothing behind.
             alive = self._alive(cid)
             if alive:
-                self._clients[cid] = controls
+                if controls is not None:
+                    self._clients[cid] = controls
                 if self._scene3d is not None:
                     self._views[cid] = ClientView(client, self.guard, self._scene3d)
+                for panel in self._extra:
+                    panel.connect(client, self.guard)
         if not alive:
             self._forget(cid)
             return
@@ -277,6 +281,8 @@ class Console:
     def _forget(self, client_id: int) -> None:
         self.gate.forget(client_id)
         self.guard.forget(client_id)
+        for panel in self._extra:
+            panel.disconnect(client_id)
 
     def _estop_on_link_loss(self, controls: ClientControls) -> None:
         """``console.estop_on_link_loss``: an operator's browser went away without stopping."""
@@ -318,6 +324,8 @@ class Console:
         if controls is not None and controls.accepts(uuid, value):
             return True
         if view is not None and view.accepts(uuid, value):
+            return True
+        if any(panel.accepts(client_id, uuid, value) for panel in self._extra):
             return True
         self.guard.refuse(
             client_id, f"refused a {type(value).__name__} value for a widget of another type"
@@ -363,9 +371,10 @@ class Console:
                     self._draw_camera(self._link.frame())
                 if self._due("plot", now, PLOT_HZ):
                     self._panels.draw_plot(snap)
-            # Outside the atomic block: a records read must not hold back the scene's messages.
-            if self._yield is not None and self._due("yield", now, YIELD_HZ):
-                self._yield.draw(snap, view.map)
+            # Outside the atomic block: a panel's reads must not hold back the scene's messages.
+            for i, panel in enumerate(self._extra):
+                if self._due(f"extra{i}", now, panel.hz):
+                    panel.draw(snap, view)
             if new_status:
                 self._last_snapshot_time = snap.time_s
                 sampled = snap.time_s if snap.sampled_at_s is None else snap.sampled_at_s

@@ -23,7 +23,8 @@ import viser
 from harvestbot.records.yield_live import LiveYield
 from harvestbot.records.yield_map import YieldMap
 from harvestbot.records.yield_picture import RAMPS, draw_strips, fitted, peak_counts, strips_height
-from harvestbot.state import MapView, Snapshot
+from harvestbot.state import MapView, SceneView, Snapshot
+from web.console_panel import ConsolePanel
 
 #: The strip is drawn this wide (px): the panel's width, so its text is read at its own size.
 WIDTH_PX = 360
@@ -100,8 +101,11 @@ def waiting_html(snap: Snapshot, db_path: Path) -> str:
     )
 
 
-class YieldPanel:
-    """The "Yield of this run" folder (server-scoped widgets); drawn from the render thread."""
+class YieldPanel(ConsolePanel):
+    """The "Yield of this run" folder (server-scoped widgets); drawn from the render thread,
+    looking at the records once a second."""
+
+    hz = 1.0
 
     def __init__(self, server: viser.ViserServer, db_path: str | Path) -> None:
         self.live = LiveYield(db_path)
@@ -112,8 +116,9 @@ class YieldPanel:
         self._shown: tuple[object, ...] | None = None
         self._ymap: YieldMap | None = None
 
-    def draw(self, snap: Snapshot, view_map: MapView) -> None:
+    def draw(self, snap: Snapshot, view: SceneView) -> None:
         """Refresh the strip and totals when the run's records (or the map) changed."""
+        view_map = view.map
         ymap = self.live.poll(snap.run_id)
         if ymap is not None:
             self._ymap = ymap

@@ -225,9 +225,12 @@ def _console_server(config: RobotConfig, args: argparse.Namespace) -> Any:
     ) -> AsyncIterator[None]:
         from harvestbot.link import ControllerLink, running
         from web.console import Console
+        from web.yield_panel import YieldPanel
 
         link = ControllerLink(coordinator, clock, tmap, scene_source)
-        console = Console(link, console_cfg, token=token, records_db=db)
+        console = Console(
+            link, console_cfg, token=token, panels=[lambda server: YieldPanel(server, db)]
+        )
         async with running(link):
             console.start()
             say(f"console: http://{console_cfg.host}:{console.port} (press start; Ctrl-C stops)")

@@ -4,6 +4,7 @@ records database written while the console reads it, rebuilt only when the run's
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import numpy as np
 import pytest
@@ -18,6 +19,7 @@ from web.console import Console
 from web.fake_link import FakeRobotLink
 from web.yield_panel import (
     WIDTH_PX,
+    YieldPanel,
     map_row_lengths,
     with_map_lengths,
     yield_html,
@@ -158,17 +160,24 @@ def test_the_console_shows_the_yield_of_its_run(store, monkeypatch):
     link = FakeRobotLink(clock=lambda: 0.0)
     snap = dataclasses.replace(link.snapshot(), run_id=run)
     monkeypatch.setattr(link, "snapshot", lambda: snap)
-    console = Console(link, ConsoleConfig(port=0), token=None, records_db=store.path)
+    made: list[YieldPanel] = []
+
+    def yield_panel(server):
+        made.append(YieldPanel(server, store.path))
+        made[-1].hz = 1000.0  # due at every render (the console looks once a second)
+        return made[-1]
+
+    console = Console(link, ConsoleConfig(port=0), token=None, panels=[yield_panel])
     console.start(render_thread=False)
     try:
-        panel = console._yield
-        assert panel is not None
+        (panel,) = made
         assert 'data-picked="1" data-left="2"' in panel.text.content
         first = panel.image.image
         store.record_attempt(_attempt(run, a1, "t1", 1, PickOutcome.PICKED, 700.0))
-        console._next["yield"] = 0.0  # due now (the panel looks once a second)
+        time.sleep(0.002)
         console.render_once()
         assert 'data-picked="2" data-left="2"' in panel.text.content
         assert not np.array_equal(first, panel.image.image)
+        assert panel.live.builds == 2
     finally:
         console.stop()
