@@ -2,11 +2,19 @@
 and intrinsics recorded with each), compared with the detections recorded then: matched, new,
 lost and moved (> 5 mm), as a table, ``--json`` and ``--sheet`` (a contact sheet of the frames
 that changed). This is how a perception change is checked against real days in the tunnel
-(docs/recording.md)."""
+(docs/recording.md).
+
+``--console`` instead plays the recording into the operator console (play / pause, a time
+slider, the speed): the 3D view, camera, devices, log and attempt records at the slider's time.
+Nothing can be commanded from it.
+"""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
+import threading
 from typing import Any
 
 from harvestbot.cli._common import (
@@ -16,6 +24,7 @@ from harvestbot.cli._common import (
     output_path,
     print_json,
 )
+from harvestbot.core.errors import ConfigurationError
 
 
 def register(sub: Any) -> None:
@@ -29,12 +38,26 @@ def register(sub: Any) -> None:
         help="segmentation to replay with (default: the one each frame was recorded with)",
     )
     p.add_argument("--sheet", metavar="OUT.png", help="contact sheet of the changed frames")
+    p.add_argument(
+        "--console",
+        action="store_true",
+        help="play the recording into the operator console (play/pause, a time slider)",
+    )
+    p.add_argument("--host", default=None, help="--console: address (default from config)")
+    p.add_argument("--port", type=int, default=None, help="--console: port (default from config)")
+    p.add_argument("--speed", type=float, default=1.0, help="--console: replay speed (default 1)")
+    p.add_argument("--play", action="store_true", help="--console: start playing at once")
+    p.add_argument(
+        "--duration", type=float, default=None, help="--console: serve this many seconds, then stop"
+    )
     add_config_option(p)
     add_json_option(p)
     p.set_defaults(handler=_replay)
 
 
 def _replay(args: argparse.Namespace) -> int:
+    if args.console:
+        return _console(args)
     from harvestbot.recording.reader import read_recording
     from harvestbot.recording.replay import compare, totals
     from harvestbot.vision.pipeline import Perception
@@ -110,3 +133,46 @@ def _table(out: dict[str, Any], changes: list[Any]) -> str:
     if "sheet" in out:
         lines.append(f"wrote the contact sheet to {out['sheet']}")
     return "\n".join(lines)
+
+
+def _console(args: argparse.Namespace) -> int:
+    """Serve the recording in the operator console until Ctrl-C / SIGTERM (or ``--duration``)."""
+    from harvestbot.recording.player import Player
+    from harvestbot.recording.replay_link import ReplayLink
+    from harvestbot.recording.timeline import load_timeline
+    from web.console import Console
+    from web.replay_panel import ReplayPanel
+
+    config = config_from_args(args)
+    cfg = config.console.model_copy(
+        update={k: v for k, v in (("host", args.host), ("port", args.port)) if v is not None}
+    )
+    timeline = load_timeline(args.recording)
+    try:
+        player = Player(timeline.start_s, timeline.end_s, speed=args.speed)
+    except ValueError as e:
+        raise ConfigurationError(str(e), key="--speed") from None
+    link = ReplayLink(timeline, player)
+    console = Console(
+        link, cfg, token=None, label="harvestbot replay", commands=False,
+        panels=[lambda server: ReplayPanel(server, timeline, player)],
+    )  # fmt: skip
+    done = threading.Event()
+    with contextlib.suppress(ValueError):  # not the main thread (tests): Ctrl-C only
+        signal.signal(signal.SIGTERM, lambda *_: done.set())
+    console.start()
+    try:
+        span = timeline.end_s - timeline.start_s
+        print(
+            f"replaying {args.recording} ({span:.0f} s of robot time, {len(timeline.perception)} "
+            f"perceived frames) at {console.url} (a recording: nothing can be commanded; "
+            "Ctrl-C stops)",
+            flush=True,
+        )
+        if args.play:
+            player.play()
+        with contextlib.suppress(KeyboardInterrupt):
+            done.wait(args.duration)
+    finally:
+        console.stop()
+    return 0

@@ -46,7 +46,9 @@ class Recording:
     truncated: bool
 
 
-def _messages(path: Path) -> Iterator[tuple[str, Message]]:
+def messages(path: Path, wanted: set[str]) -> Iterator[tuple[str, Message]]:
+    """(topic, message) of the ``wanted`` topics in file order, read with the streaming reader
+    (a cut file raises ``McapError`` after its last complete chunk)."""
     channels: dict[int, Channel] = {}
     with open(path, "rb") as f:
         for record in StreamReader(f).records:
@@ -54,7 +56,7 @@ def _messages(path: Path) -> Iterator[tuple[str, Message]]:
                 channels[record.id] = record
             elif isinstance(record, Message):
                 ch = channels.get(record.channel_id)
-                if ch is not None and ch.topic in _WANTED:
+                if ch is not None and ch.topic in wanted:
                     yield ch.topic, record
 
 
@@ -68,7 +70,7 @@ def read_recording(path: str | Path) -> Recording:
     results: list[tuple[int, dict[str, Any]]] = []
     truncated = False
     try:
-        for topic, m in _messages(p):
+        for topic, m in messages(p, _WANTED):
             if topic == topics.COLOR:
                 colour[m.log_time] = CompressedImage.FromString(m.data).data
             elif topic == topics.DEPTH:
