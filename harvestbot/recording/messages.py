@@ -227,10 +227,12 @@ def transforms(
     time_s: float,
     base_pose: tuple[float, float, float] | None,
     arm_positions_mm: dict[int, tuple[float, float, float]],
-    camera: tuple[tuple[float, ...], tuple[float, ...]],
+    camera: tuple[tuple[float, ...], tuple[float, ...]] | None,
 ) -> FrameTransforms:
-    """world -> base (the base pose), base -> arm (the rail's home corner on the base),
-    arm -> each gripper (its position), arm -> camera (``camera_pose`` of the extrinsic)."""
+    """The transforms given: world -> base (the base pose, when given), arm -> each gripper in
+    ``arm_positions_mm`` (its position) and, with ``camera`` (``camera_pose`` of the extrinsic),
+    the fixed ones: base -> arm (the rail's home corner on the base) and arm -> camera. A frame
+    left out keeps its last transform."""
     ts = stamp(time_s)
     identity = (0.0, 0.0, 0.0, 1.0)
     out = FrameTransforms()
@@ -238,19 +240,20 @@ def transforms(
         x, y, yaw = base_pose
         q = (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
         out.transforms.append(_transform(ts, topics.WORLD_FRAME, topics.BASE_FRAME, (x, y, 0), q))
-    out.transforms.append(
-        _transform(ts, topics.BASE_FRAME, topics.ARM_FRAME, (0.0, 0.0, 0.0), identity)
-    )
     for arm, (x, y, z) in sorted(arm_positions_mm.items()):
         out.transforms.append(
             _transform(
                 ts, topics.ARM_FRAME, topics.gripper_frame(arm), (x * MM, y * MM, z * MM), identity
             )
         )
-    t, q_cam = camera
-    out.transforms.append(
-        _transform(ts, topics.ARM_FRAME, topics.CAMERA_FRAME, (t[0], t[1], t[2]), q_cam)
-    )
+    if camera is not None:
+        out.transforms.append(
+            _transform(ts, topics.BASE_FRAME, topics.ARM_FRAME, (0.0, 0.0, 0.0), identity)
+        )
+        t, q_cam = camera
+        out.transforms.append(
+            _transform(ts, topics.ARM_FRAME, topics.CAMERA_FRAME, (t[0], t[1], t[2]), q_cam)
+        )
     return out
 
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 import sqlite3
 from collections.abc import AsyncIterator, Callable
 from pathlib import Path
@@ -28,6 +29,13 @@ from harvestbot.recording.writer import Recorder, RecordingStats
 #: Arm status and frame transforms per second of the robot's clock (the drives report at 40 Hz;
 #: 10 Hz keeps the recorder's cost within a tenth of the fastest simulated run's).
 POSE_RATE_HZ = 10.0
+#: The fixed transforms (base -> arm, arm -> camera) are repeated this often (robot s); the
+#: others are sent when they change (a frame left out of a message keeps its last transform).
+FIXED_TF_PERIOD_S = 5.0
+#: While only the base moves (it drives between image areas, the arms parked), its pose is sent
+#: this often (robot s): Foxglove interpolates between transforms, and the drives are straight
+#: legs and turns; a quarter of the samples of a tunnel were the base alone.
+BASE_ONLY_PERIOD_S = 0.4
 #: Status ticks of the simulated robot (40 Hz) per sample.
 TICKS_PER_SAMPLE = 4
 #: How long a detected berry stays drawn in Foxglove's 3D panel (robot seconds).
@@ -64,7 +72,10 @@ class RunTap:
         self._sampler: asyncio.Task[None] | None = None
         self._last_ir: dict[ArmId, tuple[Any, ...]] = {}
         self._last_arm: dict[int, tuple[Any, ...]] = {}
-        self._last_tf: tuple[Any, ...] | None = None
+        self._last_pose: tuple[float, float, float] | None = None
+        self._last_grippers: dict[int, tuple[float, float, float]] = {}
+        self._fixed_at: float | None = None  # when the fixed transforms were last sent
+        self._base_at = -math.inf  # when the base pose was last sent
         self._untick: Callable[[], None] | None = None
 
     # Wrapping the controller's collaborators ----------------------------------------------------
@@ -241,12 +252,23 @@ class RunTap:
         if platform is not None:
             p = platform.pose()
             pose = (p.x_m, p.y_m, p.yaw_rad)
-        tf = (pose, tuple(sorted(positions.items())))
-        if tf != self._last_tf:  # frames that have not moved keep their last transform
-            self._last_tf = tf
-            self.recorder.put_proto(
-                topics.TF, t, messages.transforms, pose, positions, self.camera_pose
-            )
+        # Only the transforms that changed: a frame that has not moved keeps its last one.
+        moved = {a: xyz for a, xyz in positions.items() if self._last_grippers.get(a) != xyz}
+        base = pose if pose != self._last_pose else None
+        if base is not None and not moved and t - self._base_at < BASE_ONLY_PERIOD_S:
+            base = None  # the base alone drives: fewer of its poses
+        fixed = self._fixed_at is None or t - self._fixed_at >= FIXED_TF_PERIOD_S
+        if fixed:
+            self._fixed_at = t
+            base, moved = pose, positions  # the whole tree now and then
+        if base is None and not moved:
+            return
+        if base is not None:
+            self._last_pose, self._base_at = base, t
+        self._last_grippers.update(moved)
+        self.recorder.put_proto(
+            topics.TF, t, messages.transforms, base, moved, self.camera_pose if fixed else None
+        )
 
 
 class RecordingPerception:
@@ -356,18 +378,22 @@ class RecordedStore:
         self.clock = inner.clock
 
     async def call(self, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
-        """The wrapped call; image-area and attempt rows are recorded once written."""
-        result = await self._inner.call(fn, *args, **kwargs)
+        """The wrapped call; image-area and attempt rows are recorded once written (read back
+        in the same job on the records thread: one hand-over, not two)."""
         name = getattr(fn, "__name__", "")
         mirrored = _MIRRORED.get(name)
         if mirrored is None:
-            return result
+            return await self._inner.call(fn, *args, **kwargs)
         table, key, topic = mirrored
-        row_id = args[0] if name == "end_area" else result
-        rows = await self._inner.call(
-            self.store.query, f"SELECT * FROM {table} WHERE {key} = ?", (row_id,)
-        )
-        row = rows[0] if rows else None
+        query = self.store.query
+
+        def write_and_read() -> tuple[Any, sqlite3.Row | None]:
+            result = fn(*args, **kwargs)
+            row_id = args[0] if name == "end_area" else result
+            rows = query(f"SELECT * FROM {table} WHERE {key} = ?", (row_id,))
+            return result, rows[0] if rows else None
+
+        result, row = await self._inner.call(write_and_read)
         if name == "start_area":
             self._tap.area_id, self._tap.area_seq = int(result), int(args[1])
             self._tap.row(topic, float(kwargs["time_s"]), row, event="start")

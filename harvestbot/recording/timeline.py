@@ -2,9 +2,10 @@
 (``harvestbot replay --console`` plays it into the operator console).
 
 ``load_timeline(path)`` reads the topics the console shows: the transforms (the base pose, each
-gripper's position in the arm frame), the arms' and grippers' status, the event log, the attempt
-and image-area records, each perceived frame's result and its colour image (kept as JPEG, so a
-whole tunnel's frames fit in memory: the recording holds them as lossless PNG), the sunlight.
+gripper's position in the arm frame; a message holds only those that changed), the arms' and
+grippers' status, the event log, the attempt and image-area records, each perceived frame's
+result and its colour image (kept as JPEG, so a whole tunnel's frames fit in memory: the
+recording holds them as lossless PNG), the sunlight.
 ``Series.last(t)`` is the newest message at or before ``t``. A file a killed process left reads to
 its last complete chunk (``truncated``), as ``harvestbot replay`` reads it.
 """
@@ -131,10 +132,11 @@ class Timeline:
         ]  # fmt: skip
 
 
-def _pose(data: bytes) -> Pose:
+def _pose(data: bytes, before: Pose | None) -> Pose:
+    """The poses after one ``/tf`` message: a frame it leaves out keeps its transform ``before``."""
     msg = FrameTransforms.FromString(data)
-    base = None
-    grippers = {}
+    base = None if before is None else before.base
+    grippers = {} if before is None else dict(before.grippers_mm)
     for tf in msg.transforms:
         t = tf.translation
         if tf.parent_frame_id == topics.WORLD_FRAME and tf.child_frame_id == topics.BASE_FRAME:
@@ -171,7 +173,7 @@ def load_timeline(path: str | Path) -> Timeline:
         **{topics.gripper_status(a): tl.gripper_status[a] for a in ARMS},
     }  # fmt: skip
     others: dict[str, Callable[[float, bytes], None]] = {
-        topics.TF: lambda t, d: tl.poses.add(t, _pose(d)),
+        topics.TF: lambda t, d: tl.poses.add(t, _pose(d, tl.poses.last(t))),
         topics.LOG: lambda t, d: tl.log.add(t, _log_line(t, d)),
         topics.COLOR: lambda t, d: tl.images.__setitem__(t, _jpeg(d, t)),
     }

@@ -26,7 +26,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO
 
+import mcap.writer
 import msgspec
+import zstandard
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import register_schema
@@ -41,14 +43,32 @@ FLUSH_S = 0.5
 #: Queue bound (messages) and the most camera frames waiting at once (each ~1 MB).
 MAX_QUEUE = 20_000
 MAX_PENDING_FRAMES = 8
-#: How long the writer sleeps when it finds the queue empty (wall s).
-POLL_S = 0.01
+#: How long the writer sleeps when it finds the queue empty (wall s). Each wake-up takes the GIL
+#: from the busy control loop: at 10 ms the writer thread used 1.55 CPU s for a tunnel, at 50 ms
+#: 1.15 s (the messages then go in batches; the chunks are still flushed every ``FLUSH_S``).
+POLL_S = 0.05
 PROFILE = "harvestbot"
 
 _LOG = logging.getLogger("harvestbot.recording")
 # msgspec encodes a small dict in about a tenth of json.dumps's time: the writer thread holds the
 # GIL for less of the control loop's time.
 _JSON = msgspec.json.Encoder(enc_hook=str)
+#: zstd level of the chunks. mcap's Writer compresses each chunk with ``zstandard.compress``, at
+#: zstd's default level 3, and has no option for it: a chunk of one colour and depth frame took
+#: 17 ms at level 3 and 2.5 ms at level 1 for 2 % more bytes (this thread's biggest cost).
+ZSTD_LEVEL = 1
+
+
+class _ChunkCompressor:
+    """What mcap's writer module calls ``zstandard`` (it only calls ``compress``): a fresh
+    compressor at ``ZSTD_LEVEL`` per chunk (a compressor must not be shared between threads)."""
+
+    @staticmethod
+    def compress(data: bytes) -> bytes:
+        return zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress(data)
+
+
+mcap.writer.zstandard = _ChunkCompressor  # type: ignore[attr-defined]
 
 
 @dataclass(frozen=True, slots=True)

@@ -3,6 +3,7 @@ format's specification (mcap_spec_reader), independent of the writer."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import sqlite3
 import threading
@@ -15,6 +16,7 @@ from recording_kit import ROW_SEED, recorded_run
 from harvestbot.core.errors import ConfigurationError
 from harvestbot.recording import topics
 from harvestbot.recording.reader import read_recording
+from harvestbot.recording.tap import BASE_ONLY_PERIOD_S, FIXED_TF_PERIOD_S
 from harvestbot.recording.writer import Recorder
 from harvestbot.sim.scenegen import generate_row
 
@@ -92,14 +94,30 @@ async def test_a_recorded_run_reads_back_with_every_schema_and_the_records_count
     assert image.format == "png" and image.data[:4] == b"\x89PNG"
     depth = f.decode(by_topic[topics.DEPTH][0])
     assert depth.encoding == "16UC1" and len(depth.data) == depth.step * depth.height
-    tf = f.decode(by_topic[topics.TF][-1])
-    assert {t.child_frame_id for t in tf.transforms} == {
+    # A /tf message holds the transforms that changed; the first holds the whole tree.
+    first_tf = f.decode(by_topic[topics.TF][0])
+    assert {t.child_frame_id for t in first_tf.transforms} == {
         "base",
         "arm",
         "gripper1",
         "gripper2",
         "camera",
     }
+    # Then each frame only when it moved, and the whole tree again every FIXED_TF_PERIOD_S.
+    decoded = [(m.log_time / 1e9, f.decode(m)) for m in by_topic[topics.TF]]
+    whole = [t for t, tf in decoded if len(tf.transforms) == 5]
+    assert max(b - a for a, b in itertools.pairwise(whole)) <= FIXED_TF_PERIOD_S + 0.2
+    last: dict[str, tuple[float, ...]] = {}
+    for t, tf in decoded:
+        for x in tf.transforms:
+            xyz = (x.translation.x, x.translation.y, x.translation.z, x.rotation.z)
+            assert t in whole or last.get(x.child_frame_id) != xyz, (t, x.child_frame_id)
+            last[x.child_frame_id] = xyz
+    assert sum(len(tf.transforms) for _, tf in decoded) < 2 * len(decoded)
+    # The base driving alone: its pose a few times a second, not at every sample.
+    alone = [t for t, tf in decoded if [x.child_frame_id for x in tf.transforms] == ["base"]]
+    assert len(alone) >= 2
+    assert min(b - a for a, b in itertools.pairwise(alone)) >= BASE_ONLY_PERIOD_S - 1e-6
 
 
 def test_a_full_queue_drops_and_counts_instead_of_blocking(tmp_path):
