@@ -19,6 +19,7 @@ from harvestbot.sim.farm import scene_farm
 from harvestbot.sim.scene_view import world_view
 from harvestbot.sim.scenegen import generate_row
 from web.console import Console
+from web.yield_panel import YieldPanel
 
 #: Simulated speed: the steps are seconds of wall time apart, several image areas long.
 SPEED = 40.0
@@ -74,8 +75,9 @@ class SimulatedConsole:
                 rig.coordinator, rig.clock, farm.map, lambda: world_view(rig.world)
             )
             console = Console(
-                link, ConsoleConfig(host="127.0.0.1", port=0), token=TOKEN, render_hz=8.0
-            )
+                link, ConsoleConfig(host="127.0.0.1", port=0), token=TOKEN, render_hz=8.0,
+                panels=[lambda server: YieldPanel(server, self.db)],
+            )  # fmt: skip
             async with running(link):
                 console.start()
                 self.url = console.url

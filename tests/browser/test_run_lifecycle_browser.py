@@ -15,6 +15,7 @@ from playwright.sync_api import expect
 from sim_console import STATE_TIMEOUT_MS, SimulatedConsole
 
 from harvestbot.records import HarvestStore, summarise
+from harvestbot.records.yield_map import build_yield
 
 pytestmark = pytest.mark.browser
 
@@ -75,6 +76,17 @@ def test_start_estop_reset_resume_pause_stop_and_a_new_run(
     click("Stop")
     expect_state("stopped")
     artifact(page, "stopped")
+    # The yield strip of the stopped run 2 and the run it resumed, as the records have it.
+    store = HarvestStore(sim_console.db)
+    try:
+        stopped_yield = build_yield(store, [1, 2]).totals()
+    finally:
+        store.close()
+    strip = page.locator("#hb-yield")
+    expect(strip).to_have_attribute("data-picked", str(stopped_yield["picked"]), timeout=5000)
+    expect(strip).to_have_attribute("data-left", str(stopped_yield["left"]))
+    expect(page.get_by_text("run 2 (resuming 1)")).to_be_visible()
+    assert stopped_yield["picked"] > 0
     click("Start a new run")
     expect(page.locator("#hb-run-line")).to_contain_text("run 3", timeout=STATE_TIMEOUT_MS)
     expect_state("completed")
