@@ -12,7 +12,9 @@ the strip shows how far along each row the harvest has got.
 from __future__ import annotations
 
 import dataclasses
+import html
 import math
+import sqlite3
 from pathlib import Path
 
 import cv2
@@ -101,6 +103,15 @@ def waiting_html(snap: Snapshot, db_path: Path) -> str:
     )
 
 
+def unreadable_html(db_path: Path, error: Exception) -> str:
+    """What the panel says when the records cannot be read."""
+    return (
+        f'<div id="hb-yield" data-picked="0" data-left="0" style="font-size:0.85em;'
+        f'color:#dc2626">records {html.escape(str(db_path))} unreadable: '
+        f"{html.escape(str(error))}</div>"
+    )
+
+
 class YieldPanel(ConsolePanel):
     """The "Yield of this run" folder (server-scoped widgets); drawn from the render thread,
     looking at the records once a second."""
@@ -119,7 +130,14 @@ class YieldPanel(ConsolePanel):
     def draw(self, snap: Snapshot, view: SceneView) -> None:
         """Refresh the strip and totals when the run's records (or the map) changed."""
         view_map = view.map
-        ymap = self.live.poll(snap.run_id)
+        try:
+            ymap = self.live.poll(snap.run_id)
+        except sqlite3.Error as e:  # not a records database (or a broken one): say so, once
+            text = unreadable_html(self.live.db_path, e)
+            if self._shown != ("unreadable", text):
+                self._shown = ("unreadable", text)
+                self.text.content = text
+            return
         if ymap is not None:
             self._ymap = ymap
         shown = (

@@ -181,3 +181,23 @@ def test_the_console_shows_the_yield_of_its_run(store, monkeypatch):
         assert panel.live.builds == 2
     finally:
         console.stop()
+
+
+def test_a_file_that_is_no_records_database_is_said_unreadable(tmp_path):
+    bad = tmp_path / "notes.sqlite"
+    bad.write_text("these are not records\n" * 200)
+    link = FakeRobotLink(clock=lambda: 0.0)
+    made: list[YieldPanel] = []
+
+    def yield_panel(server):
+        made.append(YieldPanel(server, bad))
+        return made[-1]
+
+    console = Console(link, ConsoleConfig(port=0), token=None, panels=[yield_panel])
+    console.start(render_thread=False)
+    try:
+        (panel,) = made
+        panel.draw(dataclasses.replace(link.snapshot(), run_id=1), link.scene())
+        assert "notes.sqlite unreadable: file is not a database" in panel.text.content
+    finally:
+        console.stop()
