@@ -110,6 +110,7 @@ class SimConsole:
         from harvestbot.sim.scene_view import world_view
         from harvestbot.sim.scenegen import generate_row
         from web.console import Console
+        from web.yield_panel import YieldPanel
 
         config = self.config
         farm = scene_farm(generate_row(self.row_mm, ROW_SEED), config)
@@ -127,7 +128,7 @@ class SimConsole:
             )
             self.console = Console(
                 link, ConsoleConfig(host="127.0.0.1", port=0), token=self.token,
-                render_hz=self.render_hz,
+                render_hz=self.render_hz, panels=[lambda server: YieldPanel(server, self.db)],
             )  # fmt: skip
             async with running(link):
                 self.console.start()
