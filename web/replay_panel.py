@@ -158,8 +158,9 @@ class ReplayPanel(ConsolePanel):
 
     def connect(self, client: viser.ClientHandle, guard: ClientGuard) -> None:
         """The browser's own play / pause, slider and speed."""
-        controls = _Controls(client, self.timeline, self.player)
-        guard.give(client.client_id, *controls.handles)
+        with client.atomic():  # the widgets reach the browser already given and wired
+            controls = _Controls(client, self.timeline, self.player)
+            guard.give(client.client_id, *controls.handles)
         with self._lock:
             self._controls[client.client_id] = controls
 
