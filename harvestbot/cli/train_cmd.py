@@ -1,22 +1,24 @@
-"""``harvestbot train berries --photos DIR``: fit the berry classifier of photographs
-(``vision/berry_classifier.py``) on annotated photos.
+"""``harvestbot train berries --photos DIR``: fit the berry refiner of photographs
+(``vision/refiner.py``: a tiny convolutional net that scores each colour candidate and gives the
+whole berry's box) on annotated photos.
 
-Candidates are what the photo pipeline finds without the classifier (light from the image, no
+Candidates are what the photo pipeline finds without the refiner (light from the image, no
 depth) in three kinds of image, so that one set of weights serves them all: the split's photos
-(a candidate is a berry when its box matches an annotated box at IoU >= 0.5, greedy one-to-one,
-as ``bench perception --photos`` scores), single-berry crops cut from the same photos (40-80
-px, the close view), and ``--rendered`` frames of the simulator without their depth (a candidate
-is a berry as the rendered-frame accuracy judges it). The logistic regression is fitted on
-``--split`` (default ``train``) only; the decision threshold is the one with the best F1 on
-``--tune-split`` (default: the training split itself; with other rendered scenes) for the
-mean of the three kinds' F1, counting berries that no candidate matched as missed. Writes the
-weights as JSON (default: the committed ``harvestbot/vision/data/berry_classifier.json``).
+(a candidate is a berry when its centre lies in an annotated box that holds at least half of
+it; the target box is that annotation, so a fragment learns the whole berry's box), single-berry
+crops cut from the same photos (40-80 px, the close view), and ``--rendered`` frames of the
+simulator without their depth (a candidate is a berry as the rendered-frame accuracy judges it;
+their boxes are not regressed). The net is fitted on ``--split`` (default ``train``) only, with
+PyTorch (the ``train`` extra); the decision threshold is the one with the best lowest F1 of the
+three kinds on ``--tune-split`` (default: the training split itself; with other rendered
+scenes), scored as ``bench perception --photos`` scores (refined boxes, fragments merged, IoU 0.5;
+crops at IoU 0.3). Writes the net as ONNX (default: the committed
+``harvestbot/vision/data/berry_refiner.onnx``).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -39,14 +41,10 @@ from harvestbot.core.errors import ConfigurationError
 from harvestbot.core.types import RIPE_THRESHOLD
 from harvestbot.sim.render import render_frame
 from harvestbot.sim.render_eval import detection_labels, perception_scene
-from harvestbot.vision.berry_classifier import (
-    DEFAULT_WEIGHTS,
-    FEATURES,
-    BerryClassifier,
-    fit_logistic,
-)
+from harvestbot.vision.blob_features import FEATURES
 from harvestbot.vision.pipeline import Perception, PerceptionResult
-from harvestbot.vision.scoring import match
+from harvestbot.vision.refiner import DEFAULT_WEIGHTS, THRESHOLD, Box, Refiner, suppress
+from harvestbot.vision.scoring import iou_matrix, match
 
 MATCH_IOU = 0.5
 #: Rendered training scenes start here (the accuracy bench uses 2000-2009, the speed bench
@@ -57,7 +55,14 @@ RENDER_LIGHTS = (0.0, 100.0, 200.0, 300.0, 400.0)
 #: Single-berry crops: margin round the berry's box, longer sides cycled through.
 CROP_MARGIN = 0.12
 CROP_MATCH_IOU = 0.3
-#: The kinds of image the classifier must judge alike (the threshold serves their mean F1).
+#: A candidate belongs to an annotated berry when its centre lies in the berry's box and at
+#: least this share of the candidate's box does.
+OWN_SHARE = 0.5
+#: Moved copies of each candidate's box in the training set; epochs; the seed.
+JITTER = 4
+EPOCHS = 30
+SEED = 15
+#: The kinds of image the refiner must judge alike (the threshold serves their lowest F1).
 KINDS = ("photos", "crops", "rendered")
 CROP_SIDES = (40, 48, 56, 64, 72, 80)
 DEFAULT_OUT = Path(__file__).resolve().parent.parent / "vision" / "data" / DEFAULT_WEIGHTS
@@ -67,97 +72,130 @@ def register(sub: Any) -> None:
     """Add the ``train`` command group."""
     p = sub.add_parser("train", help="fit learned components on annotated data")
     group = p.add_subparsers(dest="train_name", required=True, metavar="NAME")
-    b = group.add_parser("berries", help="the berry classifier of photographs (no depth)")
+    b = group.add_parser("berries", help="the berry refiner of photographs (no depth)")
     b.add_argument("--photos", required=True, metavar="DIR", help="annotated photos (YOLO/COCO)")
     b.add_argument("--format", choices=["yolo", "coco"], default="yolo")
     b.add_argument("--split", default="train", help="split to fit on (default train)")
     b.add_argument("--tune-split", default=None, help="split to choose the threshold on")
-    b.add_argument("--l2", type=float, default=1e-2, help="L2 regularisation (default 0.01)")
     b.add_argument(
         "--rendered",
         type=int,
         default=40,
         help="rendered frames (no depth) added to the fit (half as many to the tuning)",
     )
-    b.add_argument("--out", default=str(DEFAULT_OUT), metavar="FILE", help="weights JSON")
+    b.add_argument("--epochs", type=int, default=EPOCHS, help=f"passes (default {EPOCHS})")
+    b.add_argument("--jitter", type=int, default=JITTER, help="moved copies of each candidate")
+    b.add_argument("--seed", type=int, default=SEED, help="seed of the fit (default %(default)s)")
+    b.add_argument("--out", default=str(DEFAULT_OUT), metavar="FILE", help="weights (ONNX)")
     add_config_option(b)
     add_json_option(b)
     b.set_defaults(handler=_run)
 
 
+@dataclass(eq=False)
+class ImageCandidates:
+    """One image's candidates as the refiner sees them: the HSV image, the colour boxes and
+    blob features, and what each candidate is (a ripe berry or not, None: neither) with the
+    whole berry's box where known; ``truths``: the berries to find (boxes, or a count)."""
+
+    kind: str
+    hsv: Any
+    boxes: list[Box]
+    features: Any
+    labels: list[bool | None]
+    targets: list[Box | None]
+    truths: list[Box] | int
+
+
 @dataclass
-class Samples:
-    """Candidates' features and labels, and how many berries were there to find."""
+class Candidates:
+    """Every image's candidates."""
 
-    rows: list[tuple[float, ...]] = field(default_factory=list)
-    labels: list[bool] = field(default_factory=list)
-    #: The kind of image of each row (one of KINDS), and the berries to find per kind.
-    kinds: list[str] = field(default_factory=list)
-    truths: dict[str, int] = field(default_factory=lambda: dict.fromkeys(KINDS, 0))
+    images: list[ImageCandidates] = field(default_factory=list)
 
-    def add(
-        self,
-        kind: str,
-        result: PerceptionResult,
-        labels: list[bool | None],
-        truths: int,
-        source: str,
-    ) -> None:
-        """One image's candidates (None labels: neither right nor wrong, left out)."""
-        for features, label in zip(result.features, labels, strict=True):
-            if features is None:
-                raise ConfigurationError("the photo pipeline gave no features", source=source)
-            if label is not None:
-                self.rows.append(features)
-                self.labels.append(label)
-                self.kinds.append(kind)
-        self.truths[kind] += truths
-
-    def arrays(self) -> tuple[np.ndarray[Any, Any], np.ndarray[Any, Any], np.ndarray[Any, Any]]:
-        """Features, labels and kinds as arrays."""
-        if not self.rows:
-            raise ConfigurationError("no candidates found", key="--photos")
-        return np.array(self.rows, float), np.array(self.labels, bool), np.array(self.kinds)
+    def count(self) -> tuple[int, int, dict[str, int]]:
+        """Candidates, berries among them, and berries to find per kind."""
+        n = sum(len(i.boxes) for i in self.images)
+        berries = sum(sum(1 for v in i.labels if v) for i in self.images)
+        truths = dict.fromkeys(KINDS, 0)
+        for i in self.images:
+            truths[i.kind] += i.truths if isinstance(i.truths, int) else len(i.truths)
+        return n, berries, truths
 
 
-def _box_labels(
-    result: PerceptionResult, truths: list[Any], min_iou: float = MATCH_IOU
-) -> list[bool | None]:
-    boxes = [tuple(float(v) for v in d.bbox_px) for d in result.detections]
-    matched = {d for d, _ in match(boxes, truths, min_iou).pairs}  # type: ignore[arg-type]
-    return [k in matched for k in range(len(boxes))]
+def assign(boxes: list[Box], truths: list[Box]) -> tuple[list[bool | None], list[Box | None]]:
+    """Each candidate's annotated berry (its centre in the berry's box, ``OWN_SHARE`` of it
+    inside; the best overlap among those): label and target box."""
+    labels: list[bool | None] = [False] * len(boxes)
+    targets: list[Box | None] = [None] * len(boxes)
+    if not boxes or not truths:
+        return labels, targets
+    b, t = np.asarray(boxes, float), np.asarray(truths, float)
+    iou = iou_matrix(boxes, truths)
+    cx, cy = 0.5 * (b[:, 0] + b[:, 2])[:, None], 0.5 * (b[:, 1] + b[:, 3])[:, None]
+    inside = (t[:, 0] <= cx) & (cx <= t[:, 2]) & (t[:, 1] <= cy) & (cy <= t[:, 3])
+    iw = np.clip(np.minimum(b[:, 2:3], t[:, 2]) - np.maximum(b[:, 0:1], t[:, 0]), 0, None)
+    ih = np.clip(np.minimum(b[:, 3:4], t[:, 3]) - np.maximum(b[:, 1:2], t[:, 1]), 0, None)
+    area = np.maximum(1.0, (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1]))[:, None]
+    owned = inside & (iw * ih >= OWN_SHARE * area)
+    for k in np.nonzero(owned.any(axis=1))[0].tolist():
+        j = int(np.argmax(np.where(owned[k], iou[k], -1.0)))
+        labels[k], targets[k] = True, truths[j]
+    return labels, targets
+
+
+def _image(kind: str, image: Any, result: PerceptionResult, truths: list[Box]) -> ImageCandidates:
+    boxes: list[Box] = [tuple(float(v) for v in d.bbox_px) for d in result.detections]  # type: ignore[misc]
+    labels, targets = assign(boxes, truths)
+    hsv = cv2.cvtColor(image, cv2.COLOR_RGB2HSV)  # the pipeline's hue-mirrored HSV
+    return ImageCandidates(kind, hsv, boxes, _features(result), labels, targets, truths)
+
+
+def _features(result: PerceptionResult) -> Any:
+    rows = result.features
+    if any(f is None for f in rows):
+        raise ConfigurationError("the photo pipeline gave no features", key="train berries")
+    return np.array(rows, float).reshape(len(rows), len(FEATURES))
 
 
 def candidates(
     config: RobotConfig, directory: str, fmt: Any, split: str, *, rendered: int, seed0: int
-) -> Samples:
+) -> Candidates:
     """The candidates of a split's photos, of single-berry crops cut from them, and of
-    ``rendered`` frames (without depth, scenes from ``seed0`` on): all that the classifier must
+    ``rendered`` frames (without depth, scenes from ``seed0`` on): all that the refiner must
     judge alike."""
-    perception = Perception(config.vision, config.camera, config.planning, classifier=None)
-    samples = Samples()
+    perception = Perception(config.vision, config.camera, config.planning, refiner=None)
+    out = Candidates()
     for k, photo in enumerate(load_photos(directory, fmt, split)):
         image = read_image(str(photo.path))
         result = perception.process(photo_frame(image, config), None)
-        labels = _box_labels(result, photo.boxes)
-        samples.add("photos", result, labels, len(photo.boxes), str(photo.path))
+        out.images.append(_image("photos", image, result, photo.boxes))
         for i, box in enumerate(photo.boxes):
             if any(_overlaps(box, o) for j, o in enumerate(photo.boxes) if j != i):
                 continue
             crop, inside = single_berry_crop(image, box, CROP_SIDES[(k + i) % len(CROP_SIDES)])
             result = perception.process(photo_frame(crop, config), None)
             # The berry, not the annotator's margin round it, is what a crop asks for.
-            labels = _box_labels(result, [inside], CROP_MATCH_IOU)
-            samples.add("crops", result, labels, 1, f"{photo.path} crop {i}")
+            out.images.append(_image("crops", crop, result, [inside]))
     for k in range(rendered):
         light = RENDER_LIGHTS[k % len(RENDER_LIGHTS)]
         frame = render_frame(perception_scene(seed0 + k, light), config.camera, seed=k)
         image = frame.frame.color_bgr
         result = perception.process(photo_frame(image, config), None)
-        labels = detection_labels(frame, result.detections)
+        boxes: list[Box] = [tuple(float(v) for v in d.bbox_px) for d in result.detections]  # type: ignore[misc]
         positives = len(frame.truth.ripe_visible(0.5, RIPE_THRESHOLD))
-        samples.add("rendered", result, labels, positives, f"rendered {seed0 + k}")
-    return samples
+        out.images.append(
+            ImageCandidates(
+                "rendered",
+                cv2.cvtColor(image, cv2.COLOR_RGB2HSV),
+                boxes,
+                _features(result),
+                detection_labels(frame, result.detections),
+                [None] * len(boxes),
+                positives,
+            )
+        )
+    return out
 
 
 def _overlaps(a: Any, b: Any) -> bool:
@@ -180,39 +218,93 @@ def single_berry_crop(image: Any, box: Any, side: int) -> tuple[Any, tuple[float
     return small, inside
 
 
-def best_threshold(
-    probability: np.ndarray[Any, Any],
-    labels: np.ndarray[Any, Any],
-    kinds: np.ndarray[Any, Any],
-    truths: dict[str, int],
-) -> tuple[float, dict[str, float]]:
-    """The threshold with the best mean F1 over the kinds of image present (candidates below
-    it dropped; berries no candidate matched count as missed), and the F1 of each kind there."""
-    present = [k for k in KINDS if truths.get(k)]
-    best: tuple[float, dict[str, float]] = (0.5, {})
-    best_mean = -1.0
-    for t in np.linspace(0.05, 0.95, 91).tolist():
-        keep = probability >= t
-        f1s = {}
-        for kind in present:
-            of = kinds == kind
-            tp = int(np.count_nonzero(keep & labels & of))
-            fp = int(np.count_nonzero(keep & ~labels & of))
-            f1s[kind] = round(2 * tp / max(1, 2 * tp + fp + (truths[kind] - tp)), 4)
-        mean = min(f1s.values(), default=0.0)
-        if mean > best_mean:
-            best, best_mean = (t, f1s), mean
+def training_set(found: Candidates, *, jitter: int, seed: int) -> Any:
+    """The candidates with a label (and ``jitter`` moved copies of each) as crops and targets."""
+    from harvestbot.vision.refiner_training import TrainingSet, image_samples
+
+    rng = np.random.default_rng(seed)
+    parts = []
+    for img in found.images:
+        keep = [k for k, v in enumerate(img.labels) if v is not None]
+        if not keep:
+            continue
+        parts.append(
+            image_samples(
+                img.hsv,
+                [img.boxes[k] for k in keep],
+                img.features[keep],
+                [bool(img.labels[k]) for k in keep],
+                [img.targets[k] for k in keep],
+                jitter=jitter,
+                upside_down=img.kind == "photos",
+                rng=rng,
+            )
+        )
+    if not parts:
+        raise ConfigurationError("no candidates found", key="--photos")
+    return TrainingSet.join(parts)
+
+
+def judged(refiner: Refiner, img: ImageCandidates) -> tuple[Any, Any]:
+    """Each candidate's probability and refined box (image pixels)."""
+    if not img.boxes:
+        return np.zeros(0), np.zeros((0, 4))
+    return refiner.refine(img.hsv, img.boxes, img.features)
+
+
+def kind_f1(found: Candidates, scored: list[tuple[Any, Any]], kind: str, threshold: float) -> float:
+    """F1 of one kind of image at a threshold, as the pipeline would report it: candidates
+    below the threshold dropped, fragments merged into the likeliest, refined boxes matched
+    (IoU 0.5; crops 0.3, the berry not its margin); rendered frames judged per candidate."""
+    tp = fp = truths = 0
+    for img, (probability, boxes) in zip(found.images, scored, strict=True):
+        if img.kind != kind:
+            continue
+        over = np.nonzero(probability >= threshold)[0]
+        kept = over[suppress(boxes[over], probability[over])] if over.size else over
+        if isinstance(img.truths, int):
+            truths += img.truths
+            hits = sum(1 for k in kept.tolist() if img.labels[k])
+            tp += hits
+            fp += sum(1 for k in kept.tolist() if img.labels[k] is False)
+            continue
+        truths += len(img.truths)
+        iou = CROP_MATCH_IOU if kind == "crops" else MATCH_IOU
+        pairs = match([tuple(b) for b in boxes[kept].tolist()], img.truths, iou).pairs
+        tp += len(pairs)
+        fp += len(kept) - len(pairs)
+    return round(2 * tp / max(1, 2 * tp + fp + (truths - tp)), 4)
+
+
+def best_threshold(found: Candidates, refiner: Refiner) -> tuple[float, dict[str, float]]:
+    """The threshold with the best lowest F1 over the kinds of image present, and the F1 of
+    each kind there."""
+    scored = [judged(refiner, img) for img in found.images]
+    present = [k for k, n in found.count()[2].items() if n]
+    best: tuple[float, dict[str, float]] = (THRESHOLD, {})
+    best_low = -1.0
+    for t in np.linspace(0.1, 0.9, 33).tolist():
+        f1s = {kind: kind_f1(found, scored, kind, t) for kind in present}
+        low = min(f1s.values(), default=0.0)
+        if low > best_low + 1e-9:
+            best, best_low = (round(t, 3), f1s), low
     return best
 
 
 def _run(args: argparse.Namespace) -> None:
+    try:
+        from harvestbot.vision import refiner_training
+    except ImportError as e:
+        raise ConfigurationError(
+            f"training needs PyTorch and onnx (pip install -e '.[train]'): {e}", key="train"
+        ) from None
     config = config_from_args(args)
+    target = output_path(args.out, "weights")  # before the fit: a bad path fails at once
     fit = candidates(
         config, args.photos, args.format, args.split, rendered=args.rendered, seed0=FIT_SEED0
     )
-    x, y, _ = fit.arrays()
-    truths = sum(fit.truths.values())
-    model = fit_logistic(x, y, l2=args.l2)
+    data = training_set(fit, jitter=args.jitter, seed=args.seed)
+    net, loss = refiner_training.fit(data, epochs=args.epochs, seed=args.seed)
     if args.tune_split:
         tune = candidates(
             config, args.photos, args.format, args.tune_split,
@@ -220,32 +312,35 @@ def _run(args: argparse.Namespace) -> None:
         )  # fmt: skip
     else:
         tune = fit
-    xt, yt, kt = tune.arrays()
-    threshold, f1 = best_threshold(model.probability(xt), yt, kt, tune.truths)
-    model = BerryClassifier(model.mean, model.scale, model.weights, model.bias, threshold)
-    target = output_path(args.out, "weights")
-    target.write_text(json.dumps(model.as_dict(), indent=1) + "\n")
-    say_written(target, "berry-classifier weights")
+    draft = Refiner(refiner_training.onnx_bytes(net, THRESHOLD), "the fitted net")
+    threshold, f1 = best_threshold(tune, draft)
+    target.write_bytes(refiner_training.onnx_bytes(net, threshold))
+    Refiner.from_file(target)  # what the pipeline will read
+    say_written(target, "berry-refiner weights (ONNX)")
+    n, berries, truths = fit.count()
     summary = {
         "weights": str(target),
         "fit_split": args.split,
-        "candidates": len(y),
-        "berries_among_candidates": int(y.sum()),
-        "berries_to_find": truths,
+        "candidates": n,
+        "berries_among_candidates": berries,
+        "berries_to_find": sum(truths.values()),
+        "training_crops": len(data.labels),
         "rendered_frames": args.rendered,
+        "epochs": args.epochs,
+        "seed": args.seed,
+        **loss,
         "tune_split": args.tune_split or args.split,
-        "threshold": round(threshold, 3),
+        "threshold": threshold,
         "tune_f1_estimate": f1,
-        "weights_by_feature": dict(zip(FEATURES, model.as_dict()["weights"], strict=True)),
     }
     if args.json:
         print_json(summary)
         return
     print(
-        f"berry classifier fitted on {args.split} (photos, their single-berry crops, "
-        f"{args.rendered} rendered frames): {len(y)} candidates, {int(y.sum())} berries "
-        f"({truths} to find); threshold {threshold:.2f} (F1 on "
-        f"{args.tune_split or args.split}: "
+        f"berry refiner fitted on {args.split} (photos, their single-berry crops, "
+        f"{args.rendered} rendered frames): {n} candidates, {berries} berries "
+        f"({sum(truths.values())} to find), {len(data.labels)} crops, {args.epochs} epochs; "
+        f"threshold {threshold:.2f} (F1 on {args.tune_split or args.split}: "
         + ", ".join(f"{k} {v:.3f}" for k, v in f1.items())
         + ")"
     )

@@ -70,7 +70,7 @@ class Fruit:
     highlight: float
     #: Near the red flesh (within ``REACH``): the share of pale-ish pixels in a broader sense
     #: than the fruit's (``BROAD_PALE_*``: yellow-white shoulders of a turning berry, but also
-    #: soil or a flower), over red + those: evidence for the classifier, not the ripeness.
+    #: soil or a flower), over red + those: evidence for the refiner, not the ripeness.
     broad_pale: float
     #: Mean saturation and brightness of the red pixels, and the brightness spread (sd / mean).
     s_mean: float

@@ -18,7 +18,6 @@ import numpy.typing as npt
 from harvestbot.config.models import CameraConfig, PlanningConfig, VisionConfig
 from harvestbot.core.errors import ConfigurationError
 from harvestbot.core.types import Detection, RgbdFrame
-from harvestbot.vision.berry_classifier import BerryClassifier, default_classifier
 from harvestbot.vision.blocks import obstacle_blocks_many, ray_stack
 from harvestbot.vision.light import HsvWindow, ThresholdMode, estimate_light, threshold_window
 from harvestbot.vision.localise import (
@@ -29,6 +28,7 @@ from harvestbot.vision.localise import (
     localise,
     surroundings_depth,
 )
+from harvestbot.vision.refiner import Refiner, default_refiner
 from harvestbot.vision.segment import Blob, Rejected, SegmentationMode, segment
 
 
@@ -51,7 +51,7 @@ class PerceptionResult:
     light: float
     light_source: str
     timings_ms: dict[str, float] = field(default_factory=dict)
-    #: Photographs: each detection's berry-classifier features (None with depth), in order.
+    #: Photographs: each detection's blob features (None with depth), in order.
     features: list[tuple[float, ...] | None] = field(default_factory=list)
 
 
@@ -62,8 +62,9 @@ class Perception:
     ``threshold_mode="adaptive"`` is the paper's system; ``"improved"`` adds hole filling,
     splitting of touching berries, shape rejection and a one-sided S/V window. ``min_ripeness``
     overrides ``vision.min_red_fraction``: the smallest red share of a berry reported.
-    ``classifier`` judges blobs of frames without depth (default: the committed weights; None:
-    no judgement, every candidate kept, as ``train berries`` needs).
+    ``refiner`` judges blobs of frames without depth and gives the whole berry's box (default:
+    the committed weights; None: no judgement, every candidate kept with its colour box, as
+    ``train berries`` needs).
     """
 
     def __init__(
@@ -75,7 +76,7 @@ class Perception:
         segmentation: SegmentationMode | None = None,
         threshold_mode: ThresholdMode | None = None,
         min_ripeness: float | None = None,
-        classifier: BerryClassifier | Literal["default"] | None = "default",
+        refiner: Refiner | Literal["default"] | None = "default",
     ) -> None:
         self.vision = vision
         self.camera = camera
@@ -85,7 +86,7 @@ class Perception:
         #: Smallest red fraction of a berry reported (``detect --min-ripeness``).
         self.min_ripeness = vision.min_red_fraction if min_ripeness is None else min_ripeness
         #: Judges blobs in frames without depth (photographs); None keeps every candidate.
-        self.classifier = default_classifier() if classifier == "default" else classifier
+        self.refiner = default_refiner() if refiner == "default" else refiner
         self.arm_from_camera = camera.extrinsic.arm_from_camera()
         self.camera_from_arm = self.arm_from_camera.inverse()
         self.arm_rows = arm_rows(self.arm_from_camera)
@@ -142,7 +143,7 @@ class Perception:
             morph_kernel_px=self.vision.morph_kernel_px,
             min_red_fraction=self.min_ripeness,
             depth_mm=frame.depth_mm if has_depth else None,
-            classifier=self.classifier,
+            refiner=self.refiner,
         )
         cam = self.camera
         rays = self.ray_stack if intr == self.rays_intrinsics else None

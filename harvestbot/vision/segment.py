@@ -28,9 +28,10 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from harvestbot.vision.berry_classifier import BerryClassifier, BlobEvidence, feature_matrix
+from harvestbot.vision.blob_features import BlobEvidence, feature_matrix
 from harvestbot.vision.fruit import colour_bounds, whole_fruit
 from harvestbot.vision.light import HsvWindow, mirror_hue
+from harvestbot.vision.refiner import THRESHOLD, Refiner, suppress
 
 SegmentationMode = Literal["paper", "improved"]
 #: Images as OpenCV returns them (its stubs type them loosely).
@@ -107,7 +108,7 @@ class Blob:
     #: Image indices (``row * image width + column``) of its interior's pixels (the mask eroded
     #: with a 3x3 cross), row by row, when segmentation found them.
     interior: npt.NDArray[np.intp] | None = None
-    #: Photographs: the berry classifier's features (``berry_classifier.FEATURES``).
+    #: Photographs: the blob's features (``blob_features.FEATURES``) the refiner read.
     features: tuple[float, ...] | None = None
 
 
@@ -217,7 +218,7 @@ def segment(
     morph_kernel_px: int,
     min_red_fraction: float,
     depth_mm: npt.NDArray[np.uint16] | None = None,
-    classifier: BerryClassifier | None = None,
+    refiner: Refiner | None = None,
 ) -> Segmentation:
     """Find berry candidates in ``hsv`` (OpenCV HSV, HxWx3 uint8).
 
@@ -226,8 +227,8 @@ def segment(
     judged later in millimetres. Without depth (a photograph) the improved mode assumes no pixel
     size: no blob is too large (a berry may fill the image), the smallest blob looked at is
     ``PHOTO_MIN_BLOB_PX`` at any resolution, and each blob's box and ripeness are those of the
-    whole fruit round it (``vision.fruit``), and ``classifier`` (``vision.berry_classifier``)
-    judges what shape, colour and context say.
+    whole fruit round it (``vision.fruit``), and ``refiner`` (``vision.refiner``) judges
+    what the blob and its surroundings show and gives the whole berry's box.
     """
     photo = mode == "improved" and depth_mm is None
     t0 = cv2.getTickCount()
@@ -275,7 +276,7 @@ def segment(
     )  # fmt: skip
     blobs = _describe(
         parts, hsv, mode, window, scale, min_red_fraction, rejected, photo=photo,
-        classifier=classifier,
+        refiner=refiner,
     )  # fmt: skip
     rejected.sort(key=lambda kr: kr[0])
     t4 = cv2.getTickCount()
@@ -608,7 +609,7 @@ def _describe(
     rejected: list[tuple[int, Rejected]],
     *,
     photo: bool = False,
-    classifier: BerryClassifier | None = None,
+    refiner: Refiner | None = None,
 ) -> list[Blob]:
     """Measure the parts, reject those that are no (ripe) berry, return the rest as Blobs.
 
@@ -641,7 +642,7 @@ def _describe(
         solidity = min(1.0, area / hull_area)
         if mode == "improved":
             # In photographs the limits are wider (a berry may be seen side-on or squashed by
-            # a resized image): the classifier weighs the same measures.
+            # a resized image): the refiner weighs the same measures.
             limits = PHOTO_SHAPE_LIMITS if photo else SHAPE_LIMITS
             reason = None
             if area >= RECTANGLE_MIN_AREA_PX * scale * scale and rectangularity > limits[0]:
@@ -673,7 +674,7 @@ def _describe(
     centres = _centres(kept)
     if photo:
         return _photo_blobs(
-            kept, centres, shading, hsv, window, min_red_fraction, classifier, rejected
+            kept, centres, shading, hsv, window, min_red_fraction, refiner, rejected
         )
     pale = _pale_bounds(window)
     blobs: list[Blob] = []
@@ -711,12 +712,14 @@ def _photo_blobs(
     hsv: U8,
     window: HsvWindow,
     min_red_fraction: float,
-    classifier: BerryClassifier | None,
+    refiner: Refiner | None,
     rejected: list[tuple[int, Rejected]],
 ) -> list[Blob]:
     """Photographs: each part grown to its whole fruit (box, mask, ripeness), then judged by the
-    berry classifier on its evidence among the image's other candidates (its probability is
-    the blob's score). Without a classifier every ripe part is kept with its evidence (training)."""
+    berry refiner on its context and its evidence among the image's other candidates (its
+    probability is the blob's score, its box the whole berry's, fragments of one berry merged
+    into the likeliest). Without a refiner every ripe part is kept with its fruit's box and its
+    evidence (training)."""
     bounds = colour_bounds(window)
     owners = np.zeros(hsv.shape[:2], np.int32)
     for label, p in enumerate(kept, start=1):
@@ -747,22 +750,29 @@ def _photo_blobs(
         for p, f, r in zip(kept, fruits, shading.tolist(), strict=True)
     ]
     features = feature_matrix(evidence, hsv.shape[0] * hsv.shape[1])
-    probability = classifier.probability(features) if classifier is not None else np.ones(len(kept))
+    fruit_boxes = [f.bbox_px for f in fruits]
+    if refiner is not None:
+        probability, refined = refiner.refine(hsv, fruit_boxes, features)
+    else:
+        probability, refined = np.ones(len(kept)), np.array(fruit_boxes, float)
     blobs: list[Blob] = []
+    keys: list[int] = []  # each blob's part's key (the order of rejections)
     for i, (part, fruit, (cu, cv)) in enumerate(zip(kept, fruits, centres, strict=True)):
         if fruit.ripeness < min_red_fraction:
             reason = f"not ripe (red fraction {fruit.ripeness:.2f})"
             rejected.append((part.key, Rejected(fruit.bbox_px, reason)))
             continue
         prob = float(probability[i])
-        if classifier is not None and prob < classifier.threshold:
-            reason = f"not a whole berry (classifier {prob:.2f})"
+        if refiner is not None and prob < THRESHOLD:
+            reason = f"not a ripe berry (refiner {prob:.2f})"
             rejected.append((part.key, Rejected(fruit.bbox_px, reason)))
             continue
+        box = _pixel_box(refined[i], hsv.shape[:2])
+        keys.append(part.key)
         blobs.append(
             Blob(
-                fruit.bbox_px,
-                fruit.mask,
+                box,
+                reframed(fruit.mask, fruit.bbox_px, box),
                 part.area,
                 (part.x0 + cu, part.y0 + cv),
                 float(part.short),
@@ -774,7 +784,41 @@ def _photo_blobs(
                 tuple(features[i].tolist()),
             )
         )
-    return blobs
+    if refiner is None or len(blobs) < 2:
+        return blobs
+    boxes = np.array([b.bbox_px for b in blobs], float)
+    keep = set(suppress(boxes, np.array([b.score for b in blobs])))
+    for k, blob in enumerate(blobs):
+        if k not in keep:
+            reason = "part of a likelier berry's box (one berry seen in fragments)"
+            rejected.append((keys[k], Rejected(blob.bbox_px, reason)))
+    return [b for k, b in enumerate(blobs) if k in keep]
+
+
+def _pixel_box(box: npt.NDArray[np.float64], shape: tuple[int, int]) -> tuple[int, int, int, int]:
+    """A box in pixels (exclusive upper bounds) clipped to the image, at least one pixel."""
+    height, width = shape
+    x0 = min(width - 1, max(0, round(float(box[0]))))
+    y0 = min(height - 1, max(0, round(float(box[1]))))
+    x1 = min(width, max(x0 + 1, round(float(box[2]))))
+    y1 = min(height, max(y0 + 1, round(float(box[3]))))
+    return x0, y0, x1, y1
+
+
+def reframed(
+    mask: BoolArray, box: tuple[int, int, int, int], new_box: tuple[int, int, int, int]
+) -> BoolArray:
+    """A mask over ``box`` as a mask over ``new_box`` (cut where it leaves, False where the new
+    box reaches beyond the old)."""
+    x0, y0, x1, y1 = new_box
+    out = np.zeros((y1 - y0, x1 - x0), bool)
+    ix0, iy0 = max(x0, box[0]), max(y0, box[1])
+    ix1, iy1 = min(x1, box[2]), min(y1, box[3])
+    if ix1 > ix0 and iy1 > iy0:
+        out[iy0 - y0 : iy1 - y0, ix0 - x0 : ix1 - x0] = mask[
+            iy0 - box[1] : iy1 - box[1], ix0 - box[0] : ix1 - box[0]
+        ]
+    return out
 
 
 PlacedMask = tuple[npt.NDArray[Any], int, int]

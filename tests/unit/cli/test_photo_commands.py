@@ -11,9 +11,12 @@ import cv2
 import pytest
 
 from harvestbot.cli import main
+from harvestbot.cli.detect_cmd import photo_frame
 from harvestbot.cli.photo_sets import load_photos
+from harvestbot.config import load_config
 from harvestbot.core.errors import ConfigurationError
-from harvestbot.vision.berry_classifier import BerryClassifier
+from harvestbot.vision.pipeline import Perception
+from harvestbot.vision.refiner import Refiner
 from harvestbot.vision.scoring import Tally, match
 
 FIELD = Path(__file__).resolve().parents[3] / "fixtures" / "photos" / "field"
@@ -115,16 +118,23 @@ def test_bad_annotations_name_the_file_and_line(tmp_path):
         load_photos(str(tmp_path), "yolo", "test")
 
 
-def test_train_berries_writes_weights_the_pipeline_reads(tmp_path, capsys):
-    out = tmp_path / "w.json"
+def test_train_berries_writes_a_net_the_pipeline_reads(tmp_path, capsys):
+    out = tmp_path / "refiner.onnx"
     code = main(["train", "berries", "--photos", str(FIELD.parent), "--split", "field",
-                 "--rendered", "2", "--out", str(out), "--json"])  # fmt: skip
+                 "--rendered", "1", "--epochs", "1", "--jitter", "0", "--out", str(out),
+                 "--json"])  # fmt: skip
     assert code == 0
     summary = json.loads(capsys.readouterr().out)
     # 9 annotated berries, 9 crops of those that touch no other, and the rendered ripe ones.
     assert summary["berries_to_find"] > 18 and summary["candidates"] >= 18
+    # No moved copies asked for: one crop per candidate judged right or wrong.
+    assert 18 <= summary["training_crops"] <= summary["candidates"]
     assert set(summary["tune_f1_estimate"]) == {"photos", "crops", "rendered"}
-    model = BerryClassifier.from_dict(json.loads(out.read_text()), str(out))
-    assert 0.05 <= model.threshold <= 0.95
-    with pytest.raises(ConfigurationError, match="features"):
-        BerryClassifier.from_dict({"features": ["x"]}, "w.json")
+    assert 0.1 <= summary["threshold"] <= 0.9
+    config = load_config(None)
+    perception = Perception(
+        config.vision, config.camera, config.planning, refiner=Refiner.from_file(out)
+    )
+    photo = load_photos(str(FIELD), "yolo", None)[0]
+    result = perception.process(photo_frame(cv2.imread(str(photo.path)), config), None)
+    assert all(0.5 <= d.score <= 1.0 for d in result.detections)

@@ -110,3 +110,21 @@ def test_turning_berry_reports_its_red_fraction_and_min_ripeness_filters():
     low = Perception(CONFIG.vision, CONFIG.camera, CONFIG.planning, min_ripeness=0.2)
     dets = low.process(photo_frame(turning, CONFIG), None).detections
     assert len(dets) == 1 and 0.2 <= dets[0].ripeness < 0.7
+
+
+def test_a_berry_half_hidden_by_a_leaf_gets_its_whole_box():
+    # A leaf-green band over the top of a known ripe berry: colour sees its lower part only,
+    # the refiner gives the whole berry's box (the annotation's).
+    photo = FIELD["IMG_2851"]
+    image = cv2.imread(str(photo.path))
+    for truth in photo.boxes:
+        x0, y0, x1, y1 = (round(v) for v in truth)
+        covered = image.copy()
+        cut = y0 + round(0.4 * (y1 - y0))
+        covered[y0 - 2 : cut, x0 - 4 : x1 + 4] = (40, 120, 60)  # BGR foliage green
+        visible = (x0, cut, x1, y1)
+        boxes = [d.bbox_px for d in _detect(covered)]
+        assert boxes
+        best = int(iou_matrix(boxes, [truth])[:, 0].argmax())
+        # The colour fragment alone (the visible part) would score IoU 0.6 at best.
+        assert iou_matrix([boxes[best]], [truth])[0, 0] > iou_matrix([visible], [truth])[0, 0]
