@@ -59,7 +59,7 @@ CROP_MATCH_IOU = 0.3
 #: least this share of the candidate's box does.
 OWN_SHARE = 0.5
 #: Moved copies of each candidate's box in the training set; epochs; the seed.
-JITTER = 4
+JITTER = 8
 EPOCHS = 30
 SEED = 15
 #: The kinds of image the refiner must judge alike (the threshold serves their lowest F1).

@@ -73,10 +73,13 @@ def crop_stack(image: U8, squares: npt.NDArray[np.float64]) -> npt.NDArray[np.ui
         x0, y0 = round(sx), round(sy)
         n = max(2, round(side))
         x1, y1 = x0 + n, y0 + n
-        region = np.zeros((n, n, 3), np.uint8)
         ix0, iy0, ix1, iy1 = max(0, x0), max(0, y0), min(width, x1), min(height, y1)
-        if ix1 > ix0 and iy1 > iy0:
-            region[iy0 - y0 : iy1 - y0, ix0 - x0 : ix1 - x0] = image[iy0:iy1, ix0:ix1]
+        if (ix0, iy0, ix1, iy1) == (x0, y0, x1, y1):
+            region = image[y0:y1, x0:x1]
+        else:
+            region = np.zeros((n, n, 3), np.uint8)
+            if ix1 > ix0 and iy1 > iy0:
+                region[iy0 - y0 : iy1 - y0, ix0 - x0 : ix1 - x0] = image[iy0:iy1, ix0:ix1]
         interpolation = cv2.INTER_AREA if n > CROP_PX else cv2.INTER_LINEAR
         out[k] = cv2.resize(region, (CROP_PX, CROP_PX), interpolation=interpolation)
     return out

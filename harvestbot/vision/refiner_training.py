@@ -9,7 +9,7 @@ weights every time on one machine.
 Each candidate is seen as it is and as ``jitter`` copies of its box moved and scaled a little
 (the net must not depend on exactly where colour cut the fragment), flipped left-right at
 random, and photographs from above also upside down (a berry on the mulch lies any way; one
-hanging from a table-top plant does not).
+hanging from a table-top plant does not); saturation and brightness are scaled a little.
 """
 
 from __future__ import annotations
@@ -46,6 +46,9 @@ JITTER_SHIFT = 0.2
 JITTER_SCALE = 0.25
 #: Weight of the box loss (smooth L1 in crop units) beside the classification loss.
 BOX_WEIGHT = 8.0
+#: Saturation and brightness of each training crop scaled by up to this share either way
+#: (another camera, another light).
+COLOUR_JITTER = 0.15
 BATCH = 256
 LEARNING_RATE = 3e-3
 
@@ -165,6 +168,9 @@ def fit(data: TrainingSet, *, epochs: int, seed: int) -> tuple[RefinerNet, dict[
         for i in range(0, len(x), BATCH):
             idx = order[i : i + BATCH]
             crops, boxes = _flipped(x[idx], target[idx].clone(), may_turn[idx])
+            gain = torch.empty(len(idx), 3, 1, 1).uniform_(1 - COLOUR_JITTER, 1 + COLOUR_JITTER)
+            gain[:, 0] = 1.0  # hue stays
+            crops = (crops * gain).clamp(0.0, 1.0)
             out = net(crops, f[idx])
             loss = nn.functional.binary_cross_entropy_with_logits(out[:, 0], y[idx])
             own = has_box[idx]
