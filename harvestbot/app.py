@@ -45,8 +45,6 @@ from harvestbot.sim.world import World
 from harvestbot.state import Command, CommandKind
 from harvestbot.vision.pipeline import Perception
 
-#: The base starts at the charging station of the map.
-START_NODE = "station"
 #: Simulated seconds the farm hand takes to restock a waiting robot's punnet station (walk over,
 #: take the full punnets off, load empty ones).
 RESTOCK_DELAY_S = 60.0
@@ -102,10 +100,15 @@ async def simulated_robot(
     events = EventLog(clock)
     world = World([list(r) for r in farm.rows], config=config, seed=options.seed, clock=clock)
     camera = SimCamera(lambda: _render_inputs(world), config.camera, clock, seed=options.seed)
-    tour = harvest_tour(farm.map, config.platform.robot_type, start=START_NODE)
-    start = farm.map.node(START_NODE)
+    start = farm.map.station  # the base starts at the map's charging station, whatever its name
+    # A grower's map used in part: the rows this robot type cannot drive are left out, and said.
+    tour = harvest_tour(
+        farm.map, config.platform.robot_type, start=start.name, partial=True, rows=farm.row_ids
+    )
+    for row_id, why in tour.skipped:
+        events.warning("tour", f"row {row_id} left out: {why}")
     platform = SimBase(config.platform, clock, BasePose(start.x_m, start.y_m, start.yaw_rad))
-    navigator = Navigator(platform, farm.map, clock, config, node=START_NODE)
+    navigator = Navigator(platform, farm.map, clock, config, node=start.name)
     perception = Perception(
         config.vision,
         config.camera,

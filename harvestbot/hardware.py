@@ -67,7 +67,10 @@ async def run_real(
     clock = SystemClock()
     events = EventLog(clock)
     tmap = load_map(config.navigation.map_file, robot_type=config.platform.robot_type)
-    tour = harvest_tour(tmap, config.platform.robot_type, start=tmap.station.name)
+    # A farm's map used in part: the rows this robot type cannot drive are left out, and said.
+    tour = harvest_tour(tmap, config.platform.robot_type, start=tmap.station.name, partial=True)
+    for row_id, why in tour.skipped:
+        events.warning("tour", f"row {row_id} left out: {why}")
     db = args.db or config.records.db_path
     sync_store = HarvestStore(db)
     resume = sync_store.resume_point() if args.resume else None

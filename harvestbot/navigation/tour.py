@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import heapq
 import math
+from collections.abc import Collection
 from dataclasses import dataclass
 
 import networkx as nx
@@ -152,9 +153,15 @@ def _nearest(graph: nx.DiGraph, source: str, targets: set[str]) -> tuple[float, 
 
 
 def harvest_tour(
-    tmap: TopoMap, robot_type: str | None, *, start: str | None = None, partial: bool = False
+    tmap: TopoMap,
+    robot_type: str | None,
+    *,
+    start: str | None = None,
+    partial: bool = False,
+    rows: Collection[str] | None = None,
 ) -> Tour:
-    """The harvest tour from ``start`` (default: the station) back to the station.
+    """The harvest tour from ``start`` (default: the station) back to the station, over every
+    row of the map or only ``rows`` (a simulated farm that plants some rows of a farm's map).
 
     Raises PlanningError naming the row or node when a row with image areas cannot be driven end
     to end, or a row or the station cannot be reached. With ``partial`` the tour covers the rows
@@ -188,7 +195,7 @@ def harvest_tour(
     options: dict[str, list[_Traversal]] = {}
     skipped: list[tuple[str, str]] = []
     for row_id in tmap.rows:
-        if not row_stops[row_id]:
+        if not row_stops[row_id] or (rows is not None and row_id not in rows):
             continue
         found = _traversals(tmap, inside[row_id], row_stops[row_id], row_id)
         if not found:

@@ -149,7 +149,8 @@ def _farm_file(path: Path, data: dict[str, Any], config: RobotConfig) -> SimFarm
     map_ref = data.get("map")
     if not isinstance(map_ref, str):
         raise ConfigurationError("must name a map file", source=source, key="map")
-    tmap = load_map(path.parent / map_ref)
+    # Image areas at the configured camera's view width, as the paper tunnel's are.
+    tmap = load_map(path.parent / map_ref, spacing_m=image_spacing_m(config))
     rows_data = data.get("rows")
     if not isinstance(rows_data, dict) or not rows_data:
         raise ConfigurationError("must map row ids to scenes", source=source, key="rows")
