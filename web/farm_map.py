@@ -61,12 +61,11 @@ def farm_map_image(
     for a, b, _ in m.edges:
         if a in px and b in px:
             cv2.line(img, px[a], px[b], EDGE_RGB, 1, cv2.LINE_AA)
+    labels: list[tuple[int, int, int, int]] = []  # the row names drawn so far (x0, y0, x1, y1)
     for name, start, end in m.rows:
         if start in px and end in px:
             cv2.line(img, px[start], px[end], ROW_RGB, 3, cv2.LINE_AA)
-            left = min(px[start], px[end])
-            size = cv2.getTextSize(name, FONT, 0.42, 1)[0][0]
-            _text(img, name, (max(left[0] - size - 6, 2), left[1] + 4))
+            _row_label(img, name, px[start], px[end], labels)
     ahead = set(snap.tour_ahead)
     for n, (_, _, kind) in nodes.items():
         if kind == "station":
@@ -81,6 +80,45 @@ def farm_map_image(
     _arrow(img, fit(x, y), yaw)
     _legend(img, h)
     return img
+
+
+def _row_label(
+    img: npt.NDArray[np.uint8],
+    name: str,
+    a: tuple[int, int],
+    b: tuple[int, int],
+    placed: list[tuple[int, int, int, int]],
+) -> None:
+    """A row's name beside its line: above the top end of a row that runs up the panel (or below
+    its bottom end), left of a row that runs across; the first place, a line further out at a
+    time, that overlaps no name drawn before (rows a metre or two apart are closer together
+    than their names are wide)."""
+    (tw, th), _ = cv2.getTextSize(name, FONT, 0.42, 1)
+    step = th + 3
+    if abs(b[1] - a[1]) >= abs(b[0] - a[0]):  # up the panel: centred above or below its ends
+        top, bottom = min(a, b, key=lambda p: p[1]), max(a, b, key=lambda p: p[1])
+        x = top[0] - tw // 2
+        ys = [top[1] - 8 - k * step for k in range(4)] + [
+            bottom[1] + th + 8 + k * step for k in range(4)
+        ]
+    else:
+        left = min(a, b)
+        x = left[0] - tw - 6
+        ys = [left[1] + 4 + k * step for k in (0, -1, 1, -2, 2)]
+    x = min(max(x, 2), img.shape[1] - tw - 2)
+    inside = [y for y in ys if th <= y <= img.shape[0] - LEGEND_PX]
+    free = [
+        y
+        for y in inside
+        if not any(
+            x < x1 and x0 < x + tw and y - th < y1 and y0 < y + 2 for x0, y0, x1, y1 in placed
+        )
+    ]
+    if not free:
+        return  # no room: the row line alone (the legend and the tour name the rows too)
+    y = free[0]
+    placed.append((x, y - th, x + tw, y + 2))
+    _text(img, name, (x, y))
 
 
 def _arrow(img: npt.NDArray[np.uint8], p: tuple[int, int], yaw: float) -> None:

@@ -102,3 +102,15 @@ def test_the_run_line_says_whether_start_or_reset_resumes_the_run():
     waiting = dataclasses.replace(faulted, resumes_on_reset=True)
     html = panels.state_html(waiting)
     assert "Reset resumes run 4: 3 of 40 done" in html and "Start resumes" not in html
+
+
+def test_row_names_on_the_farm_map_do_not_overlap():
+    img = np.zeros((240, 360, 3), np.uint8)
+    placed: list[tuple[int, int, int, int]] = []
+    for k in range(4):  # four rows 12 px apart: closer than their names are wide
+        x = 170 + 12 * k
+        farm_map._row_label(img, f"row{k + 1}", (x, 160), (x, 40), placed)
+    assert len(placed) == 4
+    for i, (ax0, ay0, ax1, ay1) in enumerate(placed):
+        for bx0, by0, bx1, by1 in placed[i + 1 :]:
+            assert not (ax0 < bx1 and bx0 < ax1 and ay0 < by1 and by0 < ay1)
