@@ -95,10 +95,44 @@ def _project(
 
 
 Fill = Callable[[npt.NDArray[np.float64], tuple[float, float, float], float], None]
+#: Whether anything within ``r`` mm of the row-frame point (x, y, z) can reach the image.
+Sees = Callable[[float, float, float, float], bool]
+#: Pixels of slack in ``sees`` (the fill rounds its vertices to whole pixels).
+SEES_MARGIN_PX = 3.0
+
+
+def sees_in(camera_from_row: RigidTransform, intr: CameraIntrinsics) -> Sees:
+    """A cheap, conservative test that skips a polygon the image cannot show (most of the 8 m of
+    background drawn round the camera is outside its view): True unless every point within the
+    box of half-size ``r`` round the point projects outside the image (or the box is not
+    wholly in front of the camera, when it cannot tell). Plain floats: a few microseconds."""
+    rot = camera_from_row.rotation.tolist()
+    tx, ty, tz = camera_from_row.translation.tolist()
+    w, h = intr.width + SEES_MARGIN_PX, intr.height + SEES_MARGIN_PX
+
+    def sees(x: float, y: float, z: float, r: float) -> bool:
+        cx = rot[0][0] * x + rot[0][1] * y + rot[0][2] * z + tx
+        cy = rot[1][0] * x + rot[1][1] * y + rot[1][2] * z + ty
+        cz = rot[2][0] * x + rot[2][1] * y + rot[2][2] * z + tz
+        z_near = cz - r
+        if z_near <= 1.0:
+            return True
+        # u = fx X / Z + cx is monotonic in X and in Z: its extremes are at the box's corners.
+        us = [intr.fx * a / b + intr.cx for a in (cx - r, cx + r) for b in (z_near, cz + r)]
+        vs = [intr.fy * a / b + intr.cy for a in (cy - r, cy + r) for b in (z_near, cz + r)]
+        return (
+            max(us) >= -SEES_MARGIN_PX
+            and min(us) <= w
+            and max(vs) >= -SEES_MARGIN_PX
+            and min(vs) <= h
+        )
+
+    return sees
 
 
 def _lights_and_canopy(
     fill: Fill,
+    sees: Sees,
     scene_key: int,
     table: TableSpec,
     illum: Illumination,
@@ -120,13 +154,14 @@ def _lights_and_canopy(
         size = rng.uniform(50, 130)
         leaf = illum.leaf(rng)
         turn = rng.uniform(0, np.pi)
+        shade = rng.uniform(0.45, 0.9)  # drawn whether or not the leaf is seen: the same stream
+        if not sees(fx, canopy_y, fz, size):
+            continue
         ell = np.array([[fx + size * np.cos(a + turn) * 0.9,
                          canopy_y,
                          fz + 0.55 * size * np.sin(a)]
                         for a in np.linspace(0, 2 * np.pi, 10, endpoint=False)])  # fmt: skip
-        fill(
-            ell, (leaf.h, leaf.s, leaf.v * rng.uniform(0.45, 0.9)), float(canopy_y - cam_origin[1])
-        )
+        fill(ell, (leaf.h, leaf.s, leaf.v * shade), float(canopy_y - cam_origin[1]))
     # LED strips: dots every LED_PITCH_MM, self-lit (the sunlight does not scale them).
     for _ in range(int(rng.random() < LED_STRIP_PROBABILITY) + int(rng.random() < 0.3)):
         y = far_y - rng.uniform(200.0, 900.0)
@@ -134,6 +169,8 @@ def _lights_and_canopy(
         hue, sat = rng.uniform(168.0, 179.0), rng.uniform(110.0, 210.0)
         r = rng.uniform(3.0, 5.0)
         for lx in np.arange(x0 + rng.uniform(0, LED_PITCH_MM), x1, LED_PITCH_MM):
+            if not sees(float(lx), y, z, r):
+                continue
             dot = np.array([[lx + r * np.cos(a), y, z + r * np.sin(a)]
                             for a in np.linspace(0, 2 * np.pi, 6, endpoint=False)])  # fmt: skip
             fill(dot, (hue, sat, 255.0), float(y - cam_origin[1]))
@@ -168,6 +205,7 @@ def _draw(
 
     # One mask for every polygon; each fill clears what it drew.
     m = np.zeros((h, w), np.uint8)
+    sees = sees_in(camera_from_row, intr)
 
     def fill(poly: npt.NDArray[np.float64], colour: tuple[float, float, float], z: float) -> None:
         uv, zs = _project(poly, camera_from_row, intr)
@@ -213,11 +251,12 @@ def _draw(
         fz = rng.uniform(*foliage_z)
         size = rng.uniform(60, 160)
         leaf = illum.leaf(rng)
+        shade = rng.uniform(0.6, 1.0)  # drawn whether or not the leaf is seen: the same stream
+        if not sees(fx, far_y + 40, fz, size):
+            continue
         ell = np.array([[fx + size * np.cos(a), far_y + 40, fz + 0.6 * size * np.sin(a)]
                         for a in np.linspace(0, 2 * np.pi, 12, endpoint=False)])  # fmt: skip
-        fill(
-            ell, (leaf.h, leaf.s, leaf.v * rng.uniform(0.6, 1.0)), float(far_y + 40 - cam_origin[1])
-        )
+        fill(ell, (leaf.h, leaf.s, leaf.v * shade), float(far_y + 40 - cam_origin[1]))
     under = table.top_z_mm - table.thickness_mm
     band = np.array(
         [[x0, far_y, table.top_z_mm], [x1, far_y, table.top_z_mm], [x1, far_y, under],
@@ -257,7 +296,7 @@ def _draw(
         rect = np.array([[cx - sw / 2, y, z - sh / 2], [cx + sw / 2, y, z - sh / 2],
                          [cx + sw / 2, y, z + sh / 2], [cx - sw / 2, y, z + sh / 2]])  # fmt: skip
         fill(rect, (colour.h, colour.s, colour.v), float(y - cam_origin[1]))
-    _lights_and_canopy(fill, scene_key, table, illum, (x0, x1), far_y, cam_origin)
+    _lights_and_canopy(fill, sees, scene_key, table, illum, (x0, x1), far_y, cam_origin)
     # Low-frequency mottling so no background region is one flat colour.
     small = rng.normal(1.0, 0.08, size=(max(2, h // 24), max(2, w // 24))).astype(np.float32)
     val *= cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC)
