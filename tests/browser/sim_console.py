@@ -12,8 +12,10 @@ from playwright.sync_api import expect
 from harvestbot.cli.bench_view import SimConsole
 from harvestbot.config.models import RobotConfig
 
-#: Simulated speed: the steps are seconds of wall time apart, several image areas long.
-SPEED = 40.0
+#: Simulated speed. The row's three image areas take about 10 s of wall time at this speed, so
+#: an operator's clicks (pause, continue, stop) land before a resumed run can finish (at 40x a
+#: quiet machine finished it first).
+SPEED = 15.0
 #: Real seconds a state may take to show in the browser (a whole image area at SPEED).
 STATE_TIMEOUT_MS = 40_000
 ROW_MM = 3600.0
