@@ -28,12 +28,12 @@ from harvestbot.config.models import RobotConfig
 from harvestbot.control.area import HarvestSettings
 from harvestbot.control.coordinator import Coordinator, HarvestDevices, RunOptions
 from harvestbot.control.events import EventLog
-from harvestbot.control.navigator import Navigator
+from harvestbot.control.navigator import Navigator, farm_tour
 from harvestbot.core.clock import Clock, VirtualClock, run_free
 from harvestbot.core.errors import ConfigurationError
 from harvestbot.core.types import ArmId, BasePose, DeviceHealth
 from harvestbot.devices import PunnetStation
-from harvestbot.navigation.tour import ImageStop, harvest_tour
+from harvestbot.navigation.tour import ImageStop
 from harvestbot.records.store import AsyncHarvestStore, HarvestStore
 from harvestbot.sim.base import SimBase
 from harvestbot.sim.direct_arm import DirectRobot
@@ -101,12 +101,7 @@ async def simulated_robot(
     world = World([list(r) for r in farm.rows], config=config, seed=options.seed, clock=clock)
     camera = SimCamera(lambda: _render_inputs(world), config.camera, clock, seed=options.seed)
     start = farm.map.station  # the base starts at the map's charging station, whatever its name
-    # A grower's map used in part: the rows this robot type cannot drive are left out, and said.
-    tour = harvest_tour(
-        farm.map, config.platform.robot_type, start=start.name, partial=True, rows=farm.row_ids
-    )
-    for row_id, why in tour.skipped:
-        events.warning("tour", f"row {row_id} left out: {why}")
+    tour = farm_tour(farm.map, config.platform.robot_type, events, rows=farm.row_ids)
     platform = SimBase(config.platform, clock, BasePose(start.x_m, start.y_m, start.yaw_rad))
     navigator = Navigator(platform, farm.map, clock, config, node=start.name)
     perception = Perception(

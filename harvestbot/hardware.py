@@ -14,12 +14,11 @@ from harvestbot.config.models import CameraDriver, RobotConfig
 from harvestbot.control.area import HarvestSettings, ObservedJudge
 from harvestbot.control.coordinator import Coordinator, HarvestDevices, RunOptions
 from harvestbot.control.events import EventLog
-from harvestbot.control.navigator import Navigator
+from harvestbot.control.navigator import Navigator, farm_tour
 from harvestbot.core.clock import Clock, SystemClock
 from harvestbot.core.errors import ConfigurationError
 from harvestbot.navigation.mapfile import load_map
 from harvestbot.navigation.model import TopoMap
-from harvestbot.navigation.tour import harvest_tour
 from harvestbot.records import AsyncHarvestStore, HarvestStore, format_summary, summarise
 from harvestbot.vision.pipeline import Perception
 
@@ -67,10 +66,7 @@ async def run_real(
     clock = SystemClock()
     events = EventLog(clock)
     tmap = load_map(config.navigation.map_file, robot_type=config.platform.robot_type)
-    # A farm's map used in part: the rows this robot type cannot drive are left out, and said.
-    tour = harvest_tour(tmap, config.platform.robot_type, start=tmap.station.name, partial=True)
-    for row_id, why in tour.skipped:
-        events.warning("tour", f"row {row_id} left out: {why}")
+    tour = farm_tour(tmap, config.platform.robot_type, events)
     db = args.db or config.records.db_path
     sync_store = HarvestStore(db)
     resume = sync_store.resume_point() if args.resume else None

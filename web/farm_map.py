@@ -106,17 +106,20 @@ def _row_label(
         x = left[0] - tw - 6
         ys = [left[1] + 4 + k * step for k in (0, -1, 1, -2, 2)]
     x = min(max(x, 2), img.shape[1] - tw - 2)
-    inside = [y for y in ys if th <= y <= img.shape[0] - LEGEND_PX]
-    free = [
-        y
-        for y in inside
-        if not any(
-            x < x1 and x0 < x + tw and y - th < y1 and y0 < y + 2 for x0, y0, x1, y1 in placed
-        )
-    ]
-    if not free:
+    bottom_y = img.shape[0] - LEGEND_PX
+    y = next(
+        (
+            y
+            for y in ys
+            if th <= y <= bottom_y
+            and not any(
+                x < x1 and x0 < x + tw and y - th < y1 and y0 < y + 2 for x0, y0, x1, y1 in placed
+            )
+        ),
+        None,
+    )
+    if y is None:
         return  # no room: the row line alone (the legend and the tour name the rows too)
-    y = free[0]
     placed.append((x, y - th, x + tw, y + 2))
     _text(img, name, (x, y))
 

@@ -22,10 +22,12 @@ from dataclasses import dataclass, replace
 from enum import StrEnum
 
 from harvestbot.config.models import RobotConfig
+from harvestbot.control.events import EventLog
 from harvestbot.core.clock import Clock
 from harvestbot.core.errors import DeviceError, DeviceTimeout, PlanningError
 from harvestbot.devices import Platform
 from harvestbot.navigation import EdgeAction, Leg, Route, TopoMap, route
+from harvestbot.navigation.tour import Tour, harvest_tour
 from harvestbot.state import Event, EventLevel
 
 #: The base counts as standing on a node within this distance (the navigator's start node).
@@ -276,3 +278,18 @@ class Navigator:
         )
         for listener in list(self._listeners):
             listener(event)
+
+
+def farm_tour(
+    tmap: TopoMap,
+    robot_type: str | None,
+    events: EventLog,
+    *,
+    rows: Sequence[str] | None = None,
+) -> Tour:
+    """The harvest tour from the map's station over what ``robot_type`` can drive (a farm's
+    map used in part), only ``rows`` when given; each row left out is a warning event."""
+    tour = harvest_tour(tmap, robot_type, start=tmap.station.name, partial=True, rows=rows)
+    for row_id, why in tour.skipped:
+        events.warning("tour", f"row {row_id} left out: {why}")
+    return tour
